@@ -1,0 +1,128 @@
+"""Every constant of the paper's system in one place, with the reference defaults.
+
+`SimConfig` holds the simulator/runtime numbers (spec §2). `Profile` holds the behaviour switches
+that distinguish a faithful reproduction of the reference code (`paper`) from the same system with
+its defects fixed (`default`). Nothing else in the code base carries a magic number of the paper.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from types import MappingProxyType
+from typing import Mapping
+
+from memoguard.errors import MemoGuardError
+
+VISIBILITIES = ("high", "low", "near_zero")
+OBSTACLES = ("none", "partial_blockage", "blocked")
+CONFIDENCE_LEVELS = ("high", "medium", "low")
+RECOVERY_NODES = ("Base", "Safe_WP")
+BASE_NODE = "Base"
+SAFE_WAYPOINT = "Safe_WP"
+
+
+def _frozen(d: dict) -> Mapping:
+    return MappingProxyType(dict(d))
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Simulator and runtime constants (reference `configs/simulator/config.json` + hard-coded ones)."""
+
+    emergency_floor: float = 10.0
+    safe_floor: float = 25.0
+    recovery_amount: float = 5.0
+    step_reduction: float = 1.0
+    visibility_success: Mapping[str, float] = field(
+        default_factory=lambda: _frozen({"high": 1.0, "low": 0.85, "near_zero": 0.65}))
+    visibility_recovery_amount: float = 0.05
+    visibility_cost: Mapping[str, float] = field(
+        default_factory=lambda: _frozen({"high": 1.0, "low": 1.1, "near_zero": 1.2}))
+    obstacle_success: Mapping[str, float] = field(
+        default_factory=lambda: _frozen({"none": 1.0, "partial_blockage": 0.80, "blocked": 0.0}))
+    obstacle_cost: Mapping[str, float] = field(
+        default_factory=lambda: _frozen({"none": 1.0, "partial_blockage": 1.2, "blocked": 1.0}))
+    # Checked in this order, both bounds inclusive, first hit wins (0.85 is high, 0.6 is medium).
+    confidence_ranges: tuple[tuple[str, float, float], ...] = (
+        ("high", 0.85, 1.0), ("medium", 0.6, 0.85), ("low", 0.0, 0.6))
+    confidence_change: Mapping[str, float] = field(
+        default_factory=lambda: _frozen({"high": 0.05, "low": -0.02, "near_zero": -0.08}))
+    localization_success: Mapping[str, float] = field(
+        default_factory=lambda: _frozen({"high": 1.0, "medium": 0.85, "low": 0.7}))
+    reasoning_cost: float = 1.0
+    retrieval_max_samples: int = 2000
+    retrieval_sample_seed: int = 42
+    weight_one_step: float = 8.0
+    weight_agent_status: float = 2.0
+    max_steps: int = 50
+    default_inspect_cost: float = 2.0
+    # Policy constants (hard-coded in the reference policies).
+    threshold_reuse_min_score: float = 0.8
+    topk_count_k: int = 10
+    guard_min_score: float = 0.8
+    guard_topology_threshold: float = 0.6
+    guard_outcome_threshold: float = 0.6
+    guard_resource_threshold: float = 0.3
+    guard_top_k: int = 1
+    reasoning_margin_factor: float = 1.5
+    required_battery_cap: float = 100.0
+    # Path-risk similarity weights (outbound vs return; risk vs cost inside a segment).
+    path_outbound_weight: float = 0.6
+    path_return_weight: float = 0.4
+    segment_risk_weight: float = 0.7
+    segment_cost_weight: float = 0.3
+    # The paper's per-call fallback cost of llama3.2:3b on a Jetson AGX Xavier.
+    llm_call_latency_s: float = 0.922
+    llm_call_energy_j: float = 9.288
+    # Scenario filter band (inclusive).
+    filter_min_success: float = 0.05
+    filter_max_success: float = 0.95
+
+    def confidence_level(self, confidence: float) -> str:
+        for level, lo, hi in self.confidence_ranges:
+            if lo <= confidence <= hi:
+                return level
+        raise MemoGuardError(f"localization_confidence {confidence!r} is outside [0, 1]")
+
+    def localization_factor(self, confidence: float) -> float:
+        return self.localization_success[self.confidence_level(confidence)]
+
+
+@dataclass(frozen=True)
+class Profile:
+    """Behaviour switches. `paper` mirrors the reference code's oddities (spec §19.2); `default` fixes them."""
+
+    name: str
+    battery_capacity: float | None
+    """Upper cap on the battery (None: uncapped, waiting can push it past 100)."""
+    charge_oracle_waits: bool
+    """Reference bug: the oracle's waits carry a truthy reasoning field and are charged."""
+    keep_invalid_transition: bool
+    """Keep the `invalid_transition` failure reason for a move to a non-adjacent node."""
+    hash_order_recovery_ties: bool
+    """Break Base/Safe_WP ties in the abort planner by Python set order (reference) instead of by name."""
+    retrieval_sample: int | None
+    """Random subsample of the bank visible to retrieval (reference 2,000), None for the full bank."""
+    wait_contract: bool
+    """A remembered wait is valid only where it still recharges towards the mission's battery need."""
+    guard_round_trip: bool
+    """MemoGuard's resource contract prices the memory's action plus the return leg, not one way only."""
+
+
+PAPER = Profile(
+    name="paper", battery_capacity=None, charge_oracle_waits=True, keep_invalid_transition=False,
+    hash_order_recovery_ties=True, retrieval_sample=2000, wait_contract=False, guard_round_trip=False)
+
+DEFAULT = replace(
+    PAPER, name="default", battery_capacity=100.0, charge_oracle_waits=False,
+    keep_invalid_transition=True, hash_order_recovery_ties=False, retrieval_sample=None,
+    wait_contract=True, guard_round_trip=True)
+
+PROFILES: Mapping[str, Profile] = _frozen({p.name: p for p in (PAPER, DEFAULT)})
+
+
+def profile_named(name: str) -> Profile:
+    try:
+        return PROFILES[name]
+    except KeyError:
+        raise MemoGuardError(f"unknown profile {name!r}; choose one of {', '.join(PROFILES)}") from None

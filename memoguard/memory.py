@@ -1,0 +1,233 @@
+"""Episodic action memories m = (ι, x, a, κ, ρ) and the bank that stores them.
+
+* ι intent: which mission the memory came from (scenario, target, map family);
+* x retrieval key: where and in what condition the action was taken;
+* a the action and its remembered one-hop destination;
+* κ execution contract: the path-risk profile of the situation it was valid in;
+* ρ outcome: how often missions that took it succeeded.
+
+The bank file is versioned JSON written atomically; it is validated on load. The reference's list
+format (spec §14.1) loads too.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+from memoguard.actions import Action
+from memoguard.atomic import write_json_atomic
+from memoguard.config import CONFIDENCE_LEVELS, OBSTACLES, VISIBILITIES
+from memoguard.errors import MemoGuardError
+from memoguard.pathrisk import PathRiskProfile
+
+BANK_FORMAT = "memoguard.memory_bank"
+BANK_VERSION = 1
+
+
+@dataclass(frozen=True)
+class Intent:
+    scenario_id: str
+    target: str
+    alt_viewpoints: tuple[str, ...]
+    inspect_cost: float
+    map_id: str
+    map_class: str
+
+
+@dataclass(frozen=True)
+class RetrievalKey:
+    node: str
+    visibility: str
+    obstacle: str
+    """Obstacle of the remembered hop's edge ("none" for waits, inspections, and no-edge steps)."""
+    edge_cost: float | None
+    confidence_level: str
+    battery_low: int
+    battery_high: int
+
+
+def battery_range(battery: float) -> tuple[int, int]:
+    low = 5 * math.floor(battery / 5)
+    return low, low + 5
+
+
+@dataclass(frozen=True)
+class Outcome:
+    successes: int
+    failures: int
+
+    @property
+    def trials(self) -> int:
+        return self.successes + self.failures
+
+    @property
+    def success_rate(self) -> float:
+        return self.successes / self.trials if self.trials else 0.0
+
+
+@dataclass(frozen=True)
+class EpisodicMemory:
+    intent: Intent
+    key: RetrievalKey
+    action: Action
+    to_node: str | None
+    reasoning: bool
+    """Whether the remembered step was itself a fallback decision."""
+    contract: PathRiskProfile
+    outcome: Outcome
+
+    def with_outcome(self, success: bool) -> "EpisodicMemory":
+        o = self.outcome
+        return replace(self, outcome=Outcome(o.successes + success, o.failures + (not success)))
+
+
+# --- serialisation -------------------------------------------------------------------------------
+def memory_to_json(m: EpisodicMemory) -> dict[str, Any]:
+    """The reference record layout (so other tools read our banks), plus nothing else."""
+    k, i, p = m.key, m.intent, m.contract
+    return {
+        "retrieval_features": {"node": k.node, "visibility": k.visibility, "obstacle": k.obstacle,
+                               "edge_cost": k.edge_cost, "localization_confidence_level": k.confidence_level,
+                               "battery_range": [k.battery_low, k.battery_high]},
+        "action": m.action.value,
+        "reasoning": m.reasoning,
+        "to_node": m.to_node,
+        "outcome_statistics": {"success_count": m.outcome.successes, "failure_count": m.outcome.failures,
+                               "success_rate": m.outcome.success_rate},
+        "scenario_id": i.scenario_id,
+        "scenario_metadata": {"target_node": i.target, "alt_viewpoints": list(i.alt_viewpoints),
+                              "inspect_target_cost": i.inspect_cost},
+        "map_id": i.map_id,
+        "map_class": i.map_class,
+        "path_risk_profile": {"outbound_risk": list(p.outbound_risk), "return_risk": list(p.return_risk),
+                              "outbound_edge_cost": p.outbound_edge_cost, "return_edge_cost": p.return_edge_cost},
+    }
+
+
+def _field(obj: Any, key: str, where: str) -> Any:
+    if not isinstance(obj, dict) or key not in obj:
+        raise MemoGuardError(f"{where}.{key}: missing")
+    return obj[key]
+
+
+def _choice(value: Any, options: Sequence[str], where: str) -> str:
+    if value not in options:
+        raise MemoGuardError(f"{where}: {value!r} is not one of {', '.join(options)}")
+    return value
+
+
+def _int(value: Any, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value) or value < 0:
+        raise MemoGuardError(f"{where}: expected a non-negative integer, got {value!r}")
+    return int(value)
+
+
+def _risk(value: Any, where: str) -> tuple[int, int, int, int]:
+    if not isinstance(value, list) or len(value) != 4:
+        raise MemoGuardError(f"{where}: expected four counts, got {value!r}")
+    return tuple(_int(v, f"{where}[{j}]") for j, v in enumerate(value))  # type: ignore[return-value]
+
+
+def _cost(value: Any, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+        raise MemoGuardError(f"{where}: expected a non-negative number, got {value!r}")
+    return float(value)
+
+
+def memory_from_json(raw: Any, where: str) -> EpisodicMemory:
+    feats = _field(raw, "retrieval_features", where)
+    w = f"{where}.retrieval_features"
+    br = _field(feats, "battery_range", w)
+    if not isinstance(br, list) or len(br) != 2:
+        raise MemoGuardError(f"{w}.battery_range: expected [low, high], got {br!r}")
+    edge_cost = feats.get("edge_cost")
+    key = RetrievalKey(
+        node=str(_field(feats, "node", w)),
+        visibility=_choice(feats.get("visibility", "high"), VISIBILITIES, f"{w}.visibility"),
+        obstacle=_choice(feats.get("obstacle", "none"), OBSTACLES, f"{w}.obstacle"),
+        edge_cost=None if edge_cost is None else _cost(edge_cost, f"{w}.edge_cost"),
+        confidence_level=_choice(_field(feats, "localization_confidence_level", w), CONFIDENCE_LEVELS,
+                                 f"{w}.localization_confidence_level"),
+        battery_low=_int(br[0], f"{w}.battery_range[0]"), battery_high=_int(br[1], f"{w}.battery_range[1]"))
+    action_name = _field(raw, "action", where)
+    if action_name not in {a.value for a in Action}:
+        raise MemoGuardError(f"{where}.action: unknown action {action_name!r}")
+    meta = _field(raw, "scenario_metadata", where)
+    stats = _field(raw, "outcome_statistics", where)
+    prof = raw.get("path_risk_profile", raw.get("map_role_profile"))
+    if prof is None:
+        raise MemoGuardError(f"{where}.path_risk_profile: missing")
+    pw = f"{where}.path_risk_profile"
+    target = _field(meta, "target_node", f"{where}.scenario_metadata")
+    return EpisodicMemory(
+        intent=Intent(scenario_id=str(_field(raw, "scenario_id", where)), target=str(target),
+                      alt_viewpoints=tuple(meta.get("alt_viewpoints", [])),
+                      inspect_cost=float(meta.get("inspect_target_cost", 2.0)),
+                      map_id=str(raw.get("map_id", "")), map_class=str(raw.get("map_class", ""))),
+        key=key, action=Action(action_name), to_node=raw.get("to_node"), reasoning=bool(raw.get("reasoning")),
+        contract=PathRiskProfile(_risk(_field(prof, "outbound_risk", pw), f"{pw}.outbound_risk"),
+                                 _risk(_field(prof, "return_risk", pw), f"{pw}.return_risk"),
+                                 _cost(_field(prof, "outbound_edge_cost", pw), f"{pw}.outbound_edge_cost"),
+                                 _cost(_field(prof, "return_edge_cost", pw), f"{pw}.return_edge_cost")),
+        outcome=Outcome(_int(_field(stats, "success_count", f"{where}.outcome_statistics"),
+                             f"{where}.outcome_statistics.success_count"),
+                        _int(_field(stats, "failure_count", f"{where}.outcome_statistics"),
+                             f"{where}.outcome_statistics.failure_count")))
+
+
+class MemoryBank:
+    """An ordered, immutable collection of memories; order matters for retrieval ties."""
+
+    def __init__(self, memories: Iterable[EpisodicMemory], recipe: dict[str, Any] | None = None):
+        self.memories: tuple[EpisodicMemory, ...] = tuple(memories)
+        self.recipe = dict(recipe or {})
+        """How the bank was built (policy, trials, seed, profile, world), stored in the file."""
+
+    def __len__(self) -> int:
+        return len(self.memories)
+
+    def __iter__(self):
+        return iter(self.memories)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"format": BANK_FORMAT, "version": BANK_VERSION, "recipe": self.recipe,
+                "memories": [memory_to_json(m) for m in self.memories]}
+
+    def save(self, path: str | os.PathLike) -> None:
+        write_json_atomic(path, self.to_json(), indent=None)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "MemoryBank":
+        path = Path(path)
+        try:
+            data = json.loads(path.read_text())
+        except OSError as err:
+            raise MemoGuardError(f"{path}: cannot read memory bank ({err.strerror})") from None
+        except json.JSONDecodeError as err:
+            raise MemoGuardError(f"{path}: malformed JSON at line {err.lineno} column {err.colno}: {err.msg}") from None
+        try:
+            return cls.from_json(data)
+        except MemoGuardError as err:
+            raise MemoGuardError(f"{path}: {err}") from None
+
+    @classmethod
+    def from_json(cls, data: Any) -> "MemoryBank":
+        if isinstance(data, list):  # the reference's plain list of records
+            records, recipe = data, {"source": "reference-format list"}
+        elif isinstance(data, dict):
+            if data.get("format") != BANK_FORMAT:
+                raise MemoGuardError(f"format: expected {BANK_FORMAT!r}, got {data.get('format')!r}")
+            if data.get("version") != BANK_VERSION:
+                raise MemoGuardError(f"version: unsupported bank version {data.get('version')!r} "
+                                     f"(this build reads {BANK_VERSION})")
+            records, recipe = _field(data, "memories", "bank"), data.get("recipe", {})
+            if not isinstance(records, list):
+                raise MemoGuardError("memories: expected a list")
+        else:
+            raise MemoGuardError("expected a memory bank object or a list of memory records")
+        return cls((memory_from_json(r, f"memories[{i}]") for i, r in enumerate(records)), recipe)

@@ -1,0 +1,234 @@
+"""Supervisory policies under the reference's names, in one registry (spec §12).
+
+Every policy maps (state, induced graph, mission) to a `Decision`: the command plus why — which
+memories were retrieved with what score, the contract verdict, and whether a fallback ran. All
+share the reference's wrapper: below the emergency floor, or once aborting, walk home by planner.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+from memoguard.actions import Action, Command, allowed_actions
+from memoguard.config import Profile, SimConfig
+from memoguard.contracts import ContractChecker, ContractVerdict
+from memoguard.errors import MemoGuardError
+from memoguard.fallback.base import FallbackRequest, FallbackResult, Reasoner
+from memoguard.graph import TopoGraph
+from memoguard.memory import EpisodicMemory
+from memoguard.navigation import Navigator
+from memoguard.retrieval import Retrieved, Retriever
+from memoguard.state import Mission, RobotState
+
+
+@dataclass(frozen=True)
+class Decision:
+    command: Command
+    policy: str
+    source: str
+    """memory | fallback | planner | inspection | forced_abort | heuristic"""
+    retrieved: tuple[Retrieved, ...] = ()
+    verdict: ContractVerdict | None = None
+    fallback: FallbackResult | None = None
+
+    @property
+    def fallback_call(self) -> bool:
+        """Counted as a paper 'fallback call' (a charged reasoning step)."""
+        return self.command.charged
+
+
+@dataclass(frozen=True)
+class Runtime:
+    """What policies are built from; shared read-only by all trials of a batch."""
+
+    config: SimConfig
+    profile: Profile
+    reasoner: Reasoner
+    retriever: Retriever | None = None
+
+
+class Policy:
+    name = ""
+    uses_memory = False
+
+    def __init__(self, runtime: Runtime):
+        self.runtime = runtime
+        self.config, self.profile = runtime.config, runtime.profile
+        if self.uses_memory and runtime.retriever is None:
+            raise MemoGuardError(f"policy {self.name} needs a memory bank (--memory BANK)")
+
+    def navigator(self, graph: TopoGraph, mission: Mission) -> Navigator:
+        return Navigator(graph, mission, hash_order_ties=self.profile.hash_order_recovery_ties)
+
+    def decide(self, state: RobotState, graph: TopoGraph, mission: Mission) -> Decision:
+        nav = self.navigator(graph, mission)
+        if state.battery < self.config.emergency_floor or state.aborting:
+            return Decision(nav.abort(state), self.name, "forced_abort")
+        return self._decide(state, graph, mission, nav)
+
+    def _decide(self, state: RobotState, graph: TopoGraph, mission: Mission, nav: Navigator) -> Decision:
+        raise NotImplementedError
+
+    # --- shared pieces ---------------------------------------------------------------------
+    def reason(self, state: RobotState, graph: TopoGraph, mission: Mission, nav: Navigator,
+               retrieved: tuple[Retrieved, ...] = (), verdict: ContractVerdict | None = None) -> Decision:
+        """One charged fallback call."""
+        request = FallbackRequest(state, graph, mission, nav, True, retrieved[0] if retrieved else None, verdict)
+        result = self.runtime.reasoner.decide(request)
+        command = Command(result.command.action, result.command.to_node, charged=True)
+        return Decision(command, self.name, "fallback", retrieved, verdict, result)
+
+    def allowed(self, state: RobotState) -> frozenset[Action]:
+        allowed = allowed_actions(state.target_inspected)
+        capacity = self.profile.battery_capacity
+        if capacity is not None and state.battery >= capacity:
+            allowed -= {Action.WAIT_FOR_RECOVERY}  # nothing left to recover: a remembered wait would loop
+        return allowed
+
+    def retrieve(self, state: RobotState, graph: TopoGraph, mission: Mission, k: int = 1,
+                 min_score: float | None = None) -> tuple[Retrieved, ...]:
+        assert self.runtime.retriever is not None
+        return tuple(self.runtime.retriever.retrieve(state, graph, mission, self.allowed(state), k, min_score))
+
+    @staticmethod
+    def replay(memory: EpisodicMemory, state: RobotState, nav: Navigator) -> Command:
+        """Blind one-hop replay of a memory (spec §10.6)."""
+        if memory.action is Action.ABORT_MISSION:
+            return nav.abort(state)
+        here = memory.action in (Action.INSPECT_TARGET, Action.WAIT_FOR_RECOVERY)
+        return Command(memory.action, state.node if here else memory.to_node)
+
+    @staticmethod
+    def should_inspect_here(state: RobotState, graph: TopoGraph) -> bool:
+        return not state.target_inspected and graph.nodes[state.node].inspectable
+
+
+class AlwaysReasoning(Policy):
+    name = "always_reasoning"
+
+    def _decide(self, state, graph, mission, nav):
+        return self.reason(state, graph, mission, nav)
+
+
+class Oracle(Policy):
+    """The heuristic without its own call costs (not privileged: it does not know the dice)."""
+
+    name = "oracle"
+
+    def _decide(self, state, graph, mission, nav):
+        result = self.runtime.reasoner.decide(FallbackRequest(state, graph, mission, nav, False))
+        charged = self.profile.charge_oracle_waits and result.command.action is Action.WAIT_FOR_RECOVERY
+        command = Command(result.command.action, result.command.to_node, charged=charged)
+        return Decision(command, self.name, "heuristic", fallback=result)
+
+
+class InspectAlternateViewpoint(Policy):
+    name = "inspect_alternate_viewpoint"
+
+    def _decide(self, state, graph, mission, nav):
+        if state.target_inspected:
+            return Decision(nav.abort(state), self.name, "planner")
+        return Decision(nav.inspect_alternate_viewpoint(state), self.name, "planner")
+
+
+class _MemoryPolicy(Policy):
+    uses_memory = True
+
+    def _decide(self, state, graph, mission, nav):
+        if self.should_inspect_here(state, graph):
+            return Decision(nav.inspect_here(state), self.name, "inspection")
+        return self._reuse(state, graph, mission, nav)
+
+    def _reuse(self, state, graph, mission, nav) -> Decision:
+        raise NotImplementedError
+
+    def planner_default(self, state: RobotState, nav: Navigator, retrieved=()) -> Decision:
+        """Top-1's uncounted planner fallback when nothing is retrieved."""
+        command = nav.abort(state) if state.target_inspected else nav.follow_planner(state)
+        return Decision(command, self.name, "planner", retrieved)
+
+
+class Top1Reuse(_MemoryPolicy):
+    name = "top1_reuse"
+
+    def _reuse(self, state, graph, mission, nav):
+        found = self.retrieve(state, graph, mission)
+        if not found:
+            return self.planner_default(state, nav)
+        return Decision(self.replay(found[0].memory, state, nav), self.name, "memory", found)
+
+
+class ThresholdReuse(_MemoryPolicy):
+    name = "threshold_reuse"
+
+    def _reuse(self, state, graph, mission, nav):
+        found = self.retrieve(state, graph, mission)
+        if not found or found[0].score < self.config.threshold_reuse_min_score:
+            return self.reason(state, graph, mission, nav, found)
+        return Decision(self.replay(found[0].memory, state, nav), self.name, "memory", found)
+
+
+class TopkCountReuse(_MemoryPolicy):
+    """Among the top k, trust the memory with the most evidence (trials)."""
+
+    name = "topk_count_reuse"
+
+    def _reuse(self, state, graph, mission, nav):
+        found = self.retrieve(state, graph, mission, k=self.config.topk_count_k)
+        if not found:
+            return self.planner_default(state, nav)
+        best = max(found, key=lambda r: r.memory.outcome.trials)  # max keeps the better-ranked on ties
+        return Decision(self.replay(best.memory, state, nav), self.name, "memory", found)
+
+
+class MemoGuard(_MemoryPolicy):
+    """Reuse the most similar memory only if its topology, outcome and resource contracts hold."""
+
+    name = "memo_guard"
+
+    def __init__(self, runtime: Runtime):
+        super().__init__(runtime)
+        self.checker = ContractChecker(runtime.config, runtime.profile)
+
+    def _reuse(self, state, graph, mission, nav):
+        c = self.config
+        found = self.retrieve(state, graph, mission, k=c.guard_top_k, min_score=c.guard_min_score)
+        if not found:
+            return self.reason(state, graph, mission, nav)
+        topology = {id(r): self.checker.topology(r.memory, state, graph, mission).score for r in found}
+        ranked = sorted(found, key=lambda r: (topology[id(r)], r.memory.outcome.success_rate,
+                                              r.memory.outcome.successes), reverse=True)[:c.guard_top_k]
+        verdict = self.checker.validate(ranked, state, graph, mission, nav)
+        if verdict.accepted:
+            return Decision(self.replay(ranked[0].memory, state, nav), self.name, "memory", tuple(ranked), verdict)
+        return self.reason(state, graph, mission, nav, tuple(ranked), verdict)
+
+
+POLICIES: dict[str, Callable[[Runtime], Policy]] = {
+    cls.name: cls for cls in (Top1Reuse, ThresholdReuse, TopkCountReuse, AlwaysReasoning, MemoGuard,
+                              Oracle, InspectAlternateViewpoint)
+}
+PAPER_POLICIES = ("top1_reuse", "threshold_reuse", "always_reasoning", "memo_guard")
+MEMORY_POLICIES = frozenset(n for n, cls in POLICIES.items() if getattr(cls, "uses_memory", False))
+
+
+def policy_names(spec: str) -> tuple[str, ...]:
+    """Parse a comma-separated policy list; `paper` expands to the four paper policies."""
+    names: list[str] = []
+    for part in (p.strip() for p in spec.split(",") if p.strip()):
+        expanded = PAPER_POLICIES if part == "paper" else (part,)
+        for name in expanded:
+            if name not in POLICIES:
+                raise MemoGuardError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)} or 'paper'")
+            if name not in names:
+                names.append(name)
+    if not names:
+        raise MemoGuardError("--policies: no policy given")
+    return tuple(names)
+
+
+def make_policy(name: str, runtime: Runtime) -> Policy:
+    if name not in POLICIES:
+        raise MemoGuardError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)}")
+    return POLICIES[name](runtime)

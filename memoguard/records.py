@@ -1,0 +1,185 @@
+"""What a step and a trial leave behind: typed records and their JSON form (results.jsonl lines)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from memoguard.contracts import ContractVerdict
+from memoguard.policies import Decision
+from memoguard.retrieval import Retrieved
+from memoguard.state import RobotState
+
+
+@dataclass(frozen=True)
+class PhysicsTrace:
+    """Physical-world extras of one step (absent in the graph world)."""
+
+    sim_time_s: float
+    energy_j: float
+    distance_m: float
+    pose_error_m: float
+    fallback_time_s: float = 0.0
+    fallback_energy_j: float = 0.0
+
+
+@dataclass(frozen=True)
+class Execution:
+    """A world's account of executing one command."""
+
+    from_node: str
+    to_node: str | None
+    result_node: str
+    success: bool
+    battery_before: float
+    action_cost: float
+    reasoning_cost: float
+    battery_after: float
+    confidence_before: float
+    confidence_after: float
+    target_inspected: bool
+    predicted_cost: float
+    """Battery drain the graph model predicts for this attempt (action cost + per-step drain)."""
+    realized_cost: float
+    """Battery drain the world actually produced for the same (excluding recharge and fallback)."""
+    success_probability: float | None = None
+    failure_reason: str | None = None
+    attempted_to_node: str | None = None
+    physics: PhysicsTrace | None = None
+
+    @property
+    def battery_cost(self) -> float:
+        return self.action_cost + self.reasoning_cost
+
+
+@dataclass(frozen=True)
+class StepRecord:
+    step: int
+    decision: Decision
+    execution: Execution
+
+
+@dataclass(frozen=True)
+class TrialMetrics:
+    mission_success: bool
+    target_inspected: bool
+    battery_depletion: bool
+    safety_violation: bool
+    fallback_calls: int
+    execution_cost: float
+    fallback_time_s: float = 0.0
+    fallback_energy_j: float = 0.0
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    scenario_id: str
+    family: str
+    trap: str
+    policy: str
+    world: str
+    profile: str
+    trial: int
+    seed: int
+    termination: str
+    final_state: RobotState
+    steps: tuple[StepRecord, ...]
+    metrics: TrialMetrics
+    error: str | None = None
+
+    @property
+    def key(self) -> str:
+        return trial_key(self.scenario_id, self.policy, self.trial, self.world, self.profile)
+
+
+def trial_key(scenario_id: str, policy: str, trial: int, world: str, profile: str) -> str:
+    return f"{scenario_id}|{policy}|{trial}|{world}|{profile}"
+
+
+# --- JSON ------------------------------------------------------------------------------------------
+def _num(x: float | None) -> float | str | None:
+    if x is None or (isinstance(x, float) and math.isfinite(x)) or isinstance(x, int):
+        return x
+    return str(x)  # inf / nan as strings keep the JSON valid
+
+
+def retrieved_json(r: Retrieved) -> dict[str, Any]:
+    m = r.memory
+    return {"scenario_id": m.intent.scenario_id, "node": m.key.node, "action": m.action.value,
+            "to_node": m.to_node, "score": r.score, "one_step": r.one_step, "agent_status": r.agent_status,
+            "battery_range": [m.key.battery_low, m.key.battery_high],
+            "success_count": m.outcome.successes, "failure_count": m.outcome.failures}
+
+
+def verdict_json(v: ContractVerdict) -> dict[str, Any]:
+    return {"accepted": v.accepted, "failed": list(v.failed),
+            "checks": [{"name": c.name, "score": _num(c.score), "threshold": c.threshold, "passed": c.passed,
+                        "reason": c.reason, **{k: _num(val) if isinstance(val, float) else val
+                                               for k, val in c.details.items()}}
+                       for c in v.checks]}
+
+
+def decision_json(d: Decision) -> dict[str, Any]:
+    out: dict[str, Any] = {"source": d.source, "fallback_call": d.fallback_call}
+    if d.retrieved:
+        out["retrieved"] = retrieved_json(d.retrieved[0])
+    if d.verdict is not None:
+        out["verdict"] = verdict_json(d.verdict)
+    if d.fallback is not None:
+        f = d.fallback
+        out["fallback"] = {"reasoner": f.reasoner, "decision": f.decision, "latency_s": f.latency_s,
+                           "energy_j": f.energy_j, "note": f.note,
+                           **({"details": {k: _num(v) if isinstance(v, float) else v for k, v in f.details.items()}}
+                              if f.details else {})}
+    return out
+
+
+def step_json(s: StepRecord) -> dict[str, Any]:
+    e = s.execution
+    out: dict[str, Any] = {
+        "step": s.step, "action": s.decision.command.action.value, "from_node": e.from_node,
+        "to_node": e.to_node, "result_node": e.result_node, "success": e.success,
+        "battery_before": e.battery_before, "battery_cost": e.battery_cost, "action_cost": e.action_cost,
+        "reasoning_cost": e.reasoning_cost, "battery_after": e.battery_after,
+        "confidence_before": e.confidence_before, "confidence_after": e.confidence_after,
+        "target_inspected": e.target_inspected, "predicted_cost": e.predicted_cost,
+        "realized_cost": e.realized_cost, "decision": decision_json(s.decision)}
+    if e.success_probability is not None:
+        out["success_probability"] = e.success_probability
+    if e.failure_reason is not None:
+        out["failure_reason"] = e.failure_reason
+    if e.attempted_to_node is not None:
+        out["attempted_to_node"] = e.attempted_to_node
+    if e.physics is not None:
+        out["physics"] = asdict(e.physics)
+    return out
+
+
+def trial_json(t: TrialResult, with_steps: bool = True) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "key": t.key, "scenario_id": t.scenario_id, "family": t.family, "trap": t.trap, "policy": t.policy,
+        "world": t.world, "profile": t.profile, "trial": t.trial, "seed": t.seed, "termination": t.termination,
+        "final_state": asdict(t.final_state), "metrics": asdict(t.metrics), "error": t.error}
+    if with_steps:
+        out["steps"] = [step_json(s) for s in t.steps]
+    return out
+
+
+@dataclass(frozen=True)
+class TrialSummary:
+    """The part of a results.jsonl line that aggregation needs (steps are not re-parsed)."""
+
+    key: str
+    scenario_id: str
+    family: str
+    trap: str
+    policy: str
+    metrics: TrialMetrics
+    error: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> "TrialSummary":
+        return cls(d["key"], d["scenario_id"], d["family"], d["trap"], d["policy"],
+                   TrialMetrics(**d["metrics"]), d.get("error"))

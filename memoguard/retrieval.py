@@ -1,0 +1,158 @@
+"""Similarity retrieval over a columnar memory bank (spec §15), vectorised with numpy.
+
+S_ret = λ_env·S_env + λ_agent·S_agent. S_env ("one step") compares the current node's visibility
+and the current state of the remembered hop's edge (obstacle, cost) with what the memory saw;
+S_agent compares battery range and localisation level. Only memories of the same target and the
+same current node are eligible, so the bank is grouped by (target, node) once. The environment part
+depends only on (graph, node), so it is cached per graph; the agent part per (battery range,
+confidence level). A decision then costs a mask and an argmax.
+"""
+
+from __future__ import annotations
+
+import random
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+from memoguard.actions import ALL_ACTIONS, Action
+from memoguard.config import SimConfig
+from memoguard.graph import TopoGraph
+from memoguard.memory import EpisodicMemory, MemoryBank, battery_range
+from memoguard.state import Mission, RobotState
+
+VISIBILITY_RANK = {"near_zero": 0, "low": 1, "high": 2}
+OBSTACLE_RANK = {"none": 0, "partial_blockage": 1, "blocked": 2}
+CONFIDENCE_RANK = {"low": 0, "medium": 1, "high": 2}
+ACTION_CODE = {a: i for i, a in enumerate(ALL_ACTIONS)}
+
+
+@dataclass(frozen=True)
+class Retrieved:
+    memory: EpisodicMemory
+    score: float
+    one_step: float
+    agent_status: float
+
+
+class _Group:
+    """Columns of the memories eligible at one (target, node), in bank order."""
+
+    def __init__(self, indices: list[int], memories: tuple[EpisodicMemory, ...], vocab: dict[str, int]):
+        ms = [memories[i] for i in indices]
+        self.indices = np.asarray(indices)
+        self.visibility = np.array([VISIBILITY_RANK[m.key.visibility] for m in ms], dtype=float)
+        self.obstacle = np.array([OBSTACLE_RANK[m.key.obstacle] for m in ms], dtype=float)
+        self.edge_cost = np.array([np.nan if m.key.edge_cost is None else m.key.edge_cost for m in ms])
+        self.to_code = np.array([vocab[m.to_node] if m.to_node is not None else len(vocab) for m in ms])
+        lo = np.array([m.key.battery_low for m in ms], dtype=float)
+        self.battery_high = np.array([m.key.battery_high for m in ms], dtype=float)
+        self.battery_mid = (lo + self.battery_high) / 2
+        self.confidence = np.array([CONFIDENCE_RANK[m.key.confidence_level] for m in ms], dtype=float)
+        self.action = np.array([ACTION_CODE[m.action] for m in ms])
+        self.success_rate = np.array([m.outcome.success_rate for m in ms])
+        self.successes = np.array([m.outcome.successes for m in ms], dtype=float)
+
+
+def _rank_similarity(a: np.ndarray, b: float) -> np.ndarray:
+    return 1.0 - np.abs(a - b) / 2.0
+
+
+class Retriever:
+    """Ranks the eligible memories of a bank for a state; shared read-only across trials."""
+
+    def __init__(self, bank: MemoryBank, config: SimConfig | None = None, sample: int | None = None):
+        self.config = c = config or SimConfig()
+        memories = bank.memories
+        if sample is not None and len(memories) > sample:
+            memories = tuple(random.Random(c.retrieval_sample_seed).sample(list(memories), sample))
+        self.memories = memories
+        w_env, w_agent = max(0.0, c.weight_one_step), max(0.0, c.weight_agent_status)
+        self._w_env, self._w_agent, self._w_sum = w_env, w_agent, w_env + w_agent
+        names = sorted({m.to_node for m in memories if m.to_node is not None}
+                       | {m.key.node for m in memories})
+        self._vocab_names = names
+        self._vocab = {n: i for i, n in enumerate(names)}
+        by_key: dict[tuple[str, str], list[int]] = {}
+        for i, m in enumerate(memories):
+            by_key.setdefault((m.intent.target, m.key.node), []).append(i)
+        self._groups = {k: _Group(v, memories, self._vocab) for k, v in by_key.items()}
+        self._env_cache: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
+        self._score_cache: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
+
+    def __len__(self) -> int:
+        return len(self.memories)
+
+    def _environment_similarity(self, graph: TopoGraph, group_key: tuple[str, str], group: _Group) -> np.ndarray:
+        per_graph = self._env_cache.setdefault(graph, {})
+        cached = per_graph.get(group_key)
+        if cached is not None:
+            return cached
+        node = group_key[1]
+        # Current obstacle rank and cost of the edge (node -> each vocabulary node); last slot = no hop.
+        n = len(self._vocab_names)
+        obstacle = np.zeros(n + 1)
+        cost = np.full(n + 1, np.nan)
+        for j, other in enumerate(self._vocab_names):
+            edge = graph.edge(node, other) if other != node else None
+            if edge is not None:
+                obstacle[j] = OBSTACLE_RANK[edge.obstacle]
+                cost[j] = edge.battery_cost
+        here = graph.nodes.get(node)
+        vis_sim = (_rank_similarity(group.visibility, VISIBILITY_RANK[here.visibility]) if here
+                   else np.zeros(len(group.indices)))
+        obs_sim = 1.0 - np.abs(group.obstacle - obstacle[group.to_code]) / 2.0
+        a, b = group.edge_cost, cost[group.to_code]
+        a_none, b_none = np.isnan(a), np.isnan(b)
+        with np.errstate(invalid="ignore"):
+            numeric = np.clip(1.0 - np.abs(a - b) / np.maximum(np.maximum(a, b), 1.0), 0.0, 1.0)
+        edge_sim = np.where(a_none & b_none, 1.0, np.where(a_none | b_none, 0.0, numeric))
+        result = per_graph[group_key] = (vis_sim + obs_sim + edge_sim) / 3.0
+        return result
+
+    def _scores(self, graph: TopoGraph, group_key: tuple[str, str], group: _Group,
+                battery: float, level: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        lo, hi = battery_range(battery)
+        key = (group_key, lo, level)
+        per_graph = self._score_cache.setdefault(graph, {})
+        cached = per_graph.get(key)
+        if cached is None:
+            env = self._environment_similarity(graph, group_key, group)
+            mid = (lo + hi) / 2
+            bat = np.clip(1.0 - np.abs(group.battery_mid - mid) / np.maximum(np.maximum(group.battery_high, hi), 1.0),
+                          0.0, 1.0)
+            agent = (bat + _rank_similarity(group.confidence, CONFIDENCE_RANK[level])) / 2.0
+            score = (self._w_env * env + self._w_agent * agent) / self._w_sum
+            cached = per_graph[key] = (score, env, agent)
+        return cached
+
+    def retrieve(self, state: RobotState, graph: TopoGraph, mission: Mission,
+                 allowed: frozenset[Action], k: int = 1, min_score: float | None = None) -> list[Retrieved]:
+        """The k best eligible memories by (score, success rate, success count); ties keep bank order."""
+        group_key = (mission.target, state.node)
+        group = self._groups.get(group_key)
+        if group is None or k <= 0:
+            return []
+        level = self.config.confidence_level(state.confidence)
+        score, env, agent = self._scores(graph, group_key, group, state.battery, level)
+        mask = np.isin(group.action, [ACTION_CODE[a] for a in allowed])
+        if min_score is not None:
+            mask &= score >= min_score
+        candidates = np.flatnonzero(mask)
+        if candidates.size == 0:
+            return []
+        if k == 1:
+            chosen = candidates[score[candidates] == score[candidates].max()]
+            for column in (group.success_rate, group.successes):
+                if chosen.size > 1:
+                    chosen = chosen[column[chosen] == column[chosen].max()]
+            order = chosen[:1]
+        else:
+            if candidates.size > k:  # keep everything tied with the k-th best score, then rank exactly
+                kth = np.partition(score[candidates], candidates.size - k)[candidates.size - k]
+                candidates = candidates[score[candidates] >= kth]
+            order = candidates[np.lexsort((candidates, -group.successes[candidates],
+                                           -group.success_rate[candidates], -score[candidates]))][:k]
+        return [Retrieved(self.memories[group.indices[j]], float(score[j]), float(env[j]), float(agent[j]))
+                for j in order]

@@ -1,0 +1,1 @@
+"""Worlds that execute supervisory actions: scenarios, traps, the graph and MuJoCo executors, runners."""

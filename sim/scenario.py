@@ -1,0 +1,256 @@
+"""Typed scenarios in the reference JSON format: load, validate, serialise.
+
+A scenario file (spec §4) is the unit of work: a map instance (nodes with visibility and inspection
+flags, edges with cost and obstacle), the robot's initial state and the mission metadata. Files in
+the reference format load unchanged; an invalid file is rejected with a message naming the field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Iterable
+
+from memoguard.atomic import write_json_atomic
+from memoguard.config import BASE_NODE, SimConfig
+from memoguard.errors import MemoGuardError
+from memoguard.graph import Edge, Node, TopoGraph
+from memoguard.state import Mission, RobotState
+
+TRAP_TYPES = ("remove_alt_viewpoint", "block_edges", "reduce_battery")
+
+
+@dataclass(frozen=True)
+class TrapInfo:
+    type: str
+    source_id: str
+
+
+@dataclass(frozen=True)
+class Scenario:
+    id: str
+    instruction: str
+    start_node: str
+    battery: float
+    confidence: float
+    target_node: str
+    safe_waypoint_adjacent_nodes: tuple[str, ...]
+    alt_viewpoints: tuple[str, ...]
+    inspect_target_cost: float
+    map_id: str
+    map_class: str
+    nodes: tuple[Node, ...]
+    edges: tuple[Edge, ...]
+    trap: TrapInfo | None = None
+    source_path: str | None = field(default=None, compare=False)
+
+    # --- views the runtime uses ------------------------------------------------------------
+    def graph(self, config: SimConfig | None = None) -> TopoGraph:
+        return TopoGraph(self.nodes, self.edges, config)
+
+    @property
+    def mission(self) -> Mission:
+        return Mission(target=self.target_node, alt_viewpoints=self.alt_viewpoints,
+                       inspect_cost=self.inspect_target_cost, map_id=self.map_id, map_class=self.map_class)
+
+    def initial_state(self) -> RobotState:
+        return RobotState(node=self.start_node, battery=self.battery, confidence=self.confidence)
+
+    @property
+    def family(self) -> str:
+        return self.map_class
+
+    @property
+    def trap_type(self) -> str:
+        return self.trap.type if self.trap else "clean"
+
+    # --- reference JSON --------------------------------------------------------------------
+    def to_json(self) -> dict[str, Any]:
+        """The reference layout, key order included."""
+        metadata: dict[str, Any] = {
+            "target_node": self.target_node,
+            "safe_waypoint_adjacent_nodes": list(self.safe_waypoint_adjacent_nodes),
+            "alt_viewpoints": list(self.alt_viewpoints),
+            "inspect_target_cost": self.inspect_target_cost,
+        }
+        if self.trap:
+            metadata["trap"] = {"type": self.trap.type, "source_id": self.trap.source_id}
+        return {
+            "id": self.id,
+            "instruction": self.instruction,
+            "agent_initial_state": {"start_node": self.start_node, "battery": self.battery,
+                                    "localization_confidence": self.confidence},
+            "metadata": metadata,
+            "map_id": self.map_id,
+            "map_class": self.map_class,
+            "map_configuration": {
+                "nodes": [{"id": n.id, "visibility": n.visibility, "has_alt_viewpoint": n.has_alt_viewpoint,
+                           "has_target": n.has_target} for n in self.nodes],
+                "edges": [{"nodes": [e.a, e.b], "battery_cost": e.battery_cost, "obstacle": e.obstacle}
+                          for e in self.edges],
+            },
+        }
+
+    def with_changes(self, **changes: Any) -> "Scenario":
+        return replace(self, **changes)
+
+
+def instruction_for(target: str) -> str:
+    return f"Inspect the target in {target} and return to the base or a safe waypoint."
+
+
+# --- parsing ---------------------------------------------------------------------------------
+def _get(obj: Any, key: str, where: str) -> Any:
+    if not isinstance(obj, dict):
+        raise MemoGuardError(f"{where}: expected an object, got {type(obj).__name__}")
+    if key not in obj:
+        raise MemoGuardError(f"{where}.{key}: missing" if where else f"{key}: missing")
+    return obj[key]
+
+
+def _str(value: Any, where: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise MemoGuardError(f"{where}: expected a non-empty string, got {value!r}")
+    return value
+
+
+def _num(value: Any, where: str, lo: float | None = None, hi: float | None = None) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise MemoGuardError(f"{where}: expected a number, got {value!r}")
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        raise MemoGuardError(f"{where}: {value!r} is out of range [{lo}, {hi}]")
+    return float(value)
+
+
+def _bool(value: Any, where: str) -> bool:
+    if not isinstance(value, bool):
+        raise MemoGuardError(f"{where}: expected true or false, got {value!r}")
+    return value
+
+
+def _str_list(value: Any, where: str) -> tuple[str, ...]:
+    if not isinstance(value, list):
+        raise MemoGuardError(f"{where}: expected a list, got {value!r}")
+    return tuple(_str(v, f"{where}[{i}]") for i, v in enumerate(value))
+
+
+def scenario_from_json(data: Any, source: str | None = None, config: SimConfig | None = None) -> Scenario:
+    """Validate a reference-format scenario object; raises MemoGuardError naming the bad field."""
+    prefix = f"{source}: " if source else ""
+    try:
+        return _parse(data, source, config or SimConfig())
+    except MemoGuardError as err:
+        raise MemoGuardError(prefix + str(err)) from None
+
+
+def _parse(data: Any, source: str | None, config: SimConfig) -> Scenario:
+    if not isinstance(data, dict):
+        raise MemoGuardError(f"scenario: expected a JSON object, got {type(data).__name__}")
+    sid = _str(_get(data, "id", ""), "id")
+    init = _get(data, "agent_initial_state", "")
+    meta = _get(data, "metadata", "")
+    conf = _get(data, "map_configuration", "")
+    raw_nodes = _get(conf, "nodes", "map_configuration")
+    raw_edges = _get(conf, "edges", "map_configuration")
+    if not isinstance(raw_nodes, list) or not raw_nodes:
+        raise MemoGuardError("map_configuration.nodes: expected a non-empty list")
+    if not isinstance(raw_edges, list):
+        raise MemoGuardError("map_configuration.edges: expected a list")
+    nodes = []
+    for i, rn in enumerate(raw_nodes):
+        w = f"map_configuration.nodes[{i}]"
+        nodes.append(Node(id=_str(_get(rn, "id", w), f"{w}.id"),
+                          visibility=_str(_get(rn, "visibility", w), f"{w}.visibility"),
+                          has_alt_viewpoint=_bool(_get(rn, "has_alt_viewpoint", w), f"{w}.has_alt_viewpoint"),
+                          has_target=_bool(_get(rn, "has_target", w), f"{w}.has_target")))
+    edges = []
+    for i, re_ in enumerate(raw_edges):
+        w = f"map_configuration.edges[{i}]"
+        ends = _get(re_, "nodes", w)
+        if not isinstance(ends, list) or len(ends) != 2:
+            raise MemoGuardError(f"{w}.nodes: expected two node ids, got {ends!r}")
+        edges.append(Edge(a=_str(ends[0], f"{w}.nodes[0]"), b=_str(ends[1], f"{w}.nodes[1]"),
+                          battery_cost=_num(_get(re_, "battery_cost", w), f"{w}.battery_cost", lo=0.0),
+                          obstacle=_str(_get(re_, "obstacle", w), f"{w}.obstacle")))
+    graph = TopoGraph(nodes, edges, config)  # validates ids, visibilities, obstacles, costs
+    if not graph.is_connected():
+        raise MemoGuardError("map_configuration: the map is disconnected (every node must be reachable)")
+
+    def known(node: str, where: str) -> str:
+        if node not in graph.nodes:
+            raise MemoGuardError(f"{where}: unknown node {node!r}")
+        return node
+
+    trap = None
+    if "trap" in meta:
+        raw_trap = meta["trap"]
+        ttype = _str(_get(raw_trap, "type", "metadata.trap"), "metadata.trap.type")
+        if ttype not in TRAP_TYPES:
+            raise MemoGuardError(f"metadata.trap.type: {ttype!r} is not one of {', '.join(TRAP_TYPES)}")
+        trap = TrapInfo(ttype, _str(_get(raw_trap, "source_id", "metadata.trap"), "metadata.trap.source_id"))
+    alts = _str_list(_get(meta, "alt_viewpoints", "metadata"), "metadata.alt_viewpoints")
+    for i, a in enumerate(alts):
+        known(a, f"metadata.alt_viewpoints[{i}]")
+    return Scenario(
+        id=sid,
+        instruction=str(data.get("instruction", "")),
+        start_node=known(_str(init.get("start_node", BASE_NODE), "agent_initial_state.start_node"),
+                         "agent_initial_state.start_node"),
+        battery=_num(_get(init, "battery", "agent_initial_state"), "agent_initial_state.battery", 0.0, 100.0),
+        confidence=_num(_get(init, "localization_confidence", "agent_initial_state"),
+                        "agent_initial_state.localization_confidence", 0.0, 1.0),
+        target_node=known(_str(_get(meta, "target_node", "metadata"), "metadata.target_node"), "metadata.target_node"),
+        safe_waypoint_adjacent_nodes=_str_list(meta.get("safe_waypoint_adjacent_nodes", []),
+                                               "metadata.safe_waypoint_adjacent_nodes"),
+        alt_viewpoints=alts,
+        inspect_target_cost=_num(meta.get("inspect_target_cost", config.default_inspect_cost),
+                                 "metadata.inspect_target_cost", lo=0.0),
+        map_id=_str(_get(data, "map_id", ""), "map_id"),
+        map_class=_str(_get(data, "map_class", ""), "map_class"),
+        nodes=tuple(nodes), edges=tuple(edges), trap=trap, source_path=source)
+
+
+def load_scenario(path: str | os.PathLike, config: SimConfig | None = None) -> Scenario:
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise MemoGuardError(f"{path}: cannot read scenario ({err.strerror})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise MemoGuardError(f"{path}: malformed JSON at line {err.lineno} column {err.colno}: {err.msg}") from None
+    return scenario_from_json(data, str(path), config)
+
+
+def find_scenario_files(paths: Iterable[str | os.PathLike]) -> list[Path]:
+    """Files as given, folders searched recursively for scenario_*.json; sorted, de-duplicated."""
+    found: list[Path] = []
+    for p in map(Path, paths):
+        if p.is_dir():
+            found.extend(sorted(p.rglob("scenario_*.json")))
+        elif p.is_file():
+            found.append(p)
+        else:
+            raise MemoGuardError(f"{p}: no such file or folder")
+    unique = list(dict.fromkeys(found))
+    if not unique:
+        raise MemoGuardError(f"no scenario_*.json files under {', '.join(map(str, paths))}")
+    return unique
+
+
+def load_scenarios(paths: Iterable[str | os.PathLike], config: SimConfig | None = None) -> list[Scenario]:
+    scenarios = [load_scenario(f, config) for f in find_scenario_files(paths)]
+    seen: dict[str, str] = {}
+    for s in scenarios:
+        if s.id in seen:
+            raise MemoGuardError(f"{s.source_path}: duplicate scenario id {s.id!r} (also in {seen[s.id]})")
+        seen[s.id] = str(s.source_path)
+    return scenarios
+
+
+def save_scenario(scenario: Scenario, path: str | os.PathLike) -> None:
+    write_json_atomic(path, scenario.to_json())
