@@ -55,7 +55,7 @@ class OllamaConfig:
             raise MemoGuardError(f"ollama url (--ollama-url): {self.url!r} is not an http(s):// URL")
         if not self.model.strip():
             raise MemoGuardError("ollama model (--ollama-model): must not be empty")
-        for name in ("connect_timeout_s", "read_timeout_s"):
+        for name in ("read_timeout_s", "connect_timeout_s"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
                 raise MemoGuardError(f"ollama {name} (--fallback-timeout): must be > 0 seconds, got {value!r}")
@@ -129,29 +129,34 @@ def _num(value: object) -> str:
     return f"{value:.2f}" if isinstance(value, (int, float)) else "n/a"
 
 
-def _option_line(action: Action, command: Command, request: FallbackRequest) -> str:
-    """One allowed action: what it means, the command it becomes here, and its expected battery cost."""
+def _option_line(action: Action, command: Command, request: FallbackRequest, sim: SimConfig) -> str:
+    """One allowed action: what it means, the command it becomes here, and what it costs in battery."""
     state, graph, mission, nav = request.state, request.graph, request.mission, request.navigator
     if action is Action.FOLLOW_PLANNER:
-        cost = nav.plan_with_inspection(state, mission.target).expected_cost
+        cost = (f"reaching and inspecting {mission.target} costs about "
+                f"{nav.plan_with_inspection(state, mission.target).expected_cost:.1f}")
     elif action is Action.INSPECT_ALTERNATE_VIEWPOINT:
-        cost = nav.plan_with_inspection(state, mission.alt_viewpoint).expected_cost
+        cost = (f"reaching {mission.alt_viewpoint} and inspecting from there costs about "
+                f"{nav.plan_with_inspection(state, mission.alt_viewpoint).expected_cost:.1f}")
     elif action is Action.INSPECT_TARGET:
-        cost = graph.inspection_expected_cost(state.node, mission.inspect_cost,
-                                              graph.config.confidence_level(state.confidence))
+        level = graph.config.confidence_level(state.confidence)
+        cost = f"inspecting costs about {graph.inspection_expected_cost(state.node, mission.inspect_cost, level):.1f}"
     elif action is Action.RETURN_TO_SAFE_WAYPOINT:
-        cost = graph.plan(state.node, SAFE_WAYPOINT, state.confidence).expected_cost
+        cost = f"reaching Safe_WP costs about {graph.plan(state.node, SAFE_WAYPOINT, state.confidence).expected_cost:.1f}"
     elif action is Action.ABORT_MISSION:
-        cost = nav.nearest_recovery(state.node, state.confidence)[1].expected_cost
+        home, plan = nav.nearest_recovery(state.node, state.confidence)
+        cost = f"reaching {home} costs about {plan.expected_cost:.1f}"
+    elif state.node == SAFE_WAYPOINT:
+        cost = f"each wait gains {sim.recovery_amount:g} battery"
     else:
-        cost = 0.0
+        cost = f"each wait costs {sim.step_reduction:g} battery"
     if command.action is Action.WAIT_FOR_RECOVERY:
         effect = f"waits at {state.node}"
     elif command.action is Action.INSPECT_TARGET and command.to_node == state.node:
         effect = f"inspects at {state.node}"
     else:
         effect = f"moves to {command.to_node}"
-    return f"- {action.value}: {ACTION_MEANINGS[action]}; here it {effect}; expected battery cost {cost:.1f}"
+    return f"- {action.value}: {ACTION_MEANINGS[action]}; here it {effect}; {cost}"
 
 
 def _rejection_lines(request: FallbackRequest) -> list[str]:
@@ -195,10 +200,15 @@ def build_prompt(request: FallbackRequest, options: dict[Action, Command], plann
         lines.append(f"- {nxt}: edge cost {edge.battery_cost:g}, obstacle {edge.obstacle}, "
                      f"visibility {node.visibility}{flags}")
     lines += _rejection_lines(request)
-    lines.append(f"Planner heuristic suggests: {planner.command.action.value} to {planner.command.to_node} "
-                 f"(decision {planner.decision}).")
+    budget = planner.details.get("required_battery")
+    budget_text = f"; it budgets battery {budget:.1f} for the round trip plus the safe floor" if isinstance(
+        budget, (int, float)) else ""
+    suggested = planner.command
+    where = "at" if suggested.to_node == state.node else "to"
+    lines.append(f"Planner heuristic suggests: {suggested.action.value} {where} {suggested.to_node} "
+                 f"(decision {planner.decision}{budget_text}).")
     lines.append("Allowed actions:")
-    lines += [_option_line(a, c, request) for a, c in options.items()]
+    lines += [_option_line(a, c, request, sim) for a, c in options.items()]
     lines.append(f"Reply with JSON matching this schema: {json.dumps(schema)}")
     return "\n".join(lines)
 
@@ -336,16 +346,15 @@ def check_server(url: str, timeout: float, model: str | None = None) -> None:
             return
         tags = requests.get(f"{base}/api/tags", timeout=timeout)
         tags.raise_for_status()
-        listed = tags.json().get("models", [])
+        names = {entry.get(k) for entry in tags.json()["models"] for k in ("name", "model")}
     except requests.Timeout:
         raise MemoGuardError(f"cannot reach Ollama at {url}: no answer within {timeout} s") from None
     except requests.ConnectionError as exc:
         raise MemoGuardError(f"cannot reach Ollama at {url}: {_errno_reason(exc)}") from None
     except requests.HTTPError as exc:
         raise MemoGuardError(f"cannot reach Ollama at {url}: HTTP {exc.response.status_code}") from None
-    except (requests.RequestException, ValueError, AttributeError):
+    except (requests.RequestException, ValueError, KeyError, TypeError, AttributeError):
         raise MemoGuardError(f"cannot reach Ollama at {url}: not an Ollama server") from None
     wanted = model if ":" in model else f"{model}:latest"
-    names = {entry.get(k) for entry in listed if isinstance(entry, dict) for k in ("name", "model")}
     if wanted not in names:
         raise MemoGuardError(f"Ollama at {url} has no model {model!r}; run `ollama pull {model}`")
