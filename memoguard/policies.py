@@ -132,6 +132,17 @@ class InspectAlternateViewpoint(Policy):
         return Decision(nav.inspect_alternate_viewpoint(state), self.name, "planner")
 
 
+class FollowPlanner(Policy):
+    """Nominal planner mission: cheapest route to the target, inspect, go home; no battery logic."""
+
+    name = "follow_planner"
+
+    def _decide(self, state, graph, mission, nav):
+        if state.target_inspected:
+            return Decision(nav.abort(state), self.name, "planner")
+        return Decision(nav.follow_planner(state), self.name, "planner")
+
+
 class _MemoryPolicy(Policy):
     uses_memory = True
 
@@ -207,7 +218,7 @@ class MemoGuard(_MemoryPolicy):
 
 POLICIES: dict[str, Callable[[Runtime], Policy]] = {
     cls.name: cls for cls in (Top1Reuse, ThresholdReuse, TopkCountReuse, AlwaysReasoning, MemoGuard,
-                              Oracle, InspectAlternateViewpoint)
+                              Oracle, InspectAlternateViewpoint, FollowPlanner)
 }
 PAPER_POLICIES = ("top1_reuse", "threshold_reuse", "always_reasoning", "memo_guard")
 MEMORY_POLICIES = frozenset(n for n, cls in POLICIES.items() if getattr(cls, "uses_memory", False))
