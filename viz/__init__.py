@@ -1,0 +1,1 @@
+"""What people look at: tables, plots, Rerun recordings, and the `memoguard` command line."""

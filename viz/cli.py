@@ -1,0 +1,323 @@
+"""The `memoguard` command line. Bad input → one line naming the cause on stderr, exit code 2."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+from memoguard.atomic import write_json_atomic
+from memoguard.errors import MemoGuardError
+from memoguard.policies import PAPER_POLICIES, make_policy, policy_names
+from memoguard.records import trial_json
+
+DEFAULT_SEED = 0
+
+
+# --- argument helpers ----------------------------------------------------------------------------
+def _positive_int(name: str) -> Callable[[str], int]:
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a whole number, got {text!r}") from None
+        if value < 1:
+            raise argparse.ArgumentTypeError(f"{name} must be >= 1, got {value}")
+        return value
+    return parse
+
+
+def _seconds(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--fallback-timeout must be a number of seconds, got {text!r}") from None
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"--fallback-timeout must be > 0, got {value}")
+    return value
+
+
+def _add_common(p: argparse.ArgumentParser, world: bool = True) -> None:
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="base seed (default %(default)s)")
+    p.add_argument("--profile", default="default", help="behaviour profile: default (fixed) or paper (reference)")
+    if world:
+        p.add_argument("--world", default="graph", help="graph (default) or physical")
+
+
+def _add_fallback(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fallback", default="planner", help="fallback reasoner: planner (default) or ollama")
+    p.add_argument("--ollama-url", default="http://127.0.0.1:11434")
+    p.add_argument("--ollama-model", default="llama3.2:3b")
+    p.add_argument("--fallback-timeout", type=_seconds, default=30.0, help="LLM read timeout in seconds")
+
+
+def _run_spec(args: argparse.Namespace, bank: str | None = None):
+    from sim.worlds import FallbackSpec, RunSpec
+    spec = RunSpec(profile=args.profile, world=getattr(args, "world", "graph"), bank_path=bank,
+                   fallback=FallbackSpec(args.fallback, args.ollama_url, args.ollama_model, args.fallback_timeout)
+                   if hasattr(args, "fallback") else FallbackSpec())
+    spec.validate()
+    if spec.fallback.kind == "ollama":
+        from memoguard.fallback.registry import check_server
+        check_server(spec.fallback.url, min(spec.fallback.timeout_s, 5.0), spec.fallback.model)
+    elif spec.fallback.kind != "planner":
+        raise MemoGuardError(f"--fallback: unknown reasoner {spec.fallback.kind!r}; choose planner or ollama")
+    return spec
+
+
+def _needs_bank(policies: Sequence[str], bank: str | None) -> None:
+    from memoguard.policies import MEMORY_POLICIES
+    missing = [p for p in policies if p in MEMORY_POLICIES]
+    if missing and bank is None:
+        raise MemoGuardError(f"policy {', '.join(missing)} needs a memory bank: pass --memory BANK "
+                             "(build one with `memoguard memory build`)")
+
+
+# --- commands ------------------------------------------------------------------------------------
+def cmd_scenarios_generate(args: argparse.Namespace) -> None:
+    from sim.pipeline import generate_set, write_generated_set
+    spec = _run_spec(args)
+    gen = generate_set(args.per_family, args.seed, spec, args.filter_policy, args.filter_trials, args.workers)
+    write_generated_set(gen, Path(args.out))
+    print(f"{len(gen.clean)} clean, {len(gen.filtered)} filtered, {len(gen.traps)} trap scenarios → {args.out}")
+
+
+def cmd_scenarios_traps(args: argparse.Namespace) -> None:
+    from sim.pipeline import make_traps, write_trap_tree
+    from sim.scenario import load_scenarios
+    traps = make_traps(load_scenarios(args.paths), args.seed)
+    write_trap_tree(traps, Path(args.out))
+    print(f"{len(traps)} trap scenarios → {args.out}")
+
+
+def cmd_memory_build(args: argparse.Namespace) -> None:
+    from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank
+    from sim.scenario import load_scenarios
+    policies = policy_names(args.policy) if args.policy else NOMINAL_BANK_POLICIES
+    _needs_bank(policies, None)
+    spec = _run_spec(args)
+    scenarios = load_scenarios(args.scenarios)
+    bank = build_bank(scenarios, policies, args.trials, args.seed, spec, args.workers)
+    bank.save(args.out)
+    print(f"{len(bank)} memories from {len(scenarios)} scenarios × {args.trials} trials of "
+          f"{', '.join(policies)} → {args.out}")
+
+
+def cmd_run(args: argparse.Namespace) -> None:
+    from sim.runner import run_episode
+    from sim.scenario import load_scenario
+    from sim.worlds import build_runtime, make_world
+    from viz.tables import COLUMNS  # noqa: F401  (keeps the table vocabulary in one place)
+    (name,) = policy_names(args.policy)
+    _needs_bank([name], args.memory)
+    spec = _run_spec(args, args.memory)
+    scenario = load_scenario(args.scenario, spec.config)
+    runtime = build_runtime(spec)
+    world = make_world(spec)
+    recorder = None
+    if args.rrd:
+        from viz.recording import TrialRecorder
+        recorder = TrialRecorder(args.rrd, scenario, world)
+    try:
+        if recorder is not None:
+            world = recorder.wrap(world)
+        result = run_episode(world, make_policy(name, runtime), scenario, args.seed, profile=args.profile)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    for s in result.steps:
+        e, d = s.execution, s.decision
+        print(f"{s.step:3d} {d.command.action.value:28s} {e.from_node:>13s} → {e.result_node:<13s} "
+              f"{'ok  ' if e.success else 'FAIL'} battery {e.battery_before:6.2f} → {e.battery_after:6.2f} "
+              f"[{d.source}{'+call' if d.fallback_call else ''}]")
+    m = result.metrics
+    print(f"{result.termination}: mission_success={m.mission_success} target_inspected={m.target_inspected} "
+          f"safety_violation={m.safety_violation} fallback_calls={m.fallback_calls} "
+          f"execution_cost={m.execution_cost:.2f}")
+    if args.out:
+        write_json_atomic(args.out, trial_json(result))
+
+
+def cmd_eval(args: argparse.Namespace) -> None:
+    from sim.evaluate import evaluate
+    from sim.scenario import load_scenarios
+    from viz.tables import metrics_table, render_summary, claims
+    policies = policy_names(args.policies)
+    _needs_bank(policies, args.memory)
+    spec = _run_spec(args, args.memory)
+    scenarios = load_scenarios(args.paths, spec.config)
+    started = time.monotonic()
+    outcome = evaluate(scenarios, policies, args.trials, args.seed, spec, args.out, args.workers,
+                       with_steps=not args.no_steps, render_table=render_summary)
+    print(metrics_table(outcome.summary["overall"]))
+    for line in claims(outcome.summary["overall"]):
+        print(f"* {line}")
+    print(f"{outcome.ran} trials run, {outcome.skipped} already done, {outcome.failed} failed, "
+          f"{time.monotonic() - started:.1f} s → {args.out}")
+
+
+def cmd_demo(args: argparse.Namespace) -> None:
+    """Generate scenarios, build a bank, evaluate the four paper policies, print the table."""
+    from sim.evaluate import evaluate
+    from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, generate_set, write_generated_set
+    from sim.worlds import RunSpec
+    from viz.tables import claims, metrics_table, render_summary
+    out = Path(args.out)
+    started = time.monotonic()
+    spec = RunSpec(profile=args.profile)
+    spec.validate()
+    print(f"1/3 generating {args.per_family} clean scenarios per family, filtering, making traps …")
+    gen = generate_set(args.per_family, args.seed, spec, workers=args.workers, progress=False)
+    write_generated_set(gen, out / "scenarios")
+    print(f"    {len(gen.clean)} clean → {len(gen.filtered)} filtered → {len(gen.traps)} traps")
+    print(f"2/3 building the memory bank from {args.bank_trials} nominal missions per filtered scenario …")
+    bank = build_bank(gen.filtered, NOMINAL_BANK_POLICIES, args.bank_trials, args.seed, spec, args.workers,
+                      progress=False)
+    bank_path = out / "bank.json"
+    bank.save(bank_path)
+    print(f"    {len(bank)} memories → {bank_path}")
+    print(f"3/3 evaluating {', '.join(PAPER_POLICIES)} on the traps, {args.trials} trials each …")
+    results = out / "eval"
+    if results.exists():
+        shutil.rmtree(results)
+    outcome = evaluate(gen.traps, PAPER_POLICIES, args.trials, args.seed,
+                       RunSpec(profile=args.profile, bank_path=str(bank_path)), results, args.workers,
+                       with_steps=False, progress=False, render_table=render_summary)
+    print()
+    print(metrics_table(outcome.summary["overall"]))
+    print()
+    for line in claims(outcome.summary["overall"]):
+        print(f"* {line}")
+    print(f"\ndone in {time.monotonic() - started:.1f} s; tables in {results / 'table.md'}")
+
+
+def cmd_scene(args: argparse.Namespace) -> None:
+    from sim.scenario import load_scenario
+    from sim.scene import export_scene_xml
+    export_scene_xml(load_scenario(args.scenario), args.out)
+    print(f"MJCF scene → {args.out} (open it with `python -m mujoco.viewer --mjcf {args.out}`)")
+
+
+def cmd_calibrate(args: argparse.Namespace) -> None:
+    from sim.calibrate import calibrate
+    table = calibrate(args.trials, args.seed)
+    write_json_atomic(args.out, table)
+    print(json.dumps(table["summary"], indent=2))
+
+
+def cmd_view(args: argparse.Namespace) -> None:
+    path = Path(args.file)
+    if not path.is_file():
+        raise MemoGuardError(f"{path}: no such recording")
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY") or sys.platform == "darwin"):
+        raise MemoGuardError("no display here: copy the .rrd to a machine with a screen and run `rerun FILE`")
+    viewer = shutil.which("rerun")
+    if viewer is None:
+        raise MemoGuardError("the Rerun viewer is not on PATH (pip install rerun-sdk==0.41.0)")
+    subprocess.run([viewer, str(path)], check=False)
+
+
+# --- parser --------------------------------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="memoguard", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    workers = {"type": _positive_int("--workers"), "default": 1, "help": "worker processes (default 1)"}
+
+    p = sub.add_parser("demo", help="the main job, small and complete, on embedded defaults")
+    p.add_argument("--out", default="memoguard_demo")
+    p.add_argument("--per-family", type=_positive_int("--per-family"), default=20)
+    p.add_argument("--bank-trials", type=_positive_int("--bank-trials"), default=20)
+    p.add_argument("--trials", type=_positive_int("--trials"), default=5)
+    p.add_argument("--workers", **{**workers, "default": min(2, os.cpu_count() or 1)})
+    _add_common(p, world=False)
+    p.set_defaults(func=cmd_demo)
+
+    scen = sub.add_parser("scenarios", help="generate clean scenarios, filter them, make traps").add_subparsers(
+        dest="scenarios_command", required=True)
+    p = scen.add_parser("generate", help="clean → filtered → traps under --out")
+    p.add_argument("--out", required=True)
+    p.add_argument("--per-family", type=_positive_int("--per-family"), default=100)
+    p.add_argument("--filter-policy", default="always_reasoning")
+    p.add_argument("--filter-trials", type=_positive_int("--filter-trials"), default=20)
+    p.add_argument("--workers", **workers)
+    _add_common(p, world=False)
+    p.set_defaults(func=cmd_scenarios_generate)
+    p = scen.add_parser("traps", help="the three trap variants of given clean scenarios")
+    p.add_argument("paths", nargs="+")
+    p.add_argument("--out", required=True)
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    p.set_defaults(func=cmd_scenarios_traps)
+
+    mem = sub.add_parser("memory", help="memory banks").add_subparsers(dest="memory_command", required=True)
+    p = mem.add_parser("build", help="extract a memory bank from rollouts")
+    p.add_argument("--scenarios", nargs="+", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--policy", default=None,
+                   help="rollout policies, comma-separated (default: inspect_alternate_viewpoint,follow_planner)")
+    p.add_argument("--trials", type=_positive_int("--trials"), default=50)
+    p.add_argument("--workers", **workers)
+    _add_common(p)
+    _add_fallback(p)
+    p.set_defaults(func=cmd_memory_build)
+
+    p = sub.add_parser("run", help="one trial of one scenario")
+    p.add_argument("scenario")
+    p.add_argument("--policy", required=True)
+    p.add_argument("--memory", default=None)
+    p.add_argument("--out", default=None, help="write the trial with its step records as JSON")
+    p.add_argument("--rrd", default=None, help="write a Rerun recording of the trial")
+    _add_common(p)
+    _add_fallback(p)
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("eval", help="evaluate policies on scenario sets (resumable)")
+    p.add_argument("paths", nargs="+")
+    p.add_argument("--policies", required=True, help="comma-separated, or 'paper' for the four paper policies")
+    p.add_argument("--memory", default=None)
+    p.add_argument("--trials", type=_positive_int("--trials"), default=1)
+    p.add_argument("--workers", **workers)
+    p.add_argument("--out", required=True)
+    p.add_argument("--no-steps", action="store_true", help="keep only trial summaries in results.jsonl")
+    _add_common(p)
+    _add_fallback(p)
+    p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("scene", help="write the MJCF scene a scenario becomes")
+    p.add_argument("scenario")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_scene)
+
+    p = sub.add_parser("calibrate", help="physical energy/time per edge state vs graph cost")
+    p.add_argument("--trials", type=_positive_int("--trials"), default=1)
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("view", help="open a recording in the Rerun viewer")
+    p.add_argument("file")
+    p.set_defaults(func=cmd_view)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        args.func(args)
+    except MemoGuardError as err:
+        print(f"memoguard: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("memoguard: interrupted; finished trials are kept in results.jsonl", file=sys.stderr)
+        return 130
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""Markdown tables of an evaluation summary, with the paper's derived claims."""
+
+from __future__ import annotations
+
+from memoguard.config import SimConfig
+
+COLUMNS = (("mission_success", "Mission Success (%)", "{:.1f}"), ("target_inspected", "Target Inspected (%)", "{:.1f}"),
+           ("battery_depletion", "Battery Depletion (%)", "{:.1f}"), ("safety_violation", "Safety Violation (%)", "{:.1f}"),
+           ("fallback_calls", "Fallback Calls", "{:.2f}"), ("execution_cost", "Execution Cost", "{:.2f}"),
+           ("trials", "Trials", "{}"))
+
+
+def metrics_table(rows: dict[str, dict], first_column: str = "Policy") -> str:
+    head = f"| {first_column} | " + " | ".join(label for _, label, _ in COLUMNS) + " |"
+    sep = "|---|" + "---:|" * len(COLUMNS)
+    body = [f"| {name} | " + " | ".join(fmt.format(m[key]) for key, _, fmt in COLUMNS) + " |"
+            for name, m in rows.items()]
+    return "\n".join([head, sep, *body])
+
+
+def claims(overall: dict[str, dict], config: SimConfig | None = None) -> list[str]:
+    """The paper's headline comparisons, where the policies needed are present."""
+    c = config or SimConfig()
+    out = []
+    mg, top1, ar = overall.get("memo_guard"), overall.get("top1_reuse"), overall.get("always_reasoning")
+    if mg and top1 and top1["safety_violation"] > 0:
+        cut = 100 * (top1["safety_violation"] - mg["safety_violation"]) / top1["safety_violation"]
+        out.append(f"MemoGuard vs Top-1 reuse: safety violations {top1['safety_violation']:.1f} % → "
+                   f"{mg['safety_violation']:.1f} % ({cut:+.1f} % relative cut, paper 76.6 %).")
+    if mg and ar and ar["fallback_calls"] > 0:
+        saved = ar["fallback_calls"] - mg["fallback_calls"]
+        cut = 100 * saved / ar["fallback_calls"]
+        measured_time = ar.get("fallback_time_s", 0) - mg.get("fallback_time_s", 0)
+        measured_energy = ar.get("fallback_energy_j", 0) - mg.get("fallback_energy_j", 0)
+        if measured_time or measured_energy:
+            cost = f"{measured_time:.2f} s and {measured_energy:.2f} J saved per trial (measured)"
+        else:
+            cost = (f"{saved * c.llm_call_latency_s:.2f} s and {saved * c.llm_call_energy_j:.2f} J saved per trial "
+                    f"at {c.llm_call_latency_s} s / {c.llm_call_energy_j} J per call")
+        out.append(f"MemoGuard vs Always Reasoning: fallback calls {ar['fallback_calls']:.2f} → "
+                   f"{mg['fallback_calls']:.2f} ({cut:.1f} % fewer, paper 21.4 %); {cost}; mission success "
+                   f"{mg['mission_success'] - ar['mission_success']:+.1f} points.")
+    return out
+
+
+def render_summary(summary: dict, title: str = "MemoGuard evaluation") -> str:
+    parts = [f"# {title}", "", "## Overall", "", metrics_table(summary["overall"])]
+    lines = claims(summary["overall"])
+    if lines:
+        parts += ["", *[f"* {line}" for line in lines]]
+    for section, key, label in (("By trap type", "by_trap", "trap"), ("By map family", "by_family", "family")):
+        groups = summary.get(key, {})
+        if len(groups) > 0:
+            parts += ["", f"## {section}"]
+            for name, rows in groups.items():
+                parts += ["", f"### {label}: {name}", "", metrics_table(rows)]
+    return "\n".join(parts) + "\n"
