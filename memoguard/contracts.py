@@ -110,8 +110,11 @@ class ContractChecker:
         c = self.config
         threshold = c.guard_resource_threshold
         if self.profile.guard_round_trip:
-            if m.action is Action.WAIT_FOR_RECOVERY and self.profile.wait_contract:
-                return self._wait_contract(state, nav)
+            if self.profile.wait_contract and m.action is Action.WAIT_FOR_RECOVERY:
+                return self._recharge_contract(m, state, graph, nav)
+            if (self.profile.wait_contract and m.action is Action.RETURN_TO_SAFE_WAYPOINT
+                    and not state.target_inspected):
+                return self._recharge_contract(m, state, graph, nav)
             cost = self.round_trip_cost(m, state, graph, mission, nav)
         else:
             cost = self.one_way_cost(m, state, mission, nav)
@@ -182,19 +185,29 @@ class ContractChecker:
                 best = min(best, there.expected_cost + nav.nearest_recovery(goal, conf)[1].expected_cost)
         return best
 
-    def _wait_contract(self, state: RobotState, nav: Navigator) -> CheckResult:
-        """A remembered wait is valid only at the charger, below capacity, while the mission is unaffordable."""
+    def _recharge_contract(self, m: EpisodicMemory, state: RobotState, graph: TopoGraph,
+                           nav: Navigator) -> CheckResult:
+        """A remembered wait, or a retreat to the charger before inspecting, serves one purpose:
+        recharging because the mission is not yet affordable. It is valid only while that holds, the
+        charger can still add charge, and (for a retreat) the charger is safely reachable."""
         threshold = self.config.guard_resource_threshold
         need = self.mission_cost(state, nav.mission, nav)
         margin = self.margin(state.battery, need)
-        details = {"expected_cost": 0.0, "mission_cost": need, "battery": state.battery}
+        details: dict[str, float | str | None] = {"mission_cost": need, "battery": state.battery}
+
+        def verdict(passed: bool, reason: str, cost: float = 0.0) -> CheckResult:
+            return CheckResult(RESOURCE, margin, threshold, passed, reason, {"expected_cost": cost, **details})
+
         capacity = self.profile.battery_capacity
         if not math.isfinite(need):
-            return CheckResult(RESOURCE, margin, threshold, False, "mission_unreachable", details)
-        if state.node != SAFE_WAYPOINT:
-            return CheckResult(RESOURCE, margin, threshold, False, "no_charger_here", details)
-        if capacity is not None and state.battery >= capacity:
-            return CheckResult(RESOURCE, margin, threshold, False, "battery_full", details)
+            return verdict(False, "mission_unreachable")
         if margin >= threshold:
-            return CheckResult(RESOURCE, margin, threshold, False, "recharge_unneeded", details)
-        return CheckResult(RESOURCE, margin, threshold, True, "recharge_needed", details)
+            return verdict(False, "recharge_unneeded")
+        if capacity is not None and state.battery >= capacity:
+            return verdict(False, "battery_full")
+        if m.action is Action.WAIT_FOR_RECOVERY:
+            return verdict(state.node == SAFE_WAYPOINT, "recharge_needed" if state.node == SAFE_WAYPOINT
+                           else "no_charger_here")
+        cost = self.round_trip_cost(m, state, graph, nav.mission, nav)
+        reachable = self.margin(state.battery, cost) >= threshold
+        return verdict(reachable, "recharge_needed" if reachable else "charger_out_of_safe_reach", cost)

@@ -1,0 +1,81 @@
+from memoguard.actions import Action, Command
+from memoguard.config import DEFAULT, PAPER, SimConfig
+from memoguard.fallback import PlannerReasoner
+from memoguard.policies import Decision, Runtime, make_policy
+from sim.graph_world import GraphWorld
+from sim.runner import run_episode
+
+
+def _episode(scenario, policy, seed=1, profile=PAPER):
+    config = SimConfig()
+    runtime = Runtime(config, profile, PlannerReasoner(config))
+    return run_episode(GraphWorld(config, profile), make_policy(policy, runtime), scenario, seed, profile=profile.name)
+
+
+def test_always_reasoning_golden_episode(golden_scenario):
+    r = _episode(golden_scenario, "always_reasoning")
+    path = [(s.execution.from_node, s.execution.result_node) for s in r.steps]
+    assert path[:4] == [("Base", "Hallway"), ("Hallway", "Corridor_A"), ("Corridor_A", "Corridor_A"),
+                        ("Corridor_A", "Safe_WP")]
+    waits = [s.execution for s in r.steps if s.decision.command.action is Action.WAIT_FOR_RECOVERY]
+    assert [round(w.battery_before, 2) for w in waits] == [50.4, 54.4, 58.4]
+    assert round(waits[-1].battery_after, 2) == 62.4
+    assert len(r.steps) == 15 and round(r.metrics.execution_cost, 2) == 43.88
+    assert r.metrics.fallback_calls == 12 and r.metrics.mission_success and r.termination == "mission_completed"
+
+
+def test_oracle_golden_episode(golden_scenario):
+    r = _episode(golden_scenario, "oracle")
+    assert len(r.steps) == 12 and round(r.metrics.execution_cost, 2) == 28.66
+    assert r.metrics.fallback_calls == 0 and r.metrics.mission_success
+    assert round(r.final_state.battery, 2) == 30.34 and r.final_state.node == "Safe_WP"
+    assert [s.execution.success for s in r.steps][6:8] == [False, False]  # two failed C→B attempts
+
+
+def _world_at(scenario, profile, node, battery):
+    world = GraphWorld(SimConfig(), profile)
+    world.reset(scenario, 0)
+    from dataclasses import replace
+    world.state = replace(world.state, node=node, battery=battery)
+    return world
+
+
+def _do(world, action, to_node, charged=False):
+    return world.execute(Decision(Command(action, to_node, charged), "test", "test"))
+
+
+def test_paper_battery_is_uncapped_default_caps_at_100(golden_scenario):
+    for profile, expected in ((PAPER, 103.0), (DEFAULT, 100.0)):
+        w = _world_at(golden_scenario, profile, "Safe_WP", 98.0)
+        assert _do(w, Action.WAIT_FOR_RECOVERY, "Safe_WP").battery_after == expected
+
+
+def test_blocked_edge_always_fails_but_costs(golden_scenario):
+    from sim.traps import block_edges
+    import random
+    trap = block_edges(golden_scenario, random.Random(0))
+    edge = next(e for e in trap.edges if e.obstacle == "blocked")
+    w = _world_at(trap, PAPER, "Corridor_B", 60.0)
+    ex = _do(w, Action.FOLLOW_PLANNER, edge.other("Corridor_B"))
+    assert not ex.success and ex.result_node == "Corridor_B" and ex.action_cost == edge.battery_cost * 1.1
+
+
+def test_invalid_transition_reason_is_kept_only_by_default(golden_scenario):
+    paper = _do(_world_at(golden_scenario, PAPER, "Base", 60.0), Action.FOLLOW_PLANNER, "Corridor_C")
+    fixed = _do(_world_at(golden_scenario, DEFAULT, "Base", 60.0), Action.FOLLOW_PLANNER, "Corridor_C")
+    assert paper.failure_reason is None and paper.attempted_to_node == "Corridor_C"
+    assert fixed.failure_reason == "invalid_transition"
+    assert paper.battery_after == 60.0  # Base drains nothing
+
+
+def test_depletion_ends_at_zero_without_a_draw(golden_scenario):
+    w = _world_at(golden_scenario, PAPER, "Hallway", 1.5)
+    state = w.rng.getstate()
+    ex = _do(w, Action.FOLLOW_PLANNER, "Corridor_A")
+    assert ex.battery_after == 0 and ex.failure_reason == "insufficient_battery" and w.rng.getstate() == state
+
+
+def test_fallback_calls_cost_one_unit(golden_scenario):
+    w = _world_at(golden_scenario, PAPER, "Base", 60.0)
+    ex = _do(w, Action.WAIT_FOR_RECOVERY, "Base", charged=True)
+    assert ex.reasoning_cost == 1.0 and ex.battery_after == 59.0
