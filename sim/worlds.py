@@ -9,7 +9,7 @@ from typing import Callable
 from memoguard.config import Profile, SimConfig, profile_named
 from memoguard.errors import MemoGuardError
 from memoguard.fallback.base import Reasoner
-from memoguard.fallback.planner import PlannerReasoner
+from memoguard.fallback import registry
 from memoguard.memory import MemoryBank
 from memoguard.policies import Runtime
 from memoguard.retrieval import Retriever
@@ -51,13 +51,7 @@ class RunSpec:
 
 
 def make_reasoner(spec: FallbackSpec, config: SimConfig) -> Reasoner:
-    if spec.kind == "planner":
-        return PlannerReasoner(config)
-    try:
-        from memoguard.fallback.registry import make_reasoner as make_other
-    except ImportError:
-        raise MemoGuardError(f"--fallback: unknown reasoner {spec.kind!r}; choose planner") from None
-    return make_other(spec.kind, url=spec.url, model=spec.model, timeout_s=spec.timeout_s, config=config)
+    return registry.make_reasoner(spec.kind, url=spec.url, model=spec.model, timeout_s=spec.timeout_s, config=config)
 
 
 def build_runtime(spec: RunSpec, bank: MemoryBank | None = None) -> Runtime:

@@ -64,7 +64,7 @@ def _run_spec(args: argparse.Namespace, bank: str | None = None):
                    if hasattr(args, "fallback") else FallbackSpec())
     spec.validate()
     if spec.fallback.kind == "ollama":
-        from memoguard.fallback.registry import check_server
+        from memoguard.fallback.ollama import check_server
         check_server(spec.fallback.url, min(spec.fallback.timeout_s, 5.0), spec.fallback.model)
     elif spec.fallback.kind != "planner":
         raise MemoGuardError(f"--fallback: unknown reasoner {spec.fallback.kind!r}; choose planner or ollama")
@@ -113,7 +113,6 @@ def cmd_run(args: argparse.Namespace) -> None:
     from sim.runner import run_episode
     from sim.scenario import load_scenario
     from sim.worlds import build_runtime, make_world
-    from viz.tables import COLUMNS  # noqa: F401  (keeps the table vocabulary in one place)
     (name,) = policy_names(args.policy)
     _needs_bank([name], args.memory)
     spec = _run_spec(args, args.memory)
@@ -224,9 +223,16 @@ def cmd_view(args: argparse.Namespace) -> None:
 
 
 # --- parser --------------------------------------------------------------------------------------
+class _Parser(argparse.ArgumentParser):
+    """Usage errors as one line naming the argument (exit 2), like every other bad input."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="memoguard", description=__doc__)
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="memoguard", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     workers = {"type": _positive_int("--workers"), "default": 1, "help": "worker processes (default 1)"}
 
     p = sub.add_parser("demo", help="the main job, small and complete, on embedded defaults")
@@ -239,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
 
     scen = sub.add_parser("scenarios", help="generate clean scenarios, filter them, make traps").add_subparsers(
-        dest="scenarios_command", required=True)
+        dest="scenarios_command", required=True, parser_class=_Parser)
     p = scen.add_parser("generate", help="clean → filtered → traps under --out")
     p.add_argument("--out", required=True)
     p.add_argument("--per-family", type=_positive_int("--per-family"), default=100)
@@ -254,7 +260,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=DEFAULT_SEED)
     p.set_defaults(func=cmd_scenarios_traps)
 
-    mem = sub.add_parser("memory", help="memory banks").add_subparsers(dest="memory_command", required=True)
+    mem = sub.add_parser("memory", help="memory banks").add_subparsers(
+        dest="memory_command", required=True, parser_class=_Parser)
     p = mem.add_parser("build", help="extract a memory bank from rollouts")
     p.add_argument("--scenarios", nargs="+", required=True)
     p.add_argument("--out", required=True)

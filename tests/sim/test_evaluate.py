@@ -1,0 +1,87 @@
+import json
+
+import pytest
+
+from sim.evaluate import evaluate, make_tasks, read_results
+from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from sim.runner import trial_seed
+from sim.worlds import RunSpec
+from viz.tables import render_summary
+
+POLICIES = ("top1_reuse", "always_reasoning", "memo_guard")
+
+
+@pytest.fixture(scope="module")
+def small_set(tmp_path_factory):
+    import random
+    from sim.families import FAMILIES
+    from sim.generate import generate_family
+    rng = random.Random(2)
+    clean = [s for fam in FAMILIES.values() for s in generate_family(fam, 2, rng)]
+    bank_path = tmp_path_factory.mktemp("bank") / "bank.json"
+    build_bank(clean, NOMINAL_BANK_POLICIES, 3, 0, RunSpec(), progress=False).save(bank_path)
+    return make_traps(clean, 1), RunSpec(bank_path=str(bank_path))
+
+
+def test_summary_schema_and_pooling(small_set, tmp_path):
+    traps, spec = small_set
+    out = evaluate(traps, POLICIES, 2, 0, spec, tmp_path, render_table=render_summary, progress=False)
+    s = out.summary
+    assert set(s) == {"overall", "by_trap", "by_family"}
+    assert set(s["by_trap"]) == {"remove_alt_viewpoint", "block_edges", "reduce_battery"}
+    assert set(s["by_family"]) == {"Linear_Corridor", "Alternate_Path", "Long_Return_Cost"}
+    for m in s["overall"].values():
+        assert {"mission_success", "target_inspected", "battery_depletion", "safety_violation", "fallback_calls",
+                "execution_cost", "trials"} <= set(m)
+        assert m["trials"] == len(traps) * 2 and 0 <= m["mission_success"] <= 100
+    # pooled overall = trial-weighted mean of the trap groups
+    for p in POLICIES:
+        groups = [s["by_trap"][t][p] for t in s["by_trap"]]
+        assert s["overall"][p]["execution_cost"] == pytest.approx(
+            sum(g["execution_cost"] * g["trials"] for g in groups) / sum(g["trials"] for g in groups))
+    assert json.loads((tmp_path / "summary.json").read_text()) == s
+    assert "| memo_guard |" in (tmp_path / "table.md").read_text()
+
+
+def test_resume_runs_each_trial_exactly_once(small_set, tmp_path):
+    traps, spec = small_set
+    full = evaluate(traps, POLICIES, 2, 0, spec, tmp_path / "full", progress=False)
+    part = tmp_path / "part"
+    evaluate(traps[:4], POLICIES, 2, 0, spec, part, progress=False)
+    lines = (part / "results.jsonl").read_text().splitlines(keepends=True)
+    (part / "results.jsonl").write_text("".join(lines[:-1]) + lines[-1][: len(lines[-1]) // 2])  # torn write
+    resumed = evaluate(traps, POLICIES, 2, 0, spec, part, progress=False)
+    keys = [r["key"] for r in read_results(part / "results.jsonl")]
+    assert len(keys) == len(set(keys)) == len(traps) * len(POLICIES) * 2
+    assert resumed.skipped == len(lines) - 1
+    assert resumed.summary == full.summary
+    again = evaluate(traps, POLICIES, 2, 0, spec, part, progress=False)
+    assert again.ran == 0
+
+
+def test_workers_do_not_change_results(small_set, tmp_path):
+    traps, spec = small_set
+    one = evaluate(traps, POLICIES, 2, 0, spec, tmp_path / "one", workers=1, progress=False)
+    two = evaluate(traps, POLICIES, 2, 0, spec, tmp_path / "two", workers=2, progress=False)
+    assert one.summary == two.summary
+    rows = lambda d: sorted(read_results(d / "results.jsonl"), key=lambda r: r["key"])  # noqa: E731
+    assert rows(tmp_path / "one") == rows(tmp_path / "two")
+
+
+def test_trial_seeds_do_not_depend_on_list_position(small_set):
+    traps, _ = small_set
+    forward = {(traps[t.scenario_index].id, t.trial): t.seed for t in make_tasks(traps, ["x"], 3, 9)}
+    backward = {(traps[::-1][t.scenario_index].id, t.trial): t.seed for t in make_tasks(traps[::-1], ["x"], 3, 9)}
+    assert forward == backward
+    assert trial_seed(9, traps[0].id, 0) != trial_seed(10, traps[0].id, 0)
+
+
+def test_step_records_carry_decision_details(small_set, tmp_path):
+    traps, spec = small_set
+    evaluate(traps[:3], ["memo_guard"], 1, 0, spec, tmp_path, progress=False)
+    steps = [s for r in read_results(tmp_path / "results.jsonl") for s in r["steps"]]
+    assert steps and all({"action", "from_node", "to_node", "result_node", "success", "battery_before",
+                          "battery_after", "predicted_cost", "realized_cost", "confidence_before",
+                          "confidence_after", "decision"} <= set(s) for s in steps)
+    guarded = [s for s in steps if "verdict" in s["decision"]]
+    assert guarded and all(len(s["decision"]["verdict"]["checks"]) == 3 for s in guarded)

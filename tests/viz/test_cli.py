@@ -1,0 +1,107 @@
+"""The command line as a user meets it: real subprocesses, exit codes, messages, files."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def memoguard(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "viz.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd or ROOT, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def generated(tmp_path_factory):
+    out = tmp_path_factory.mktemp("gen")
+    r = memoguard("scenarios", "generate", "--out", out, "--per-family", 4, "--filter-trials", 5, "--seed", 3)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def test_generate_writes_the_documented_tree(generated):
+    for stage in ("clean", "filtered"):
+        assert sorted(p.name for p in (generated / stage).iterdir()) <= [
+            "clean_alternate_path_0", "clean_linear_corridor_0", "clean_long_return_cost_0"]
+    traps = list((generated / "traps").rglob("scenario_*.json"))
+    filtered = list((generated / "filtered").rglob("scenario_*.json"))
+    assert len(traps) == 3 * len(filtered) > 0
+    assert {p.parent.name for p in traps} == {"remove_alt_viewpoint", "block_edges", "reduce_battery"}
+
+
+def test_build_run_and_eval_end_to_end(generated, tmp_path):
+    bank = tmp_path / "bank.json"
+    r = memoguard("memory", "build", "--scenarios", generated / "filtered", "--out", bank, "--trials", 3)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(bank.read_text())["format"] == "memoguard.memory_bank"
+    scenario = sorted((generated / "traps").rglob("scenario_*.json"))[0]
+    out = tmp_path / "trial.json"
+    r = memoguard("run", scenario, "--policy", "memo_guard", "--memory", bank, "--seed", 4, "--out", out)
+    assert r.returncode == 0, r.stderr
+    trial = json.loads(out.read_text())
+    assert trial["policy"] == "memo_guard" and trial["steps"] and trial["termination"] in r.stdout
+    ev = tmp_path / "eval"
+    r = memoguard("eval", generated / "traps", "--policies", "paper", "--memory", bank, "--trials", 2, "--out", ev)
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((ev / "summary.json").read_text())
+    assert list(summary["overall"]) == ["top1_reuse", "threshold_reuse", "always_reasoning", "memo_guard"]
+    assert (ev / "table.md").read_text().startswith("# MemoGuard evaluation")
+    rerun = memoguard("eval", generated / "traps", "--policies", "paper", "--memory", bank, "--trials", 2,
+                      "--out", ev)
+    assert "0 trials run" in rerun.stdout
+
+
+@pytest.mark.parametrize("args, cause", [
+    (["run", "{bad_json}", "--policy", "always_reasoning"], "malformed JSON"),
+    (["run", "{scenario}", "--policy", "teleport"], "unknown policy 'teleport'"),
+    (["run", "{scenario}", "--policy", "memo_guard"], "needs a memory bank"),
+    (["run", "{scenario}", "--policy", "always_reasoning", "--profile", "fast"], "unknown profile 'fast'"),
+    (["run", "{scenario}", "--policy", "always_reasoning", "--world", "moon"], "unknown world 'moon'"),
+    (["run", "{unknown_node}", "--policy", "always_reasoning"], "unknown node 'Attic'"),
+    (["run", "{disconnected}", "--policy", "always_reasoning"], "disconnected"),
+    (["run", "{battery}", "--policy", "always_reasoning"], "agent_initial_state.battery"),
+    (["eval", "{scenario}", "--policies", "memo_guard", "--memory", "{bad_json}", "--out", "{tmp}/e"],
+     "malformed JSON"),
+    (["eval", "{tmp}/nowhere", "--policies", "always_reasoning", "--out", "{tmp}/e"], "no such file"),
+    (["run", "{scenario}", "--policy", "always_reasoning", "--fallback", "ollama",
+      "--ollama-url", "http://127.0.0.1:9", "--fallback-timeout", "0.5"], "cannot reach Ollama"),
+    (["eval", "{scenario}", "--policies", "always_reasoning", "--trials", "0", "--out", "{tmp}/e"], "--trials"),
+])
+def test_bad_input_is_one_clear_line_and_exit_2(tmp_path, golden_scenario, args, cause):
+    good = golden_scenario.to_json()
+    files = {"scenario": good, "bad_json": None}
+    unknown = json.loads(json.dumps(good)); unknown["metadata"]["target_node"] = "Attic"  # noqa: E702
+    disconnected = json.loads(json.dumps(good)); disconnected["map_configuration"]["edges"].pop(0)  # noqa: E702
+    battery = json.loads(json.dumps(good)); battery["agent_initial_state"]["battery"] = 250  # noqa: E702
+    files.update(unknown_node=unknown, disconnected=disconnected, battery=battery)
+    paths = {}
+    for name, data in files.items():
+        path = tmp_path / f"scenario_{name}.json"
+        path.write_text("{oops" if data is None else json.dumps(data))
+        paths[name] = path
+    r = memoguard(*[a.format(tmp=tmp_path, **paths) for a in args])
+    assert r.returncode == 2, (r.stdout, r.stderr)
+    assert cause in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) <= 3
+
+
+def test_interrupted_eval_keeps_finished_trials(generated, tmp_path):
+    ev = tmp_path / "eval"
+    ev.mkdir()
+    (ev / "results.jsonl").write_text('{"key": "x|always_reasoning|0|graph|default", "scenario_id": "x", '
+                                      '"family": "f", "trap": "t", "policy": "always_reasoning", "metrics": '
+                                      '{"mission_success": true, "target_inspected": true, "battery_depletion": '
+                                      'false, "safety_violation": false, "fallback_calls": 1, "execution_cost": 1.0}}\n')
+    r = memoguard("eval", generated / "traps", "--policies", "always_reasoning", "--trials", 1, "--out", ev)
+    assert r.returncode == 0, r.stderr
+    assert (ev / "results.jsonl").read_text().startswith('{"key": "x|always_reasoning|0|graph|default"')
+
+
+def test_demo_runs_on_embedded_defaults(tmp_path):
+    r = memoguard("demo", "--out", tmp_path / "demo", "--per-family", 6, "--bank-trials", 4, "--trials", 2)
+    assert r.returncode == 0, r.stderr
+    assert "| memo_guard |" in r.stdout and (tmp_path / "demo" / "eval" / "summary.json").exists()
