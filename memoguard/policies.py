@@ -207,13 +207,15 @@ class MemoGuard(_MemoryPolicy):
         found = self.retrieve(state, graph, mission, k=c.guard_top_k, min_score=c.guard_min_score)
         if not found:
             return self.reason(state, graph, mission, nav)
-        topology = {id(r): self.checker.topology(r.memory, state, graph, mission).score for r in found}
-        ranked = sorted(found, key=lambda r: (topology[id(r)], r.memory.outcome.success_rate,
-                                              r.memory.outcome.successes), reverse=True)[:c.guard_top_k]
+        ranked = found
+        if len(found) > 1:  # the reference's rerank; a no-op at its top-k of 1
+            topology = {id(r): self.checker.topology(r.memory, state, graph, mission).score for r in found}
+            ranked = tuple(sorted(found, key=lambda r: (topology[id(r)], r.memory.outcome.success_rate,
+                                                        r.memory.outcome.successes), reverse=True)[:c.guard_top_k])
         verdict = self.checker.validate(ranked, state, graph, mission, nav)
         if verdict.accepted:
-            return Decision(self.replay(ranked[0].memory, state, nav), self.name, "memory", tuple(ranked), verdict)
-        return self.reason(state, graph, mission, nav, tuple(ranked), verdict)
+            return Decision(self.replay(ranked[0].memory, state, nav), self.name, "memory", ranked, verdict)
+        return self.reason(state, graph, mission, nav, ranked, verdict)
 
 
 POLICIES: dict[str, Callable[[Runtime], Policy]] = {

@@ -80,6 +80,8 @@ class Retriever:
         self._groups = {k: _Group(v, memories, self._vocab) for k, v in by_key.items()}
         self._env_cache: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
         self._score_cache: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
+        self._result_cache: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
+        self._action_masks: dict[frozenset[Action], np.ndarray] = {}
 
     def __len__(self) -> int:
         return len(self.memories)
@@ -90,13 +92,14 @@ class Retriever:
         if cached is not None:
             return cached
         node = group_key[1]
-        # Current obstacle rank and cost of the edge (node -> each vocabulary node); last slot = no hop.
+        # Current obstacle rank and cost of the edge node -> each vocabulary node; last slot = no hop.
         n = len(self._vocab_names)
         obstacle = np.zeros(n + 1)
         cost = np.full(n + 1, np.nan)
-        for j, other in enumerate(self._vocab_names):
-            edge = graph.edge(node, other) if other != node else None
-            if edge is not None:
+        for other in graph.neighbors(node):
+            j = self._vocab.get(other)
+            if j is not None:
+                edge = graph.edge(node, other)
                 obstacle[j] = OBSTACLE_RANK[edge.obstacle]
                 cost[j] = edge.battery_cost
         here = graph.nodes.get(node)
@@ -127,16 +130,35 @@ class Retriever:
             cached = per_graph[key] = (score, env, agent)
         return cached
 
+    def _action_mask(self, allowed: frozenset[Action]) -> np.ndarray:
+        lut = self._action_masks.get(allowed)
+        if lut is None:
+            lut = self._action_masks[allowed] = np.array([a in allowed for a in ALL_ACTIONS])
+        return lut
+
     def retrieve(self, state: RobotState, graph: TopoGraph, mission: Mission,
                  allowed: frozenset[Action], k: int = 1, min_score: float | None = None) -> list[Retrieved]:
-        """The k best eligible memories by (score, success rate, success count); ties keep bank order."""
+        """The k best eligible memories by (score, success rate, success count); ties keep bank order.
+
+        The answer depends on the state only through (node, battery range, confidence level), so it is
+        cached per graph: a sweep pays the ranking once per situation, not once per decision.
+        """
+        level = self.config.confidence_level(state.confidence)
+        key = (mission.target, state.node, battery_range(state.battery)[0], level, allowed, k, min_score)
+        per_graph = self._result_cache.setdefault(graph, {})
+        cached = per_graph.get(key)
+        if cached is None:
+            cached = per_graph[key] = tuple(self._rank(state, graph, mission, allowed, k, min_score, level))
+        return list(cached)
+
+    def _rank(self, state: RobotState, graph: TopoGraph, mission: Mission, allowed: frozenset[Action], k: int,
+              min_score: float | None, level: str) -> list[Retrieved]:
         group_key = (mission.target, state.node)
         group = self._groups.get(group_key)
         if group is None or k <= 0:
             return []
-        level = self.config.confidence_level(state.confidence)
         score, env, agent = self._scores(graph, group_key, group, state.battery, level)
-        mask = np.isin(group.action, [ACTION_CODE[a] for a in allowed])
+        mask = self._action_mask(allowed)[group.action]
         if min_score is not None:
             mask &= score >= min_score
         candidates = np.flatnonzero(mask)
