@@ -42,11 +42,24 @@ def termination(state: RobotState) -> str | None:
     return None
 
 
+class EpisodeObserver(Protocol):
+    """Sees an episode as it happens (e.g. a Rerun recorder); it must not change it."""
+
+    def on_reset(self, scenario: Scenario, world: World, state: RobotState) -> None: ...
+
+    def on_step(self, record: StepRecord, state: RobotState) -> None: ...
+
+    def on_end(self, result: TrialResult) -> None: ...
+
+
 def run_episode(world: World, policy: Policy, scenario: Scenario, seed: int, *, trial: int = 0,
-                profile: str = "default", config: SimConfig | None = None) -> TrialResult:
+                profile: str = "default", config: SimConfig | None = None,
+                observer: EpisodeObserver | None = None) -> TrialResult:
     config = config or policy.config
     state = world.reset(scenario, seed)
     mission = scenario.mission
+    if observer is not None:
+        observer.on_reset(scenario, world, state)
     steps: list[StepRecord] = []
     reason = "max_steps_reached"
     while state.step < config.max_steps:
@@ -58,6 +71,8 @@ def run_episode(world: World, policy: Policy, scenario: Scenario, seed: int, *, 
                            confidence=execution.confidence_after, target_inspected=execution.target_inspected,
                            step=state.step + 1, aborting=state.aborting or action is Action.ABORT_MISSION,
                            has_waited=state.has_waited or action is Action.WAIT_FOR_RECOVERY)
+        if observer is not None:
+            observer.on_step(steps[-1], state)
         ended = termination(state)
         if ended:
             reason = ended
@@ -67,6 +82,9 @@ def run_episode(world: World, policy: Policy, scenario: Scenario, seed: int, *, 
         state, [s.execution for s in steps], sum(s.decision.fallback_call for s in steps), config,
         fallback_time_s=sum(t.fallback_time_s for t in traces),
         fallback_energy_j=sum(t.fallback_energy_j for t in traces))
-    return TrialResult(scenario_id=scenario.id, family=scenario.family, trap=scenario.trap_type,
-                       policy=policy.name, world=world.name, profile=profile, trial=trial, seed=seed,
-                       termination=reason, final_state=state, steps=tuple(steps), metrics=metrics)
+    result = TrialResult(scenario_id=scenario.id, family=scenario.family, trap=scenario.trap_type,
+                         policy=policy.name, world=world.name, profile=profile, trial=trial, seed=seed,
+                         termination=reason, final_state=state, steps=tuple(steps), metrics=metrics)
+    if observer is not None:
+        observer.on_end(result)
+    return result

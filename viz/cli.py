@@ -119,17 +119,13 @@ def cmd_run(args: argparse.Namespace) -> None:
     scenario = load_scenario(args.scenario, spec.config)
     runtime = build_runtime(spec)
     world = make_world(spec)
-    recorder = None
     if args.rrd:
         from viz.recording import TrialRecorder
-        recorder = TrialRecorder(args.rrd, scenario, world)
-    try:
-        if recorder is not None:
-            world = recorder.wrap(world)
+        with TrialRecorder(args.rrd, policy=name) as recorder:
+            result = run_episode(world, make_policy(name, runtime), scenario, args.seed, profile=args.profile,
+                                 observer=recorder)
+    else:
         result = run_episode(world, make_policy(name, runtime), scenario, args.seed, profile=args.profile)
-    finally:
-        if recorder is not None:
-            recorder.close()
     for s in result.steps:
         e, d = s.execution, s.decision
         print(f"{s.step:3d} {d.command.action.value:28s} {e.from_node:>13s} → {e.result_node:<13s} "
