@@ -73,9 +73,10 @@ class LocalizationEKF(ExtendedKalmanFilter):
          is earned by consistent evidence from new viewpoints, not granted by one fix after a
          stretch in smoke, which may be a false association; standing still earns none.
        * down: by `confidence_fall_per_m`·Δs of the gap (3 %/m). Light smoke leaves T a little
-         below c and erodes it slowly (low ≈ −0.02 per edge, settling in medium around 0.8,
-         where sparse fixes hold σ near 8 cm); dense smoke drives T to ~0 and c falls ≈ −0.08
-         per edge (near_zero), while σ and the true error grow by dead reckoning.
+         below c and erodes it slowly (low ≈ −0.02 per 5 m edge, settling in medium at 0.75–0.8,
+         where fixes about once a second hold σ near 8 cm); dense smoke drives T to ~0.05 and c
+         falls ≈ −0.09 per edge for the first five edges (near_zero), then more slowly as it nears
+         T, while σ and the true error grow by dead reckoning.
     """
 
     def __init__(self, pose: Pose, confidence: float, config: LocalizationConfig = DEFAULT_LOCALIZATION):
@@ -91,8 +92,6 @@ class LocalizationEKF(ExtendedKalmanFilter):
         self._confidence = min(max(confidence, 0.0), 1.0)
         self._nis_avg = 1.0
         self._since_fix = 0.0
-        self.travelled = 0.0
-        """Metres of wheel travel (turning included) since construction."""
 
     # --- motion ---------------------------------------------------------------------------------
     def predict(self, d_left_rad: float, d_right_rad: float) -> None:  # type: ignore[override]
@@ -104,7 +103,6 @@ class LocalizationEKF(ExtendedKalmanFilter):
         (x, y, th) = self.x.tolist()
         (p00, p01, p02), (_, p11, p12), (_, _, p22) = self.P.tolist()
         self._step_confidence(travel, self._target(p00, p01, p11))
-        self.travelled += travel
         self._since_fix += travel
         d = 0.5 * (dl + dr)
         dth = (dr - dl) / cfg.track_width
