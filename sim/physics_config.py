@@ -1,0 +1,219 @@
+"""Every physical constant of the MuJoCo world in one frozen dataclass, each with its reason.
+
+Scenes, the robot, the drive controller, the battery and the calibration all read `PhysicsConfig`;
+no other module carries a physical literal. Values describe a small (~20 kg) skid-plate inspection
+robot with two geared DC wheel motors on a 24 V bus; the battery capacity is scaled so that the
+paper's abstract 0-100 units correspond to corridor-sized amounts of energy (see `joules_per_unit`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    # --- simulation ------------------------------------------------------------------------
+    timestep_s: float = 0.002
+    """2 ms: stiff back-EMF damping and wall contacts stay stable under implicitfast at this step."""
+    control_hz: float = 50.0
+    """Typical embedded motion-controller rate; 10 physics steps per control step."""
+    gravity: float = 9.81
+
+    # --- scene geometry (the layouts give positions and widths; these are shared dimensions) --
+    wall_height_m: float = 0.6
+    """Taller than the chassis and the range-sensor plane, low enough to see over in the viewer."""
+    wall_thickness_m: float = 0.1
+    floor_margin_m: float = 3.0
+    """Floor plane extends this far beyond the outermost room so nothing falls off the world."""
+    marker_radius_m: float = 0.25
+    """Node marker disc (visual only) — also the footprint of the charging pad at Safe_WP."""
+    beacon_height_m: float = 1.2
+    """Beacons are wall-mounted well above the range-sensor plane, so rangefinders never see them."""
+    beacon_radius_m: float = 0.05
+
+    # --- robot body --------------------------------------------------------------------------
+    chassis_half_m: tuple[float, float, float] = (0.28, 0.22, 0.08)
+    """Half length/width/height: a 0.56 x 0.44 m shell that covers the wheels (wheel wells), so the
+    chassis box is the robot's whole collision footprint."""
+    chassis_mass_kg: float = 18.0
+    chassis_offset_x_m: float = -0.04
+    """Shell centre sits 4 cm behind the axle: the caster then carries ~15 % of the weight."""
+    wheel_radius_m: float = 0.10
+    wheel_half_width_m: float = 0.02
+    wheel_mass_kg: float = 0.8
+    wheel_track_m: float = 0.36
+    """Distance between wheel mid-planes (wheels sit inside the 0.44 m shell)."""
+    wheel_friction: float = 1.0
+    """Rubber on concrete."""
+    caster_radius_m: float = 0.04
+    caster_x_m: float = -0.24
+    """Rear ball caster, condim 1 (frictionless): it carries weight but never resists motion."""
+    rangefinder_angles_deg: tuple[float, ...] = (-90.0, -60.0, -35.0, -15.0, 0.0, 15.0, 35.0, 60.0, 90.0)
+    """Forward fan of single-beam ToF sensors at the front bumper; ±90° beams see the corridor walls."""
+    rangefinder_cutoff_m: float = 4.0
+    """Beyond this a ToF beam reports nothing (-1); obstacles farther away do not matter yet."""
+
+    # --- wheel motors (MuJoCo dcmotor, quasi-static: v = iR + Ke*w, tau = Kt*i) ---------------
+    motor_kt: float = 0.045
+    """N*m/A at the rotor; Ke = Kt in SI units (same flux), so one constant serves both."""
+    motor_resistance_ohm: float = 0.5
+    """Winding resistance: copper loss i^2 R stays < 10 % of shaft power at the highest terrain cost."""
+    gear_ratio: float = 40.0
+    """Wheel torque constant 1.8 N*m/A; no-load wheel speed 24 V / 1.8 = 13 rad/s = 1.3 m/s."""
+    rotor_inertia_kgm2: float = 3e-6
+    """Reflected through the gearbox as armature J * G^2 on the wheel joint."""
+    supply_voltage_v: float = 24.0
+    current_limit_a: float = 8.0
+    """Driver current limit: 14 N*m per wheel, enough for the roughest corridor with margin."""
+    driver_efficiency: float = 0.95
+    """H-bridge conduction/switching losses between battery and motor terminals."""
+    regen_efficiency: float = 0.0
+    """Regeneration policy: when a motor generates (V*i < 0) the driver dumps the energy in its
+    brake resistor, as on most small AGVs; 0 means braking returns nothing to the battery."""
+
+    # --- energy -----------------------------------------------------------------------------
+    hotel_power_w: float = 2.0
+    """Embedded controller + encoders + ToF sensors, always on. The main computer's draw is booked
+    per fallback call (its measured energy) plus this idle drain during the call's latency."""
+    joules_per_unit: float = 80.0
+    """Battery capacity / 100 (an 8 kJ pack scaled to the paper's abstract units). Together with the
+    terrain model below it makes a clear, high-visibility corridor of graph cost c drain ~c units; it
+    must exceed the smooth-floor energy of the longest edge (10 m, ~66 J) so that cost 1 is realisable."""
+    floor_rolling_coeff: float = 0.012
+    """Rubber wheels on smooth concrete (rooms, and the base of every corridor)."""
+    nominal_drive_efficiency: float = 0.85
+    """Battery-to-wheel efficiency used only to size a corridor's terrain (driver x motor at cruise)."""
+    manoeuvre_time_s: float = 3.0
+    """Acceleration, braking and the turn at the start of an edge, added to the cruise time when a
+    corridor's terrain is sized."""
+
+    # --- charging pad at Safe_WP ----------------------------------------------------------------
+    pad_power_w: float = 50.0
+    """Inductive pad: power drawn from the pad while the robot sits on it."""
+    pad_efficiency: float = 0.85
+    wait_duration_s: float = 10.0
+    """One wait_for_recovery step: (50 * 0.85 - 2) W * 10 s / 80 J ~ 5.1 units, the paper's +5."""
+
+    # --- drive controller -----------------------------------------------------------------------
+    cruise_speed_mps: float = 0.6
+    slow_speed_mps: float = 0.25
+    """Speed when debris is within `slow_distance_m` ahead: enough time for the range fan to map it."""
+    slow_distance_m: float = 1.0
+    max_accel_mps2: float = 0.8
+    max_turn_rate_rps: float = 1.5
+    heading_gain: float = 2.5
+    """rad/s per rad of heading error (critically damped with the 0.6 m look-ahead at cruise)."""
+    lookahead_m: float = 0.6
+    align_tolerance_rad: float = 0.2
+    """Turn in place first when the start heading is off by more than this."""
+    arrive_tolerance_m: float = 0.08
+    wheel_speed_kp: float = 3.0
+    """Volts per rad/s of wheel-speed error, on top of the back-EMF feed-forward Ke*G*w_ref."""
+    wheel_speed_ki: float = 20.0
+    """Volts per rad of integrated wheel-speed error: removes the droop that terrain load causes."""
+    obstacle_margin_m: float = 0.08
+    """Keep-out between the chassis footprint and any sensed debris point."""
+    wall_inflation_m: float = 0.28
+    """Lateral keep-out of the robot centre from the corridor walls (half width + 6 cm)."""
+    wall_tolerance_m: float = 0.1
+    """A beam hit within this of a mapped wall is the wall, not debris."""
+    obstacle_cell_m: float = 0.05
+    """Debris points are remembered on a 5 cm grid (bounded memory, no duplicates); also the
+    lateral resolution of the weaving planner."""
+    plan_slice_m: float = 0.1
+    """Longitudinal resolution of the weaving planner; it shifts at most one cell per slice, i.e. a
+    path slope of 0.5 (27 degrees), which the pure-pursuit tracker follows without cutting corners."""
+    plan_horizon_m: float = 3.0
+    """The planner looks this far ahead (about what the range fan has mapped)."""
+    blocked_confirm_s: float = 1.0
+    """No feasible path for this long while stopped in front of it: the corridor is blocked."""
+    blocked_stop_distance_m: float = 0.25
+    """Stop the robot centre this far short of the first slice it cannot occupy."""
+    stuck_window_s: float = 2.5
+    stuck_min_progress_m: float = 0.05
+    """Less progress than this over the window while commanded to move: stuck."""
+    unstick_reverse_s: float = 1.0
+    unstick_attempts: int = 2
+    """Back up and retry this many times before declaring the edge failed (stuck)."""
+    return_unstick_attempts: int = 6
+    """More patience on the way back: the route was just travelled, so it is known passable."""
+    timeout_factor: float = 3.0
+    timeout_margin_s: float = 15.0
+    """A leg times out after factor x nominal time + margin."""
+
+    # --- debris (partial_blockage) and barrier (blocked) ----------------------------------------
+    debris_count: tuple[int, int] = (1, 3)
+    """Pieces per partially blocked corridor (inclusive range; short corridors hold fewer)."""
+    debris_length_m: tuple[float, float] = (0.3, 0.6)
+    debris_gap_m: tuple[float, float] = (0.6, 1.0)
+    """Free width a piece leaves against the opposite wall. The planner needs half width + margin +
+    wall keep-out = 0.58 m plus what the piece's skew takes, so most gaps pass, some (bottom of the
+    range) are judged too tight, and gaps just above the limit are squeezed through with a chance
+    of catching a corner."""
+    debris_yaw_deg: float = 20.0
+    """Pieces lie askew by up to this, leaving corners the robot can catch on."""
+    debris_min_spacing_m: float = 2.2
+    """Free length between consecutive pieces: room for the planner's 27-degree S-bend between
+    pieces on opposite walls in most cases, not in all."""
+    rubble_apron_m: float = 0.4
+    """Loose rubble extends this far before and after each piece, across the corridor."""
+    rubble_factor: float = 1.5
+    """Rubble multiplies the corridor's terrain resistance: with the swerve and the slow approach
+    this makes a partially blocked corridor cost ~20 % more than a clear one of the same graph
+    cost, the paper's obstacle multiplier (1.2)."""
+    debris_height_m: float = 0.35
+    debris_end_clearance_m: float = 0.4
+    """Debris stays this far inside the corridor ends, so rooms stay clear for turning."""
+    barrier_thickness_m: float = 0.2
+
+    # --- derived ----------------------------------------------------------------------------
+    @property
+    def control_substeps(self) -> int:
+        return round(1.0 / (self.control_hz * self.timestep_s))
+
+    @property
+    def control_dt_s(self) -> float:
+        return self.control_substeps * self.timestep_s
+
+    @property
+    def robot_mass_kg(self) -> float:
+        return self.chassis_mass_kg + 2 * self.wheel_mass_kg
+
+    @property
+    def wheel_torque_constant(self) -> float:
+        """N*m of wheel torque per ampere (Kt through the gearbox); also V per wheel rad/s."""
+        return self.motor_kt * self.gear_ratio
+
+    @property
+    def capacity_j(self) -> float:
+        return 100.0 * self.joules_per_unit
+
+    @property
+    def wait_net_power_w(self) -> float:
+        """Net battery power while waiting on the charging pad."""
+        return self.pad_power_w * self.pad_efficiency - self.hotel_power_w
+
+    def nominal_base_energy_j(self, edge_length_m: float) -> float:
+        """Energy of crossing an edge on smooth floor at cruise: hotel load plus floor rolling work."""
+        time_s = edge_length_m / self.cruise_speed_mps + self.manoeuvre_time_s
+        rolling_j = self.floor_rolling_coeff * self.robot_mass_kg * self.gravity * edge_length_m
+        return self.hotel_power_w * time_s + rolling_j / self.nominal_drive_efficiency
+
+    def terrain_force_n(self, battery_cost: float, edge_length_m: float, terrain_length_m: float) -> float:
+        """Extra rolling resistance of a corridor so that crossing it nominally costs `battery_cost` units.
+
+        The graph cost is the corridor's total resistance to travel: its terrain absorbs whatever
+        share of c * joules_per_unit the smooth-floor crossing does not already spend, spread over the
+        corridor's length. Costs too small for the edge length clamp to a smooth corridor.
+        """
+        budget_j = battery_cost * self.joules_per_unit - self.nominal_base_energy_j(edge_length_m)
+        return max(0.0, budget_j * self.nominal_drive_efficiency / terrain_length_m)
+
+    def rolling_torque_nm(self, extra_force_n: float) -> float:
+        """Coulomb resistance per wheel (applied as wheel-joint frictionloss) for floor + terrain."""
+        floor_n = self.floor_rolling_coeff * self.robot_mass_kg * self.gravity
+        return 0.5 * (floor_n + extra_force_n) * self.wheel_radius_m
+
+
+DEFAULT_PHYSICS = PhysicsConfig()
