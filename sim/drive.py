@@ -1,0 +1,428 @@
+"""Physical edge traversal: drive the robot from one node's room to a neighbour's, or fail and come back.
+
+A 50 Hz controller runs over physics stepped in chunks (`mj_step(m, d, nstep)`): it follows the
+corridor centre line by pure pursuit, maps debris from the rangefinder fan onto a 5 cm grid, weaves
+through the gaps it finds, and declares the edge failed when no passable gap exists (blocked), when
+progress stalls despite backing up (stuck), or on timeout; it then backs out along the mapped
+corridor to the source node (turning round is only safe in a room), so a traversal always ends in
+a room. The pose it steers by comes from a
+`PoseEstimator` (the EKF) when one is given, else from ground truth; terrain resistance and energy
+always use the true state. Sensors are evaluated once per control step, not every physics step.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Protocol, Sequence
+
+import mujoco
+
+from memoguard.errors import MemoGuardError
+from sim.battery import hotel_energy_j, motor_energy_j, pad_energy_j, to_units
+from sim.layout import Corridor
+from sim.physics_config import PhysicsConfig
+from sim.robot import check_healthy, place_robot, planar_pose
+from sim.scene import Scene, TerrainPatch
+
+OUTCOMES = ("success", "blocked", "stuck", "timeout")
+_SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+
+
+class PoseEstimator(Protocol):
+    """What the controller steers by (e.g. sim/ekf.py). Angles in radians, distances in metres."""
+
+    def predict(self, d_left_m: float, d_right_m: float, dt: float) -> None:
+        """Wheel-odometry step: distance each wheel rolled (encoder angle x radius) over `dt`."""
+
+    def update(self, observations: Sequence[Any]) -> None:
+        """Landmark observations as produced by the `LandmarkSensor` given to `drive_edge`."""
+
+    def pose(self) -> tuple[float, float, float]:
+        """Current (x, y, yaw) estimate."""
+
+
+LandmarkSensor = Callable[[tuple[float, float, float], float], Sequence[Any]]
+"""(true pose, sim time) -> observations of the beacons; empty when nothing is seen this step."""
+
+
+@dataclass(frozen=True)
+class Traversal:
+    source: str
+    target: str
+    outcome: str
+    """success, or why the edge failed: blocked / stuck / timeout (the robot then drove back)."""
+    end_node: str | None
+    """target on success, source after a failure; None only if the drive back failed too (stranded)."""
+    sim_time_s: float
+    distance_m: float
+    """Path length of the chassis, both ways when the edge failed."""
+    energy_j: float
+    """Battery energy drawn: motors (through the driver, regeneration policy applied) plus hotel load."""
+    energy_units: float
+    min_clearance_m: float
+    """Smallest sensed distance from the chassis footprint to a wall or obstacle (range fan)."""
+    final_pose: tuple[float, float, float]
+    physics_steps: int
+    wall_time_s: float = field(compare=False)
+    """Host time spent, for real-time-factor and physics-rate measurements (not deterministic)."""
+
+    @property
+    def success(self) -> bool:
+        return self.outcome == "success"
+
+
+@dataclass(frozen=True)
+class Wait:
+    """A stationary wait (wait_for_recovery): hotel drain, minus pad charge when on the Safe_WP pad."""
+
+    node: str
+    on_pad: bool
+    sim_time_s: float
+    energy_j: float
+    """Net battery energy drawn (negative when the pad charged the battery)."""
+    energy_units: float
+
+
+def start_sim(scene: Scene, node: str, yaw: float = 0.0) -> mujoco.MjData:
+    """Fresh simulation state with the robot at rest in `node`'s room."""
+    data = mujoco.MjData(scene.model)
+    x, y = scene.node_position(node)
+    place_robot(scene.model, data, scene.handles, x, y, yaw, scene.cfg)
+    return data
+
+
+def _wrap(a: float) -> float:
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class _Leg:
+    """One straight drive between two node centres, in corridor coordinates (s along, d to the left),
+    with the weaving planner's occupancy: for every 10 cm slice along the leg, a bitmask of the
+    5 cm lateral cells where the robot centre would bring its footprint too close to sensed debris."""
+
+    def __init__(self, origin: tuple[float, float], target: tuple[float, float], half_width: float,
+                 room_half: float, cfg: PhysicsConfig, reverse: bool = False):
+        self.origin, self.reverse = origin, reverse
+        self.length = math.dist(origin, target)
+        self.e = ((target[0] - origin[0]) / self.length, (target[1] - origin[1]) / self.length)
+        self.half_width, self.room_half = half_width, room_half
+        self.ds, self.dd = cfg.plan_slice_m, cfg.obstacle_cell_m
+        self.c = round((half_width - cfg.wall_inflation_m) / self.dd)
+        self.full = (1 << (2 * self.c + 1)) - 1
+        self.occ = [0] * (int(self.length / self.ds) + 2)
+        front = cfg.chassis_offset_x_m + cfg.chassis_half_m[0]
+        back = cfg.chassis_half_m[0] - cfg.chassis_offset_x_m
+        if reverse:  # backing up: the rear leads
+            front, back = back, front
+        self.ext = (front + cfg.obstacle_margin_m, back + cfg.obstacle_margin_m,
+                    cfg.chassis_half_m[1] + cfg.obstacle_margin_m)
+        self.first, self.last = len(self.occ), -1
+        self.horizon = round(cfg.plan_horizon_m / self.ds)
+        self.lookahead = round(cfg.lookahead_m / self.ds)
+        self.slow = round(cfg.slow_distance_m / self.ds)
+        self.escape = math.ceil(self.ext[1] / self.ds)
+
+    def to_local(self, x: float, y: float) -> tuple[float, float]:
+        dx, dy = x - self.origin[0], y - self.origin[1]
+        return dx * self.e[0] + dy * self.e[1], dy * self.e[0] - dx * self.e[1]
+
+    def add_point(self, ls: float, ld: float) -> None:
+        """Mark the centre positions from which the footprint (+ margin) would touch debris at (ls, ld)."""
+        front, back, side = self.ext
+        i_lo = max(0, math.ceil((ls - front) / self.ds))
+        i_hi = min(len(self.occ) - 1, math.floor((ls + back) / self.ds))
+        j_lo = max(0, math.ceil((ld - side) / self.dd + self.c))
+        j_hi = min(2 * self.c, math.floor((ld + side) / self.dd + self.c))
+        if i_lo > i_hi or j_lo > j_hi:
+            return
+        mask = ((1 << (j_hi - j_lo + 1)) - 1) << j_lo
+        for i in range(i_lo, i_hi + 1):
+            self.occ[i] |= mask
+        self.first, self.last = min(self.first, i_lo), max(self.last, i_hi)
+
+    def plan(self, s: float, d: float) -> tuple[float, float | None, bool]:
+        """(lateral target at the look-ahead, distance to the first impassable slice or None, debris near).
+
+        Forward pass: lateral cells reachable from the robot moving at most one cell per slice, up
+        to the horizon or the first slice with none; backward pass: of those, the cells at the
+        look-ahead slice from which the last reachable slice is still reachable. The target is the
+        one nearest the centre line, so the robot closes in on a blockage along a feasible path.
+        """
+        occ, full = self.occ, self.full
+        i0 = min(len(occ) - 1, max(0, round(s / self.ds)))
+        i_end = min(len(occ) - 1, i0 + self.horizon)
+        if self.last < i0 or self.first > i_end:
+            return 0.0, None, False
+        near = self.first <= i0 + self.slow
+        j0 = min(2 * self.c, max(0, round(d / self.dd + self.c)))
+        cur = full & ~occ[i0] & (0b11111 << j0 >> 2)
+        escape = 0
+        if not cur:  # too close to something (squeezing past, or turned round beside it): drive out
+            cur, escape = 1 << j0, self.escape
+        reach = [cur]
+        gap = None
+        for i in range(i0 + 1, i_end + 1):
+            free = ~occ[i] | (reach[0] if i - i0 <= escape else 0)
+            cur = (cur | cur << 1 | cur >> 1) & full & free
+            if not cur:
+                gap = i * self.ds - s
+                break
+            reach.append(cur)
+        k_la = min(self.lookahead, len(reach) - 1)
+        ok = reach[-1]
+        for k in range(len(reach) - 2, k_la - 1, -1):
+            ok = reach[k] & (ok | ok << 1 | ok >> 1)
+        c = self.c
+        first, second = (1, -1) if j0 > c else (-1, 1)  # equal offsets: prefer the robot's side
+        for off in range(c + 1):
+            for j in (c + first * off, c + second * off):
+                if ok >> j & 1:
+                    return (j - c) * self.dd, gap, near
+        raise AssertionError("the look-ahead slice always has a reachable cell")
+
+
+class _Driver:
+    """State of one traversal; `run_leg` is the control loop."""
+
+    def __init__(self, scene: Scene, data: mujoco.MjData, estimator: PoseEstimator | None,
+                 sensor: LandmarkSensor | None):
+        self.scene, self.m, self.d, self.cfg, self.h = scene, scene.model, data, scene.cfg, scene.handles
+        self.estimator, self.sensor = estimator, sensor
+        cfg = self.cfg
+        self.nstep = cfg.control_substeps
+        self.dt = cfg.control_dt_s
+        self.cells: set[tuple[int, int]] = set()
+        self.energy_j = 0.0
+        self.distance = 0.0
+        self.min_clearance = math.inf
+        self.steps = 0
+        self.integ = [0.0, 0.0]
+        self.v_cmd = 0.0
+        self.terrain_force = -1.0
+        self.patch: TerrainPatch | None = None
+        self.front_x = cfg.chassis_offset_x_m + cfg.chassis_half_m[0]
+        self.back_x = cfg.chassis_half_m[0] - cfg.chassis_offset_x_m
+        self.half_w = cfg.chassis_half_m[1]
+        self._sense()
+        self.true_pose = planar_pose(data, self.h)
+        self.enc = [self.sd[self.h.encoder_adr], self.sd[self.h.encoder_adr + 1]]
+
+    # --- physics and sensing -----------------------------------------------------------------
+    def _sense(self) -> None:
+        m, d = self.m, self.d
+        m.opt.disableflags &= ~_SENSOR_OFF
+        mujoco.mj_sensorPos(m, d)
+        mujoco.mj_sensorVel(m, d)
+        m.opt.disableflags |= _SENSOR_OFF
+        self.sd = d.sensordata.tolist()
+
+    def _set_terrain(self, x: float, y: float) -> None:
+        patch = self.patch
+        if patch is not None and patch.contains(x, y):
+            return
+        self.patch = self.scene.terrain_patch_at(x, y)
+        force = 0.0 if self.patch is None else self.patch.force_n
+        if force != self.terrain_force:
+            self.terrain_force = force
+            torque = self.cfg.rolling_torque_nm(force)
+            for dof in self.h.wheel_dof:
+                self.m.dof_frictionloss[dof] = torque
+
+    def _step(self, volts: tuple[float, float]) -> None:
+        """Hold `volts` for one control period and book its energy, distance and sensing."""
+        m, d, h, cfg, dt = self.m, self.d, self.h, self.cfg, self.dt
+        q0 = (d.qpos[h.wheel_qpos[0]], d.qpos[h.wheel_qpos[1]])
+        x0, y0 = self.true_pose[0], self.true_pose[1]
+        self._set_terrain(x0, y0)
+        d.ctrl[h.motors[0]] = volts[0]
+        d.ctrl[h.motors[1]] = volts[1]
+        mujoco.mj_step(m, d, self.nstep)
+        self.steps += self.nstep
+        self.energy_j += (motor_energy_j(volts[0], d.qpos[h.wheel_qpos[0]] - q0[0], dt, cfg)
+                          + motor_energy_j(volts[1], d.qpos[h.wheel_qpos[1]] - q0[1], dt, cfg)
+                          + hotel_energy_j(dt, cfg))
+        self.true_pose = planar_pose(d, h)
+        self.distance += math.hypot(self.true_pose[0] - x0, self.true_pose[1] - y0)
+        self._sense()
+        enc = (self.sd[h.encoder_adr], self.sd[h.encoder_adr + 1])
+        if self.estimator is not None:
+            r = cfg.wheel_radius_m
+            self.estimator.predict((enc[0] - self.enc[0]) * r, (enc[1] - self.enc[1]) * r, dt)
+            if self.sensor is not None:
+                obs = self.sensor(self.true_pose, d.time)
+                if obs:
+                    self.estimator.update(obs)
+        self.enc = list(enc)
+
+    def pose(self) -> tuple[float, float, float]:
+        return self.true_pose if self.estimator is None else self.estimator.pose()
+
+    def _volts(self, v: float, w: float) -> tuple[float, float]:
+        """Unicycle command -> wheel speed references -> voltages (back-EMF feed-forward + PI, current limit)."""
+        cfg, sd, h = self.cfg, self.sd, self.h
+        half_track, r = cfg.wheel_track_m / 2, cfg.wheel_radius_m
+        kg, lim = cfg.wheel_torque_constant, cfg.current_limit_a * cfg.motor_resistance_ohm
+        out = []
+        for i, ref in enumerate(((v - w * half_track) / r, (v + w * half_track) / r)):
+            speed = sd[h.wheelspeed_adr + i]
+            err = ref - speed
+            self.integ[i] = max(-2.0, min(2.0, self.integ[i] + err * self.dt))
+            volt = kg * ref + cfg.wheel_speed_kp * err + cfg.wheel_speed_ki * self.integ[i]
+            emf = kg * speed
+            volt = max(emf - lim, min(emf + lim, volt))
+            out.append(max(-cfg.supply_voltage_v, min(cfg.supply_voltage_v, volt)))
+        return out[0], out[1]
+
+    # --- obstacle map --------------------------------------------------------------------------
+    def _map_ranges(self, leg: _Leg, pose: tuple[float, float, float]) -> None:
+        """Beam hits that are not mapped walls become debris cells; also track sensed clearance."""
+        cfg, h, sd = self.cfg, self.h, self.sd
+        x, y, th = pose
+        c, s = math.cos(th), math.sin(th)
+        ox, oy = h.range_origin
+        cutoff, cell = cfg.rangefinder_cutoff_m, cfg.obstacle_cell_m
+        inner = leg.half_width - cfg.wall_tolerance_m
+        lo, hi = leg.room_half, leg.length - leg.room_half
+        (x0, y0), (ex, ey) = leg.origin, leg.e
+        adr, front, half_w = h.range_adr, self.front_x, self.half_w
+        for k, (cx, cy) in enumerate(h.range_dirs):
+            r = sd[adr + k]
+            if r < 0.0 or r >= cutoff:
+                continue
+            bx, by = ox + r * cx, oy + r * cy
+            if r - half_w < self.min_clearance:  # the footprint is within half_w of the sensor origin
+                clearance = math.hypot(max(0.0, bx - front), max(0.0, abs(by) - half_w))
+                if clearance < self.min_clearance:
+                    self.min_clearance = clearance
+            dx, dy = x + bx * c - by * s - x0, y + bx * s + by * c - y0
+            ls, ld = dx * ex + dy * ey, dy * ex - dx * ey
+            if lo < ls < hi and -inner < ld < inner:
+                key = (round((dx + x0) / cell), round((dy + y0) / cell))
+                if key not in self.cells:
+                    self.cells.add(key)
+                    leg.add_point(*leg.to_local(key[0] * cell, key[1] * cell))
+
+    # --- control loop ---------------------------------------------------------------------------
+    def run_leg(self, leg: _Leg, timeout_s: float, attempts: int) -> str:
+        """Drive to the end of `leg` (backing up when `leg.reverse`); returns an outcome of OUTCOMES."""
+        cfg, dt = self.cfg, self.dt
+        for cx, cy in self.cells:  # debris mapped on an earlier leg (the way out, when coming back)
+            leg.add_point(*leg.to_local(cx * cfg.obstacle_cell_m, cy * cfg.obstacle_cell_m))
+        sign = -1.0 if leg.reverse else 1.0
+        yaw_e = math.atan2(leg.e[1], leg.e[0]) + (math.pi if leg.reverse else 0.0)
+        t_end = self.d.time + timeout_s
+        aligning = not leg.reverse  # turning in place is only safe in a room
+        reverse_until = blocked_since = -1.0
+        ref_s, ref_t = -math.inf, self.d.time
+        self.integ = [0.0, 0.0]
+        self.v_cmd = 0.0
+        while True:
+            now = self.d.time
+            pose = self.pose()
+            self._map_ranges(leg, pose)
+            s, d = leg.to_local(pose[0], pose[1])
+            remaining = leg.length - s
+            if remaining < cfg.arrive_tolerance_m:
+                return "success"
+            if now > t_end:
+                return "timeout"
+            target_d, gap, near = leg.plan(s, d)
+            aim = (remaining, -d) if remaining < cfg.lookahead_m else (cfg.lookahead_m, target_d - d)
+            err = _wrap(yaw_e + math.atan2(aim[1], aim[0]) - pose[2])  # of the leading end
+            if aligning and abs(err) < cfg.align_tolerance_rad:
+                aligning = False
+            w = max(-cfg.max_turn_rate_rps, min(cfg.max_turn_rate_rps, cfg.heading_gain * err))
+            if now < reverse_until:
+                v_goal, w = -cfg.slow_speed_mps, 0.0  # unstick: back off (pull forward when reversing)
+            elif aligning or abs(err) > math.pi / 3:
+                v_goal = 0.0
+            else:
+                v_goal = min(cfg.cruise_speed_mps * math.cos(err),
+                             math.sqrt(cfg.max_accel_mps2 * remaining) + 0.05)
+                if near:
+                    v_goal = min(v_goal, cfg.slow_speed_mps)
+                if gap is not None:
+                    v_goal = min(v_goal, max(0.0, gap - cfg.blocked_stop_distance_m))
+            # blocked: no feasible path, stopped in front of it long enough to have mapped it well
+            if gap is not None and gap < cfg.blocked_stop_distance_m + cfg.plan_slice_m:
+                if blocked_since < 0:
+                    blocked_since = now
+                elif now - blocked_since >= cfg.blocked_confirm_s:
+                    return "blocked"
+            else:
+                blocked_since = -1.0
+            # stuck: commanded forward, no progress along the corridor over the window
+            if s > ref_s + cfg.stuck_min_progress_m or v_goal <= 0.05 or now < reverse_until:
+                ref_s, ref_t = s, now
+            elif now - ref_t > cfg.stuck_window_s:
+                if attempts <= 0:
+                    return "stuck"
+                attempts -= 1
+                reverse_until = now + cfg.unstick_reverse_s
+            step = cfg.max_accel_mps2 * dt
+            self.v_cmd += max(-step, min(step, v_goal - self.v_cmd))
+            self._step(self._volts(sign * self.v_cmd, w))
+
+    def settle(self) -> None:
+        """Brake to rest: hold wheel speed references at zero for a short while."""
+        self.integ = [0.0, 0.0]
+        for _ in range(round(0.3 / self.dt)):
+            self._step(self._volts(0.0, 0.0))
+
+
+def _leg(scene: Scene, corridor: Corridor, frm: str, reverse: bool = False) -> _Leg:
+    a, b = corridor.ends_from(frm)
+    return _Leg(a, b, corridor.width_m / 2, scene.layout.room_size_m / 2, scene.cfg, reverse)
+
+
+def drive_edge(scene: Scene, data: mujoco.MjData, source: str, target: str,
+               pose_estimator: PoseEstimator | None = None,
+               landmark_sensor: LandmarkSensor | None = None) -> Traversal:
+    """Drive from `source`'s room to `target`'s along their corridor, or fail and return to `source`.
+
+    `data` is the live simulation (the robot should be in `source`'s room); it is advanced in place.
+    With `pose_estimator` the controller steers by its estimate (fed wheel odometry every control
+    step and `landmark_sensor`'s observations), else by ground truth.
+    """
+    corridor = scene.corridor(source, target)
+    cfg = scene.cfg
+    x, y, _ = planar_pose(data, scene.handles)
+    sx, sy = scene.node_position(source)
+    if math.hypot(x - sx, y - sy) > scene.layout.room_size_m / 2:
+        raise MemoGuardError(f"drive {source}->{target}: the robot is not in {source}'s room "
+                             f"(it is at {x:.2f}, {y:.2f})")
+    wall0 = time.perf_counter()
+    t0 = data.time
+    drv = _Driver(scene, data, pose_estimator, landmark_sensor)
+    timeout = cfg.timeout_factor * (corridor.length_m / cfg.cruise_speed_mps + cfg.manoeuvre_time_s) + cfg.timeout_margin_s
+    outcome = drv.run_leg(_leg(scene, corridor, source), timeout, cfg.unstick_attempts)
+    end_node: str | None = target
+    if outcome != "success":
+        back = drv.run_leg(_leg(scene, corridor, target, reverse=True), timeout, cfg.return_unstick_attempts)
+        end_node = source if back == "success" else None
+    drv.settle()
+    problem = check_healthy(data)
+    if problem:
+        raise RuntimeError(f"drive {source}->{target} in {scene.scenario.id}: {problem}")
+    return Traversal(source=source, target=target, outcome=outcome, end_node=end_node,
+                     sim_time_s=data.time - t0, distance_m=drv.distance, energy_j=drv.energy_j,
+                     energy_units=to_units(drv.energy_j, cfg), min_clearance_m=drv.min_clearance,
+                     final_pose=drv.true_pose, physics_steps=drv.steps, wall_time_s=time.perf_counter() - wall0)
+
+
+def wait_at_node(scene: Scene, data: mujoco.MjData, node: str, duration_s: float | None = None) -> Wait:
+    """Stand still for one wait_for_recovery step; on the Safe_WP pad the battery charges."""
+    cfg = scene.cfg
+    duration_s = cfg.wait_duration_s if duration_s is None else duration_s
+    drv = _Driver(scene, data, None, None)
+    x, y, _ = drv.true_pose
+    on_pad = scene.on_charging_pad(x, y)
+    t0 = data.time
+    for _ in range(max(1, round(duration_s / drv.dt))):
+        drv._step(drv._volts(0.0, 0.0))
+    if on_pad:
+        drv.energy_j -= pad_energy_j(data.time - t0, cfg)
+    return Wait(node=node, on_pad=on_pad, sim_time_s=data.time - t0, energy_j=drv.energy_j,
+                energy_units=to_units(drv.energy_j, cfg))

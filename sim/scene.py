@@ -1,0 +1,297 @@
+"""A scenario becomes a MuJoCo scene: corridors, rooms, markers, beacons and physical edge states.
+
+The family's layout gives the geometry; the scenario's edges give each corridor its physics:
+`battery_cost` sets the corridor's terrain resistance (sized by `PhysicsConfig.terrain_force_n`),
+`partial_blockage` scatters askew debris boxes the robot must weave around, each in an apron of
+rougher rubble, `blocked` puts a barrier across the corridor. The scene is built with `mujoco.MjSpec` on top of the robot spec, so
+`spec.to_xml()` opens in MuJoCo's viewer. Terrain resistance is not a contact property (MuJoCo's
+rolling friction would share the wheels' friction cone): it is a Coulomb torque on the wheel joints
+that the drive loop sets from the patch under the robot (`Scene.terrain_patch_at`).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from memoguard.errors import MemoGuardError
+from sim.layout import Corridor, Layout, layout_for
+from sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
+from sim.robot import RobotHandles, build_robot_spec
+from sim.scenario import Scenario
+
+VISIBILITY_RGBA = {"high": [0.2, 0.75, 0.3, 1.0], "low": [0.9, 0.75, 0.2, 1.0], "near_zero": [0.85, 0.25, 0.2, 1.0]}
+PAD_RGBA = [0.2, 0.4, 0.95, 1.0]
+WALL_RGBA = [0.62, 0.62, 0.66, 1.0]
+DEBRIS_RGBA = [0.55, 0.35, 0.2, 1.0]
+BARRIER_RGBA = [0.8, 0.1, 0.1, 1.0]
+RUBBLE_RGBA = [0.45, 0.33, 0.22, 1.0]
+CHARGING_NODE = "Safe_WP"
+
+
+@dataclass(frozen=True)
+class TerrainPatch:
+    """The floor of one corridor between its rooms, with the extra rolling resistance it imposes."""
+
+    edge: frozenset[str]
+    rect: tuple[float, float, float, float]
+    """xmin, ymin, xmax, ymax in metres."""
+    force_n: float
+
+    def contains(self, x: float, y: float) -> bool:
+        r = self.rect
+        return r[0] <= x <= r[2] and r[1] <= y <= r[3]
+
+
+@dataclass(frozen=True)
+class Box:
+    """A static obstacle (debris piece or barrier) as placed in the scene, for logging and tests."""
+
+    edge: frozenset[str]
+    center: tuple[float, float]
+    half_size: tuple[float, float]
+    yaw: float
+
+
+@dataclass(frozen=True)
+class Scene:
+    scenario: Scenario
+    layout: Layout
+    spec: mujoco.MjSpec
+    model: mujoco.MjModel
+    """Compiled once; the drive loop updates only the wheel frictionloss (the terrain under the robot)."""
+    handles: RobotHandles
+    terrain: tuple[TerrainPatch, ...]
+    """Rubble aprons first (they lie on top of their corridor's patch), then one patch per corridor."""
+    obstacles: tuple[Box, ...]
+    cfg: PhysicsConfig
+
+    def node_position(self, node: str) -> tuple[float, float]:
+        try:
+            return self.layout.positions[node]
+        except KeyError:
+            raise MemoGuardError(f"{self.layout.family}: unknown node {node!r}") from None
+
+    def corridor(self, u: str, v: str) -> Corridor:
+        return self.layout.corridor(u, v)
+
+    def terrain_patch_at(self, x: float, y: float) -> TerrainPatch | None:
+        """The corridor floor under (x, y); None in a room (smooth floor)."""
+        for patch in self.terrain:
+            if patch.contains(x, y):
+                return patch
+        return None
+
+    def on_charging_pad(self, x: float, y: float) -> bool:
+        if CHARGING_NODE not in self.layout.positions:
+            return False
+        return math.dist((x, y), self.layout.positions[CHARGING_NODE]) <= self.cfg.marker_radius_m
+
+    def to_xml(self) -> str:
+        return self.spec.to_xml()
+
+
+def _check_topology(scenario: Scenario, layout: Layout) -> None:
+    nodes = {n.id for n in scenario.nodes}
+    if nodes != set(layout.positions):
+        missing, extra = sorted(set(layout.positions) - nodes), sorted(nodes - set(layout.positions))
+        raise MemoGuardError(f"{scenario.id}: nodes do not match the {layout.family} layout "
+                             f"(missing {missing}, unknown {extra})")
+    edges = {e.key for e in scenario.edges}
+    corridors = {c.key for c in layout.corridors}
+    if edges != corridors:
+        fmt = lambda ks: sorted("-".join(sorted(k)) for k in ks)  # noqa: E731
+        raise MemoGuardError(f"{scenario.id}: edges do not match the {layout.family} layout "
+                             f"(missing {fmt(corridors - edges)}, unknown {fmt(edges - corridors)})")
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+class _Builder:
+    """Adds the static world to a robot spec; one instance per scene."""
+
+    def __init__(self, spec: mujoco.MjSpec, cfg: PhysicsConfig):
+        self.spec, self.cfg, self.world = spec, cfg, spec.worldbody
+        self.count = 0
+
+    def box(self, name: str, center: tuple[float, float], half: tuple[float, float], height: float,
+            rgba: list[float], yaw: float = 0.0, solid: bool = True, z0: float = 0.0) -> None:
+        self.world.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[half[0], half[1], height / 2],
+                            pos=[center[0], center[1], z0 + height / 2], quat=_yaw_quat(yaw), rgba=rgba,
+                            contype=1 if solid else 0, conaffinity=1 if solid else 0, group=0 if solid else 1)
+
+    def floor_patch(self, name: str, rect: tuple[float, float, float, float], rgba: list[float],
+                    z0: float = 0.0005) -> None:
+        """A visual-only decal showing a terrain patch (its resistance lives in `Scene.terrain`)."""
+        self.box(name, ((rect[0] + rect[2]) / 2, (rect[1] + rect[3]) / 2),
+                 ((rect[2] - rect[0]) / 2, (rect[3] - rect[1]) / 2), 0.001, rgba, solid=False, z0=z0)
+
+    def wall(self, center: tuple[float, float], half: tuple[float, float]) -> None:
+        self.count += 1
+        self.box(f"wall/{self.count}", center, half, self.cfg.wall_height_m, WALL_RGBA)
+
+    def room_walls(self, layout: Layout, node: str) -> None:
+        """Four walls around the junction room, each with a doorway where a corridor leaves."""
+        x, y = layout.positions[node]
+        half, t = layout.room_size_m / 2, self.cfg.wall_thickness_m
+        doors = {layout.side_of(node, c): c.width_m for c in layout.corridors if node in c.key}
+        for side in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            off = half + t / 2
+            cx, cy = x + side[0] * off, y + side[1] * off
+            spans = [(-(half + t), half + t)]
+            if side in doors:
+                w = doors[side] / 2
+                spans = [(-(half + t), -w), (w, half + t)]
+            for lo, hi in spans:
+                mid, hl = (lo + hi) / 2, (hi - lo) / 2
+                if side[0]:
+                    self.wall((cx, cy + mid), (t / 2, hl))
+                else:
+                    self.wall((cx + mid, cy), (hl, t / 2))
+
+    def corridor_walls(self, layout: Layout, c: Corridor) -> None:
+        (x0, y0), (x1, y1) = c.start, c.end
+        mx, my = (x0 + x1) / 2, (y0 + y1) / 2
+        hl = (c.length_m - layout.room_size_m) / 2
+        t, off = self.cfg.wall_thickness_m, c.width_m / 2 + self.cfg.wall_thickness_m / 2
+        for sign in (1.0, -1.0):
+            if c.horizontal:
+                self.wall((mx, my + sign * off), (hl, t / 2))
+            else:
+                self.wall((mx + sign * off, my), (t / 2, hl))
+
+
+def _frame(c: Corridor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Origin (node a), unit direction a->b and left normal of a corridor."""
+    p0, p1 = np.array(c.start), np.array(c.end)
+    e = (p1 - p0) / np.linalg.norm(p1 - p0)
+    return p0, e, np.array([-e[1], e[0]])
+
+
+def _debris(c: Corridor, layout: Layout, cfg: PhysicsConfig,
+            rng: np.random.Generator) -> list[tuple[Box, float, float]]:
+    """Askew pieces on random walls, each leaving a random free gap: (box, s along c, half length)."""
+    p0, e, n = _frame(c)
+    half = layout.room_size_m / 2
+    start, stop = half + cfg.debris_end_clearance_m, c.length_m - half - cfg.debris_end_clearance_m
+    count = int(rng.integers(cfg.debris_count[0], cfg.debris_count[1] + 1))
+    lengths = rng.uniform(*cfg.debris_length_m, size=count)
+    slack = stop - start - float(lengths.sum()) - (count - 1) * cfg.debris_min_spacing_m
+    while slack < 0 and count > 1:  # a short corridor holds fewer pieces
+        count -= 1
+        lengths = lengths[:count]
+        slack = stop - start - float(lengths.sum()) - (count - 1) * cfg.debris_min_spacing_m
+    offsets = np.sort(rng.uniform(0.0, max(slack, 0.0), size=count))
+    yaw0 = math.atan2(e[1], e[0])
+    pieces = []
+    for k in range(count):
+        s_k = start + offsets[k] + float(lengths[:k].sum()) + k * cfg.debris_min_spacing_m + lengths[k] / 2
+        side = 1.0 if rng.random() < 0.5 else -1.0
+        protrusion = max(c.width_m - float(rng.uniform(*cfg.debris_gap_m)), cfg.wall_thickness_m)
+        center = p0 + s_k * e + side * (c.width_m / 2 - protrusion / 2) * n
+        yaw = yaw0 + math.radians(float(rng.uniform(-cfg.debris_yaw_deg, cfg.debris_yaw_deg)))
+        box = Box(c.key, (float(center[0]), float(center[1])), (float(lengths[k]) / 2, protrusion / 2), yaw)
+        pieces.append((box, s_k, float(lengths[k]) / 2))
+    return pieces
+
+
+def _band(c: Corridor, s_lo: float, s_hi: float) -> tuple[float, float, float, float]:
+    """Axis-aligned rectangle of the corridor between distances s_lo and s_hi from node a."""
+    p0, e, _ = _frame(c)
+    (x0, y0), (x1, y1) = p0 + s_lo * e, p0 + s_hi * e
+    w = c.width_m / 2
+    if c.horizontal:
+        return (min(x0, x1), y0 - w, max(x0, x1), y0 + w)
+    return (x0 - w, min(y0, y1), x0 + w, max(y0, y1))
+
+
+def _barrier(c: Corridor, cfg: PhysicsConfig) -> Box:
+    p0, e, _ = _frame(c)
+    center = p0 + 0.5 * c.length_m * e
+    return Box(c.key, (float(center[0]), float(center[1])),
+               (cfg.barrier_thickness_m / 2, c.width_m / 2 + cfg.wall_thickness_m), math.atan2(e[1], e[0]))
+
+
+def _terrain_rgba(force_n: float, cfg: PhysicsConfig) -> list[float]:
+    """Smooth concrete grey towards rubble brown with the corridor's resistance."""
+    k = min(1.0, force_n / (7 * cfg.joules_per_unit))
+    return [0.55 + 0.1 * k, 0.55 - 0.2 * k, 0.55 - 0.35 * k, 1.0]
+
+
+def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
+                cfg: PhysicsConfig = DEFAULT_PHYSICS) -> Scene:
+    """Compile the scene of `scenario`; `rng` (default seed 0) places the debris."""
+    rng = rng if rng is not None else np.random.default_rng(0)
+    layout = layout_for(scenario.map_class)
+    _check_topology(scenario, layout)
+    spec = build_robot_spec(cfg)
+    spec.modelname = f"memoguard_{scenario.id}"
+    b = _Builder(spec, cfg)
+    xs = [p[0] for p in layout.positions.values()]
+    ys = [p[1] for p in layout.positions.values()]
+    margin = layout.room_size_m + cfg.floor_margin_m
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                            pos=[(min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2, 0.0],
+                            size=[(max(xs) - min(xs)) / 2 + margin, (max(ys) - min(ys)) / 2 + margin, 0.1],
+                            rgba=[0.5, 0.5, 0.52, 1.0])
+    spec.worldbody.add_light(name="sun", pos=[(min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2, 15.0],
+                             dir=[0.0, 0.0, -1.0], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    visibility = {n.id: n.visibility for n in scenario.nodes}
+    for node, (x, y) in layout.positions.items():
+        b.room_walls(layout, node)
+        spec.worldbody.add_geom(name=f"node/{node}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                                size=[cfg.marker_radius_m, 0.001, 0], pos=[x, y, 0.002],
+                                rgba=PAD_RGBA if node == CHARGING_NODE else VISIBILITY_RGBA[visibility[node]],
+                                contype=0, conaffinity=0, group=1)
+    edges = {e.key: e for e in scenario.edges}
+    rubble, terrain, obstacles = [], [], []
+    half = layout.room_size_m / 2
+    floor_n = cfg.floor_rolling_coeff * cfg.robot_mass_kg * cfg.gravity
+    for c in layout.corridors:
+        b.corridor_walls(layout, c)
+        edge = edges[c.key]
+        force = cfg.terrain_force_n(edge.battery_cost, c.length_m, layout.terrain_length_m(c))
+        rect = _band(c, half, c.length_m - half)
+        terrain.append(TerrainPatch(c.key, rect, force))
+        name = f"{c.a}--{c.b}"
+        b.floor_patch(f"terrain/{name}", rect, _terrain_rgba(force, cfg))
+        if edge.obstacle == "partial_blockage":
+            for k, (box, s_k, hl) in enumerate(_debris(c, layout, cfg, rng)):
+                b.box(f"debris/{name}/{k}", box.center, box.half_size, cfg.debris_height_m, DEBRIS_RGBA, box.yaw)
+                obstacles.append(box)
+                apron = _band(c, s_k - hl - cfg.rubble_apron_m, s_k + hl + cfg.rubble_apron_m)
+                rubble.append(TerrainPatch(c.key, apron, cfg.rubble_factor * force + (cfg.rubble_factor - 1) * floor_n))
+                b.floor_patch(f"rubble/{name}/{k}", apron, RUBBLE_RGBA, z0=0.001)
+        elif edge.obstacle == "blocked":
+            box = _barrier(c, cfg)
+            b.box(f"barrier/{name}", box.center, box.half_size, cfg.wall_height_m, BARRIER_RGBA, box.yaw)
+            obstacles.append(box)
+    for k, (x, y) in enumerate(layout.beacons):
+        spec.worldbody.add_geom(name=f"beacon/{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                                size=[cfg.beacon_radius_m, 0, 0], pos=[x, y, cfg.beacon_height_m],
+                                rgba=[1.0, 1.0, 1.0, 1.0], contype=0, conaffinity=0, group=1)
+    try:
+        model = spec.compile()
+    except ValueError as err:
+        raise MemoGuardError(f"{scenario.id}: scene does not compile ({err})") from None
+    return Scene(scenario=scenario, layout=layout, spec=spec, model=model, handles=RobotHandles.resolve(model, cfg),
+                 terrain=tuple(rubble + terrain), obstacles=tuple(obstacles), cfg=cfg)
+
+
+def export_scene_xml(scenario: Scenario, path: str | os.PathLike, seed: int = 0,
+                     cfg: PhysicsConfig = DEFAULT_PHYSICS) -> Path:
+    """Write the MJCF that `scenario` becomes (debris placed with `seed`); returns the path written."""
+    path = Path(path)
+    xml = build_scene(scenario, np.random.default_rng(seed), cfg).to_xml()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(xml)
+    os.replace(tmp, path)
+    return path
