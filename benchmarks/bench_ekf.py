@@ -1,6 +1,6 @@
 """Cost of the localization EKF per control tick, against filterpy's stock EKF and against physics.
 
-    PYTHONPATH=. python benchmarks/bench_ekf.py [--ticks N]
+    PYTHONPATH=. python benchmarks/bench_ekf.py [--ticks N] [--repeats R]
 
 Prints µs per `predict` and per `update` with 1–3 beacons, the same work done by filterpy's stock
 `ExtendedKalmanFilter.predict_update` (generic matrices, stacked measurement) and their ratio, and
@@ -64,19 +64,19 @@ def workload(ticks: int, landmarks_per_tick: int, seed: int = 0):
 
 
 def time_subclass(work) -> tuple[float, float]:
-    """µs per predict and per update."""
+    """µs per predict and per update, each call timed on its own."""
     ekf = LocalizationEKF((0.0, 0.0, 0.0), 0.9)
-    start = time.perf_counter()
-    for wheels, _ in work:
-        ekf.predict(*wheels)
-    predict = time.perf_counter() - start
-    ekf = LocalizationEKF((0.0, 0.0, 0.0), 0.9)
-    start = time.perf_counter()
+    clock = time.perf_counter
+    predict = update = 0.0
     for wheels, obs in work:
+        t0 = clock()
         ekf.predict(*wheels)
+        t1 = clock()
         ekf.update(obs)
-    both = time.perf_counter() - start
-    return 1e6 * predict / len(work), 1e6 * (both - predict) / len(work)
+        t2 = clock()
+        predict += t1 - t0
+        update += t2 - t1
+    return 1e6 * predict / len(work), 1e6 * update / len(work)
 
 
 def time_stock(work) -> float:
@@ -132,15 +132,16 @@ def time_physics(steps: int) -> float:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--ticks", type=int, default=20000)
+    parser.add_argument("--repeats", type=int, default=3, help="report the fastest of this many runs")
     args = parser.parse_args()
-    physics = time_physics(50 * STEPS_PER_TRAVERSAL)
+    physics = min(time_physics(50 * STEPS_PER_TRAVERSAL) for _ in range(args.repeats))
     ticks_per_traversal = STEPS_PER_TRAVERSAL // STEPS_PER_TICK
     print(f"physics (minimal robot): {physics:.1f} µs/step, {physics * STEPS_PER_TRAVERSAL / 1e3:.1f} ms/traversal")
     for k in (1, 2, 3):
         work = workload(args.ticks, k)
         assert all(len(obs) == k for _, obs in work)
-        predict, update = time_subclass(work)
-        stock = time_stock(work)
+        predict, update = (min(t) for t in zip(*(time_subclass(work) for _ in range(args.repeats))))
+        stock = min(time_stock(work) for _ in range(args.repeats))
         ekf_traversal = (predict + update) * ticks_per_traversal
         share = ekf_traversal / (ekf_traversal + physics * STEPS_PER_TRAVERSAL)
         print(f"{k} beacon(s): predict {predict:5.1f} µs, update {update:5.1f} µs, tick {predict + update:5.1f} µs | "
