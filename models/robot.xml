@@ -30,8 +30,8 @@
   </worldbody>
 
   <actuator>
-    <general name="motor_left" joint="wheel_left" ctrlrange="-24 24" ctrllimited="true" actlimited="false" gear="40" dyntype="dcmotor" dynprm="0" actearly="true" gaintype="dcmotor" biastype="dcmotor" gainprm="0.5 0.045"/>
-    <general name="motor_right" joint="wheel_right" ctrlrange="-24 24" ctrllimited="true" actlimited="false" gear="40" dyntype="dcmotor" dynprm="0" actearly="true" gaintype="dcmotor" biastype="dcmotor" gainprm="0.5 0.045"/>
+    <general name="motor_left" joint="wheel_left" ctrlrange="-24 24" ctrllimited="true" actlimited="false" gear="40" dyntype="dcmotor" dynprm="0" actearly="true" gaintype="dcmotor" biastype="dcmotor" gainprm="0.25 0.045"/>
+    <general name="motor_right" joint="wheel_right" ctrlrange="-24 24" ctrllimited="true" actlimited="false" gear="40" dyntype="dcmotor" dynprm="0" actearly="true" gaintype="dcmotor" biastype="dcmotor" gainprm="0.25 0.045"/>
   </actuator>
 
   <sensor>

@@ -31,20 +31,21 @@ _SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 
 
 class PoseEstimator(Protocol):
-    """What the controller steers by (e.g. sim/ekf.py). Angles in radians, distances in metres."""
+    """What the controller steers by; `sim.ekf.LocalizationEKF` fits. Angles in radians, metres."""
 
-    def predict(self, d_left_m: float, d_right_m: float, dt: float) -> None:
-        """Wheel-odometry step: distance each wheel rolled (encoder angle x radius) over `dt`."""
+    def predict(self, d_left_rad: float, d_right_rad: float) -> None:
+        """One control tick of wheel odometry: the encoders' angle change (an adapter may add slip)."""
 
-    def update(self, observations: Sequence[Any]) -> None:
-        """Landmark observations as produced by the `LandmarkSensor` given to `drive_edge`."""
+    def update(self, observations: Sequence[Any]) -> Any:
+        """This tick's landmark observations, as produced by the `LandmarkSensor` given to `drive_edge`."""
 
     def pose(self) -> tuple[float, float, float]:
         """Current (x, y, yaw) estimate."""
 
 
 LandmarkSensor = Callable[[tuple[float, float, float], float], Sequence[Any]]
-"""(true pose, sim time) -> observations of the beacons; empty when nothing is seen this step."""
+"""(true pose, sim time) -> this tick's beacon observations (e.g. `sim.sensing.sense_landmarks`
+bound to the scene's beacons, the local visibility and a seeded generator); may be empty."""
 
 
 @dataclass(frozen=True)
@@ -205,18 +206,16 @@ class _Driver:
         self.front_x = cfg.chassis_offset_x_m + cfg.chassis_half_m[0]
         self.back_x = cfg.chassis_half_m[0] - cfg.chassis_offset_x_m
         self.half_w = cfg.chassis_half_m[1]
+        self.kg = cfg.wheel_torque_constant
         self._sense()
         self.true_pose = planar_pose(data, self.h)
         self.enc = [self.sd[self.h.encoder_adr], self.sd[self.h.encoder_adr + 1]]
 
     # --- physics and sensing -----------------------------------------------------------------
     def _sense(self) -> None:
-        m, d = self.m, self.d
-        m.opt.disableflags &= ~_SENSOR_OFF
-        mujoco.mj_sensorPos(m, d)
-        mujoco.mj_sensorVel(m, d)
-        m.opt.disableflags |= _SENSOR_OFF
-        self.sd = d.sensordata.tolist()
+        mujoco.mj_sensorPos(self.m, self.d)
+        mujoco.mj_sensorVel(self.m, self.d)
+        self.sd = self.d.sensordata.tolist()
 
     def _set_terrain(self, x: float, y: float) -> None:
         patch = self.patch
@@ -238,7 +237,9 @@ class _Driver:
         self._set_terrain(x0, y0)
         d.ctrl[h.motors[0]] = volts[0]
         d.ctrl[h.motors[1]] = volts[1]
+        m.opt.disableflags |= _SENSOR_OFF  # sensors are read once per control step, below
         mujoco.mj_step(m, d, self.nstep)
+        m.opt.disableflags &= ~_SENSOR_OFF
         self.steps += self.nstep
         self.energy_j += (motor_energy_j(volts[0], d.qpos[h.wheel_qpos[0]] - q0[0], dt, cfg)
                           + motor_energy_j(volts[1], d.qpos[h.wheel_qpos[1]] - q0[1], dt, cfg)
@@ -248,12 +249,9 @@ class _Driver:
         self._sense()
         enc = (self.sd[h.encoder_adr], self.sd[h.encoder_adr + 1])
         if self.estimator is not None:
-            r = cfg.wheel_radius_m
-            self.estimator.predict((enc[0] - self.enc[0]) * r, (enc[1] - self.enc[1]) * r, dt)
+            self.estimator.predict(enc[0] - self.enc[0], enc[1] - self.enc[1])
             if self.sensor is not None:
-                obs = self.sensor(self.true_pose, d.time)
-                if obs:
-                    self.estimator.update(obs)
+                self.estimator.update(self.sensor(self.true_pose, d.time))
         self.enc = list(enc)
 
     def pose(self) -> tuple[float, float, float]:
@@ -263,7 +261,7 @@ class _Driver:
         """Unicycle command -> wheel speed references -> voltages (back-EMF feed-forward + PI, current limit)."""
         cfg, sd, h = self.cfg, self.sd, self.h
         half_track, r = cfg.wheel_track_m / 2, cfg.wheel_radius_m
-        kg, lim = cfg.wheel_torque_constant, cfg.current_limit_a * cfg.motor_resistance_ohm
+        kg, lim = self.kg, cfg.current_limit_a * cfg.motor_resistance_ohm
         out = []
         for i, ref in enumerate(((v - w * half_track) / r, (v + w * half_track) / r)):
             speed = sd[h.wheelspeed_adr + i]

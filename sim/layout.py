@@ -3,8 +3,8 @@
 A scenario only carries a topology; the physical world needs geometry. Each family's layout
 (`models/maps/<family>.json`) places the reference topology's nodes on an axis-aligned grid (metres),
 gives every edge a straight corridor of a given width between square junction rooms, and lists the
-wall-mounted beacons the EKF uses. `FAMILIES` is the registry the scene builder and the property
-tests iterate over.
+wall-mounted beacons the EKF uses. `LAYOUTS` holds one per family of `sim.families.FAMILIES`
+(the tests check both registries agree, topology included).
 """
 
 from __future__ import annotations
@@ -151,13 +151,13 @@ def _load_registry() -> Mapping[str, Layout]:
     return MappingProxyType({lay.family: lay for lay in layouts})
 
 
-FAMILIES: Mapping[str, Layout] = _load_registry()
+LAYOUTS: Mapping[str, Layout] = _load_registry()
 """Every map family with a physical layout, by map_class."""
 
 
 def layout_for(family: str) -> Layout:
     try:
-        return FAMILIES[family]
+        return LAYOUTS[family]
     except KeyError:
         raise MemoGuardError(
-            f"map_class {family!r} has no physical layout; known: {', '.join(sorted(FAMILIES))}") from None
+            f"map_class {family!r} has no physical layout; known: {', '.join(sorted(LAYOUTS))}") from None

@@ -57,8 +57,9 @@ class PhysicsConfig:
     # --- wheel motors (MuJoCo dcmotor, quasi-static: v = iR + Ke*w, tau = Kt*i) ---------------
     motor_kt: float = 0.045
     """N*m/A at the rotor; Ke = Kt in SI units (same flux), so one constant serves both."""
-    motor_resistance_ohm: float = 0.5
-    """Winding resistance: copper loss i^2 R stays < 10 % of shaft power at the highest terrain cost."""
+    motor_resistance_ohm: float = 0.25
+    """Winding resistance: copper loss i^2 R stays under ~8 % of shaft power even at the highest
+    terrain cost, so energy stays close to linear in the graph cost."""
     gear_ratio: float = 40.0
     """Wheel torque constant 1.8 N*m/A; no-load wheel speed 24 V / 1.8 = 13 rad/s = 1.3 m/s."""
     rotor_inertia_kgm2: float = 3e-6
@@ -82,11 +83,12 @@ class PhysicsConfig:
     must exceed the smooth-floor energy of the longest edge (10 m, ~66 J) so that cost 1 is realisable."""
     floor_rolling_coeff: float = 0.012
     """Rubber wheels on smooth concrete (rooms, and the base of every corridor)."""
-    nominal_drive_efficiency: float = 0.85
-    """Battery-to-wheel efficiency used only to size a corridor's terrain (driver x motor at cruise)."""
-    manoeuvre_time_s: float = 3.0
-    """Acceleration, braking and the turn at the start of an edge, added to the cruise time when a
-    corridor's terrain is sized."""
+    nominal_drive_efficiency: float = 0.87
+    """Battery-to-wheel efficiency used only to size a corridor's terrain: driver 0.95 x motor ~0.92
+    at cruise (measured 0.86-0.89 over the cost range)."""
+    manoeuvre_time_s: float = 1.0
+    """Acceleration and braking, added to the cruise time when a corridor's terrain is sized. Turning
+    at a junction is not part of an edge's cost: it depends on where the robot came from."""
 
     # --- charging pad at Safe_WP ----------------------------------------------------------------
     pad_power_w: float = 50.0
@@ -108,10 +110,13 @@ class PhysicsConfig:
     align_tolerance_rad: float = 0.2
     """Turn in place first when the start heading is off by more than this."""
     arrive_tolerance_m: float = 0.08
-    wheel_speed_kp: float = 3.0
-    """Volts per rad/s of wheel-speed error, on top of the back-EMF feed-forward Ke*G*w_ref."""
+    wheel_speed_kp: float = 0.5
+    """Volts per rad/s of wheel-speed error, on top of the back-EMF feed-forward Ke*G*w_ref. Kept well
+    below Ke*G (1.8): the motor settles within one control period, so a gain near it overshoots
+    every period and burns energy in an accelerate/brake limit cycle."""
     wheel_speed_ki: float = 20.0
-    """Volts per rad of integrated wheel-speed error: removes the droop that terrain load causes."""
+    """Volts per rad of integrated wheel-speed error: removes the droop that terrain load causes;
+    the error shrinks by (1 - ki*dt/(Ke*G)) = 0.78 per control step."""
     obstacle_margin_m: float = 0.08
     """Keep-out between the chassis footprint and any sensed debris point."""
     wall_inflation_m: float = 0.28
@@ -158,7 +163,7 @@ class PhysicsConfig:
     pieces on opposite walls in most cases, not in all."""
     rubble_apron_m: float = 0.4
     """Loose rubble extends this far before and after each piece, across the corridor."""
-    rubble_factor: float = 1.5
+    rubble_factor: float = 1.6
     """Rubble multiplies the corridor's terrain resistance: with the swerve and the slow approach
     this makes a partially blocked corridor cost ~20 % more than a clear one of the same graph
     cost, the paper's obstacle multiplier (1.2)."""

@@ -50,8 +50,10 @@ class TerrainPatch:
 
 @dataclass(frozen=True)
 class Box:
-    """A static obstacle (debris piece or barrier) as placed in the scene, for logging and tests."""
+    """A static obstacle as placed in the scene, for logging and tests."""
 
+    kind: str
+    """debris or barrier"""
     edge: frozenset[str]
     center: tuple[float, float]
     half_size: tuple[float, float]
@@ -197,7 +199,7 @@ def _debris(c: Corridor, layout: Layout, cfg: PhysicsConfig,
         protrusion = max(c.width_m - float(rng.uniform(*cfg.debris_gap_m)), cfg.wall_thickness_m)
         center = p0 + s_k * e + side * (c.width_m / 2 - protrusion / 2) * n
         yaw = yaw0 + math.radians(float(rng.uniform(-cfg.debris_yaw_deg, cfg.debris_yaw_deg)))
-        box = Box(c.key, (float(center[0]), float(center[1])), (float(lengths[k]) / 2, protrusion / 2), yaw)
+        box = Box("debris", c.key, (float(center[0]), float(center[1])), (float(lengths[k]) / 2, protrusion / 2), yaw)
         pieces.append((box, s_k, float(lengths[k]) / 2))
     return pieces
 
@@ -215,7 +217,7 @@ def _band(c: Corridor, s_lo: float, s_hi: float) -> tuple[float, float, float, f
 def _barrier(c: Corridor, cfg: PhysicsConfig) -> Box:
     p0, e, _ = _frame(c)
     center = p0 + 0.5 * c.length_m * e
-    return Box(c.key, (float(center[0]), float(center[1])),
+    return Box("barrier", c.key, (float(center[0]), float(center[1])),
                (cfg.barrier_thickness_m / 2, c.width_m / 2 + cfg.wall_thickness_m), math.atan2(e[1], e[0]))
 
 
