@@ -37,22 +37,37 @@ class Retrieved:
 
 
 class _Group:
-    """Columns of the memories eligible at one (target, node), in bank order."""
+    """Columns of the memories eligible at one (target, node), in bank order.
+
+    Similarity depends on a memory only through a few small keys — (visibility, obstacle, edge cost,
+    hop destination) for the environment part and (battery range, confidence level) for the agent
+    part — so each distinct pair of keys is scored once and gathered back to the memories.
+    """
 
     def __init__(self, indices: list[int], memories: tuple[EpisodicMemory, ...], vocab: dict[str, int]):
         ms = [memories[i] for i in indices]
         self.indices = np.asarray(indices)
-        self.visibility = np.array([VISIBILITY_RANK[m.key.visibility] for m in ms], dtype=float)
-        self.obstacle = np.array([OBSTACLE_RANK[m.key.obstacle] for m in ms], dtype=float)
-        self.edge_cost = np.array([np.nan if m.key.edge_cost is None else m.key.edge_cost for m in ms])
-        self.to_code = np.array([vocab[m.to_node] if m.to_node is not None else len(vocab) for m in ms])
-        lo = np.array([m.key.battery_low for m in ms], dtype=float)
-        self.battery_high = np.array([m.key.battery_high for m in ms], dtype=float)
-        self.battery_mid = (lo + self.battery_high) / 2
-        self.confidence = np.array([CONFIDENCE_RANK[m.key.confidence_level] for m in ms], dtype=float)
+        env_rows = np.array([(VISIBILITY_RANK[m.key.visibility], OBSTACLE_RANK[m.key.obstacle],
+                              -1.0 if m.key.edge_cost is None else m.key.edge_cost,
+                              vocab[m.to_node] if m.to_node is not None else len(vocab)) for m in ms], dtype=float)
+        agent_rows = np.array([((m.key.battery_low + m.key.battery_high) / 2, m.key.battery_high,
+                                CONFIDENCE_RANK[m.key.confidence_level]) for m in ms], dtype=float)
+        env_keys, env_of = np.unique(env_rows, axis=0, return_inverse=True)
+        agent_keys, agent_of = np.unique(agent_rows, axis=0, return_inverse=True)
+        self.visibility, self.obstacle = env_keys[:, 0], env_keys[:, 1]
+        self.edge_cost = np.where(env_keys[:, 2] < 0, np.nan, env_keys[:, 2])
+        self.to_code = env_keys[:, 3].astype(int)
+        self.battery_mid, self.battery_high, self.confidence = agent_keys.T
+        pairs, self.pair_of = np.unique(env_of.ravel() * len(agent_keys) + agent_of.ravel(), return_inverse=True)
+        self.pair_env, self.pair_agent = np.divmod(pairs, len(agent_keys))
         self.action = np.array([ACTION_CODE[m.action] for m in ms])
         self.success_rate = np.array([m.outcome.success_rate for m in ms])
         self.successes = np.array([m.outcome.successes for m in ms], dtype=float)
+
+
+def _unit(x: np.ndarray) -> np.ndarray:
+    """Clamp to [0, 1] (np.clip costs several µs on the small arrays of a decision)."""
+    return np.minimum(np.maximum(x, 0.0), 1.0)
 
 
 def _rank_similarity(a: np.ndarray, b: float) -> np.ndarray:
@@ -104,12 +119,11 @@ class Retriever:
                 cost[j] = edge.battery_cost
         here = graph.nodes.get(node)
         vis_sim = (_rank_similarity(group.visibility, VISIBILITY_RANK[here.visibility]) if here
-                   else np.zeros(len(group.indices)))
+                   else np.zeros(len(group.visibility)))
         obs_sim = 1.0 - np.abs(group.obstacle - obstacle[group.to_code]) / 2.0
         a, b = group.edge_cost, cost[group.to_code]
         a_none, b_none = np.isnan(a), np.isnan(b)
-        with np.errstate(invalid="ignore"):
-            numeric = np.clip(1.0 - np.abs(a - b) / np.maximum(np.maximum(a, b), 1.0), 0.0, 1.0)
+        numeric = _unit(1.0 - np.abs(a - b) / np.maximum(np.maximum(a, b), 1.0))  # nan where either is None
         edge_sim = np.where(a_none & b_none, 1.0, np.where(a_none | b_none, 0.0, numeric))
         result = per_graph[group_key] = (vis_sim + obs_sim + edge_sim) / 3.0
         return result
@@ -123,11 +137,10 @@ class Retriever:
         if cached is None:
             env = self._environment_similarity(graph, group_key, group)
             mid = (lo + hi) / 2
-            bat = np.clip(1.0 - np.abs(group.battery_mid - mid) / np.maximum(np.maximum(group.battery_high, hi), 1.0),
-                          0.0, 1.0)
+            bat = _unit(1.0 - np.abs(group.battery_mid - mid) / np.maximum(np.maximum(group.battery_high, hi), 1.0))
             agent = (bat + _rank_similarity(group.confidence, CONFIDENCE_RANK[level])) / 2.0
-            score = (self._w_env * env + self._w_agent * agent) / self._w_sum
-            cached = per_graph[key] = (score, env, agent)
+            pair_score = (self._w_env * env[group.pair_env] + self._w_agent * agent[group.pair_agent]) / self._w_sum
+            cached = per_graph[key] = (pair_score[group.pair_of], env, agent)
         return cached
 
     def _action_mask(self, allowed: frozenset[Action]) -> np.ndarray:
@@ -176,5 +189,6 @@ class Retriever:
                 candidates = candidates[score[candidates] >= kth]
             order = candidates[np.lexsort((candidates, -group.successes[candidates],
                                            -group.success_rate[candidates], -score[candidates]))][:k]
-        return [Retrieved(self.memories[group.indices[j]], float(score[j]), float(env[j]), float(agent[j]))
-                for j in order]
+        pair = group.pair_of[order]
+        return [Retrieved(self.memories[group.indices[j]], float(score[j]), float(env[group.pair_env[p]]),
+                          float(agent[group.pair_agent[p]])) for j, p in zip(order, pair)]
