@@ -97,7 +97,7 @@ def time_per_call(fn, items, repeat=3):
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--trials", type=int, default=2, help="trials per trap scenario for the throughput test")
+    ap.add_argument("--trials", type=int, default=5, help="trials per trap scenario for the throughput test")
     ap.add_argument("--sizes", default="12000,100000,1000000")
     args = ap.parse_args()
     config = SimConfig()
@@ -109,6 +109,17 @@ def main() -> None:
     print(f"bank: {len(bank)} memories (nominal recipe, 50 trials × {len(clean)} scenarios)\n")
 
     print("graph-world throughput, one core, full bank:")
+    retriever, spent = runtime.retriever, [0.0, 0]
+    plain_retrieve = retriever.retrieve
+
+    def timed_retrieve(*a, **kw):  # measures retrieval as a sweep really calls it
+        t0 = time.perf_counter()
+        out = plain_retrieve(*a, **kw)
+        spent[0] += time.perf_counter() - t0
+        spent[1] += 1
+        return out
+
+    retriever.retrieve = timed_retrieve
     for name in PAPER_POLICIES + ("oracle",):
         policy, world = make_policy(name, runtime), GraphWorld(config, DEFAULT)
         steps, t = 0, time.perf_counter()
@@ -118,6 +129,9 @@ def main() -> None:
         dt = time.perf_counter() - t
         n = len(traps) * args.trials
         print(f"  {name:18s} {n / dt:8.0f} trials/s  {1e6 * dt / steps:6.1f} µs/step")
+    retriever.retrieve = plain_retrieve
+    print(f"  retrieval inside these sweeps: {1e6 * spent[0] / max(spent[1], 1):.1f} µs per decision "
+          f"over {spent[1]} decisions ({len(bank)} memories)")
 
     print("\nretrieval latency per decision (top-1, phase mask), columnar vs naive loop:")
     rng = random.Random(1)
