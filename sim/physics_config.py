@@ -163,10 +163,10 @@ class PhysicsConfig:
     pieces on opposite walls in most cases, not in all."""
     rubble_apron_m: float = 0.4
     """Loose rubble extends this far before and after each piece, across the corridor."""
-    rubble_factor: float = 1.6
-    """Rubble multiplies the corridor's terrain resistance: with the swerve and the slow approach
-    this makes a partially blocked corridor cost ~20 % more than a clear one of the same graph
-    cost, the paper's obstacle multiplier (1.2)."""
+    rubble_factor: float = 1.25
+    """Rubble multiplies the floor's resistance. The slow approach and the swerve alone add ~11 %;
+    with the aprons a partially blocked corridor costs ~20-25 % more than a clear one of the same
+    graph cost, close to the paper's obstacle multiplier (1.2)."""
     debris_height_m: float = 0.35
     debris_end_clearance_m: float = 0.4
     """Debris stays this far inside the corridor ends, so rooms stay clear for turning."""

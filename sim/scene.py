@@ -69,7 +69,8 @@ class Scene:
     """Compiled once; the drive loop updates only the wheel frictionloss (the terrain under the robot)."""
     handles: RobotHandles
     terrain: tuple[TerrainPatch, ...]
-    """Rubble aprons first (they lie on top of their corridor's patch), then one patch per corridor."""
+    """Non-overlapping floor patches tiling every corridor between its rooms (rubble aprons are
+    patches of their own)."""
     obstacles: tuple[Box, ...]
     cfg: PhysicsConfig
 
@@ -129,11 +130,10 @@ class _Builder:
                             pos=[center[0], center[1], z0 + height / 2], quat=_yaw_quat(yaw), rgba=rgba,
                             contype=1 if solid else 0, conaffinity=1 if solid else 0, group=0 if solid else 1)
 
-    def floor_patch(self, name: str, rect: tuple[float, float, float, float], rgba: list[float],
-                    z0: float = 0.0005) -> None:
+    def floor_patch(self, name: str, rect: tuple[float, float, float, float], rgba: list[float]) -> None:
         """A visual-only decal showing a terrain patch (its resistance lives in `Scene.terrain`)."""
         self.box(name, ((rect[0] + rect[2]) / 2, (rect[1] + rect[3]) / 2),
-                 ((rect[2] - rect[0]) / 2, (rect[3] - rect[1]) / 2), 0.001, rgba, solid=False, z0=z0)
+                 ((rect[2] - rect[0]) / 2, (rect[3] - rect[1]) / 2), 0.001, rgba, solid=False, z0=0.0005)
 
     def wall(self, center: tuple[float, float], half: tuple[float, float]) -> None:
         self.count += 1
@@ -253,28 +253,35 @@ def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
                                 rgba=PAD_RGBA if node == CHARGING_NODE else VISIBILITY_RGBA[visibility[node]],
                                 contype=0, conaffinity=0, group=1)
     edges = {e.key: e for e in scenario.edges}
-    rubble, terrain, obstacles = [], [], []
+    terrain, obstacles = [], []
     half = layout.room_size_m / 2
     floor_n = cfg.floor_rolling_coeff * cfg.robot_mass_kg * cfg.gravity
     for c in layout.corridors:
         b.corridor_walls(layout, c)
         edge = edges[c.key]
         force = cfg.terrain_force_n(edge.battery_cost, c.length_m, layout.terrain_length_m(c))
-        rect = _band(c, half, c.length_m - half)
-        terrain.append(TerrainPatch(c.key, rect, force))
         name = f"{c.a}--{c.b}"
-        b.floor_patch(f"terrain/{name}", rect, _terrain_rgba(force, cfg))
+        aprons: list[tuple[float, float]] = []
         if edge.obstacle == "partial_blockage":
             for k, (box, s_k, hl) in enumerate(_debris(c, layout, cfg, rng)):
                 b.box(f"debris/{name}/{k}", box.center, box.half_size, cfg.debris_height_m, DEBRIS_RGBA, box.yaw)
                 obstacles.append(box)
-                apron = _band(c, s_k - hl - cfg.rubble_apron_m, s_k + hl + cfg.rubble_apron_m)
-                rubble.append(TerrainPatch(c.key, apron, cfg.rubble_factor * force + (cfg.rubble_factor - 1) * floor_n))
-                b.floor_patch(f"rubble/{name}/{k}", apron, RUBBLE_RGBA, z0=0.001)
+                aprons.append((max(half, s_k - hl - cfg.rubble_apron_m),
+                               min(c.length_m - half, s_k + hl + cfg.rubble_apron_m)))
         elif edge.obstacle == "blocked":
             box = _barrier(c, cfg)
             b.box(f"barrier/{name}", box.center, box.half_size, cfg.wall_height_m, BARRIER_RGBA, box.yaw)
             obstacles.append(box)
+        rubble_force = cfg.rubble_factor * force + (cfg.rubble_factor - 1) * floor_n
+        s = half
+        for k, (lo, hi) in enumerate(aprons + [(c.length_m - half, c.length_m - half)]):
+            if lo > s:  # smooth corridor floor up to the next apron
+                terrain.append(TerrainPatch(c.key, _band(c, s, lo), force))
+                b.floor_patch(f"terrain/{name}/{k}", terrain[-1].rect, _terrain_rgba(force, cfg))
+            if hi > max(lo, s):
+                terrain.append(TerrainPatch(c.key, _band(c, max(lo, s), hi), rubble_force))
+                b.floor_patch(f"rubble/{name}/{k}", terrain[-1].rect, RUBBLE_RGBA)
+            s = max(s, hi)
     for k, (x, y) in enumerate(layout.beacons):
         spec.worldbody.add_geom(name=f"beacon/{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
                                 size=[cfg.beacon_radius_m, 0, 0], pos=[x, y, cfg.beacon_height_m],
@@ -284,7 +291,7 @@ def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
     except ValueError as err:
         raise MemoGuardError(f"{scenario.id}: scene does not compile ({err})") from None
     return Scene(scenario=scenario, layout=layout, spec=spec, model=model, handles=RobotHandles.resolve(model, cfg),
-                 terrain=tuple(rubble + terrain), obstacles=tuple(obstacles), cfg=cfg)
+                 terrain=tuple(terrain), obstacles=tuple(obstacles), cfg=cfg)
 
 
 def export_scene_xml(scenario: Scenario, path: str | os.PathLike, seed: int = 0,

@@ -1,0 +1,160 @@
+"""Edge traversal: clear corridors are crossed, debris costs and sometimes fails, barriers always fail."""
+
+from __future__ import annotations
+
+import math
+import numpy as np
+import pytest
+
+from memoguard.config import SimConfig
+from memoguard.errors import MemoGuardError
+from sim.calibrate import uniform_scenario
+from sim.drive import drive_edge, start_sim, wait_at_node
+from sim.families import FAMILIES
+from sim.layout import LAYOUTS
+from sim.physics_config import DEFAULT_PHYSICS as CFG
+from sim.robot import planar_pose
+from sim.scene import build_scene
+
+
+def _facing(scene, u, v):
+    (ux, uy), (vx, vy) = scene.node_position(u), scene.node_position(v)
+    return math.atan2(vy - uy, vx - ux)
+
+
+def _at(scene, data, node, tol):
+    x, y, _ = planar_pose(data, scene.handles)
+    return math.dist((x, y), scene.node_position(node)) <= tol
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_every_edge_is_crossed_both_ways_when_clear(family):
+    scene = build_scene(uniform_scenario(LAYOUTS[family], 2.0, "none"))
+    for c in scene.layout.corridors:
+        data = start_sim(scene, c.a)  # facing +x: most first legs start with a turn in the room
+        for u, v in ((c.a, c.b), (c.b, c.a)):
+            t = drive_edge(scene, data, u, v)  # raises on any MuJoCo warning or NaN
+            assert t.success and t.end_node == v, (u, v, t.outcome)
+            assert _at(scene, data, v, 2 * CFG.arrive_tolerance_m)
+            assert t.min_clearance_m > 0.05
+            assert 0 < t.energy_units < 10 and t.sim_time_s < 30
+
+
+def test_same_seed_is_bitwise_identical():
+    def run(seed):
+        scene = build_scene(uniform_scenario(LAYOUTS["Alternate_Path"], 5.0, "partial_blockage"),
+                            np.random.default_rng(seed))
+        data = start_sim(scene, "Corridor_F", _facing(scene, "Corridor_F", "Corridor_G"))
+        t = drive_edge(scene, data, "Corridor_F", "Corridor_G")
+        return t, data.qpos.copy(), data.qvel.copy(), data.time
+
+    (t1, q1, v1, time1), (t2, q2, v2, time2) = run(11), run(11)
+    assert t1 == t2
+    assert q1.tobytes() == q2.tobytes() and v1.tobytes() == v2.tobytes() and time1 == time2
+    assert run(12)[1].tobytes() != q1.tobytes()
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+def test_a_barrier_always_fails_and_the_robot_backs_out_to_its_source(family):
+    scene = build_scene(uniform_scenario(LAYOUTS[family], 3.0, "blocked"))
+    for c in scene.layout.corridors:
+        for u, v in ((c.a, c.b), (c.b, c.a)):
+            data = start_sim(scene, u, _facing(scene, u, v))
+            t = drive_edge(scene, data, u, v)
+            assert t.outcome == "blocked" and t.end_node == u, (u, v, t.outcome, t.end_node)
+            assert _at(scene, data, u, 2 * CFG.arrive_tolerance_m)
+
+
+def test_debris_costs_more_than_a_clear_corridor_and_sometimes_fails():
+    layout = LAYOUTS["Alternate_Path"]
+    clear = build_scene(uniform_scenario(layout, 4.0, "none"))
+    outcomes, ratios = [], []
+    for seed in range(3):
+        partial = build_scene(uniform_scenario(layout, 4.0, "partial_blockage"), np.random.default_rng(seed))
+        for c in layout.corridors:
+            ends = {}
+            for scene in (clear, partial):
+                data = start_sim(scene, c.a, _facing(scene, c.a, c.b))
+                ends[scene is partial] = drive_edge(scene, data, c.a, c.b)
+            t = ends[True]
+            outcomes.append(t.outcome)
+            assert t.end_node == (c.b if t.success else c.a)
+            if t.success:
+                ratios.append(t.energy_j / ends[False].energy_j)
+    assert set(outcomes) - {"success"}, "some partially blocked corridors must fail"
+    assert outcomes.count("success") > len(outcomes) / 2
+    assert np.mean(ratios) >= 1.10
+
+
+class _BiasedTruth:
+    """A stand-in estimator (the EKF's interface): ground truth shifted by `offset`; logs its calls."""
+
+    def __init__(self, scene, data, offset):
+        self.scene, self.data, self.offset = scene, data, offset
+        self.ticks, self.wheel_rad, self.updates = 0, 0.0, 0
+
+    def predict(self, d_left_rad, d_right_rad):
+        self.ticks += 1
+        self.wheel_rad += (d_left_rad + d_right_rad) / 2
+
+    def update(self, observations):
+        self.updates += len(observations)
+
+    def pose(self):
+        x, y, th = planar_pose(self.data, self.scene.handles)
+        return x + self.offset[0], y + self.offset[1], th
+
+
+def test_the_controller_steers_by_the_estimator_when_given():
+    scene = build_scene(uniform_scenario(LAYOUTS["Linear_Corridor"], 2.0, "none"))
+    finals = {}
+    for bias in (0.0, 0.08):
+        data = start_sim(scene, "Base")
+        est = _BiasedTruth(scene, data, (0.0, bias))
+        t = drive_edge(scene, data, "Base", "Hallway", pose_estimator=est,
+                       landmark_sensor=lambda pose, now: [("beacon", pose)])
+        assert t.success and est.ticks == t.physics_steps // CFG.control_substeps
+        assert est.updates == est.ticks
+        assert est.wheel_rad * CFG.wheel_radius_m == pytest.approx(t.distance_m, rel=0.02)  # encoder deltas
+        finals[bias] = planar_pose(data, scene.handles)[1]
+    # the real robot ends off the centre line by the estimate's bias (a larger bias would also make
+    # it map the walls as debris: poor localization has physical consequences)
+    assert finals[0.08] - finals[0.0] == pytest.approx(-0.08, abs=0.02)
+
+
+def test_the_ekf_fits_the_estimator_interface():
+    from sim.ekf import LocalizationEKF
+    scene = build_scene(uniform_scenario(LAYOUTS["Linear_Corridor"], 2.0, "none"))
+    data = start_sim(scene, "Corridor_A", _facing(scene, "Corridor_A", "Safe_WP"))
+    ekf = LocalizationEKF(planar_pose(data, scene.handles), 0.9)
+    t = drive_edge(scene, data, "Corridor_A", "Safe_WP", pose_estimator=ekf)
+    assert t.success and math.dist(ekf.pose()[:2], planar_pose(data, scene.handles)[:2]) < 0.1
+
+
+def test_the_robot_must_start_in_the_source_room():
+    scene = build_scene(uniform_scenario(LAYOUTS["Linear_Corridor"], 2.0, "none"))
+    data = start_sim(scene, "Hallway")
+    with pytest.raises(MemoGuardError, match="not in Base's room"):
+        drive_edge(scene, data, "Base", "Hallway")
+    with pytest.raises(MemoGuardError, match="no corridor"):
+        drive_edge(scene, data, "Hallway", "Corridor_C")
+
+
+def test_waiting_charges_on_the_safe_waypoint_pad_only():
+    scene = build_scene(uniform_scenario(LAYOUTS["Linear_Corridor"], 2.0, "none"))
+    data = start_sim(scene, "Corridor_A", _facing(scene, "Corridor_A", "Safe_WP"))
+    assert drive_edge(scene, data, "Corridor_A", "Safe_WP").success
+    charged = wait_at_node(scene, data, "Safe_WP")
+    assert charged.on_pad and charged.sim_time_s == pytest.approx(CFG.wait_duration_s)
+    assert -charged.energy_units == pytest.approx(SimConfig().recovery_amount, rel=0.1)
+    idle = wait_at_node(scene, start_sim(scene, "Base"), "Base")
+    assert not idle.on_pad and idle.energy_j == pytest.approx(CFG.hotel_power_w * CFG.wait_duration_s, rel=0.05)
+
+
+def test_a_traversal_continues_from_where_the_last_one_left_the_robot():
+    scene = build_scene(uniform_scenario(LAYOUTS["Long_Return_Cost"], 3.0, "none"))
+    data = start_sim(scene, "Base")
+    route = ["Base", "Hallway", "Corridor_A", "Corridor_B", "Corridor_C", "Safe_WP"]
+    times = [drive_edge(scene, data, u, v).sim_time_s for u, v in zip(route, route[1:])]
+    assert _at(scene, data, "Safe_WP", 2 * CFG.arrive_tolerance_m)
+    assert data.time == pytest.approx(sum(times), abs=1e-6)

@@ -1,0 +1,133 @@
+"""Scenes: every family's layout matches its topology and compiles; edge states become physics."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from memoguard.errors import MemoGuardError
+from sim.calibrate import uniform_scenario
+from sim.families import FAMILIES
+from sim.layout import LAYOUTS, layout_from_json, layout_for
+from sim.physics_config import DEFAULT_PHYSICS as CFG
+from sim.robot import ROBOT_XML, build_robot_spec
+from sim.scenario import load_scenario
+from sim.scene import build_scene, export_scene_xml
+
+REFERENCE = Path(__file__).resolve().parents[3] / "shared" / "reference"
+
+
+def test_layout_registry_covers_every_family_with_its_topology():
+    assert set(LAYOUTS) == set(FAMILIES)
+    for name, spec in FAMILIES.items():
+        layout = LAYOUTS[name]
+        assert set(layout.positions) == set(spec.nodes)
+        assert {c.key for c in layout.corridors} == {frozenset(e) for e in spec.edges}
+
+
+@pytest.mark.skipif(not (REFERENCE / "maps").is_dir(), reason="reference samples not present")
+def test_layouts_use_the_reference_topologies():
+    for path in sorted((REFERENCE / "maps").glob("*.json")):
+        ref = json.loads(path.read_text())
+        layout = layout_for(ref["class"])
+        assert list(layout.positions) == [n["id"] for n in ref["nodes"]]
+        assert [(c.a, c.b) for c in layout.corridors] == [tuple(e["nodes"]) for e in ref["edges"]]
+
+
+@pytest.mark.parametrize("family", sorted(FAMILIES))
+@pytest.mark.parametrize("obstacle", ["none", "partial_blockage", "blocked"])
+def test_every_family_compiles(family, obstacle):
+    scene = build_scene(uniform_scenario(LAYOUTS[family], 3.0, obstacle))
+    m = scene.model
+    assert m.opt.timestep == CFG.timestep_s
+    assert m.opt.integrator == mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    names = [m.geom(i).name for i in range(m.ngeom)]
+    assert sum(n.startswith("node/") for n in names) == len(LAYOUTS[family].positions)
+    assert sum(n.startswith("beacon/") for n in names) == len(LAYOUTS[family].beacons)
+    debris = [n for n in names if n.startswith("debris/")]
+    barriers = [n for n in names if n.startswith("barrier/")]
+    assert bool(debris) == (obstacle == "partial_blockage")
+    assert len(barriers) == (len(LAYOUTS[family].corridors) if obstacle == "blocked" else 0)
+    d = mujoco.MjData(m)
+    mujoco.mj_step(m, d, 50)
+    assert not any(w.number for w in d.warning)
+
+
+def test_robot_asset_matches_the_code():
+    assert ROBOT_XML.read_text() == build_robot_spec().to_xml(), "run sim.robot.write_robot_xml()"
+    m = mujoco.MjModel.from_xml_path(str(ROBOT_XML))
+    types = {mujoco.mjtSensor(t).name for t in m.sensor_type}
+    assert {"mjSENS_JOINTPOS", "mjSENS_JOINTVEL", "mjSENS_GYRO", "mjSENS_RANGEFINDER"} <= types
+    assert all(g == mujoco.mjtGain.mjGAIN_DCMOTOR for g in m.actuator_gaintype)
+    assert m.jnt_type[0] == mujoco.mjtJoint.mjJNT_FREE
+
+
+def test_exported_xml_reopens_with_the_same_world(tmp_path):
+    scenario = uniform_scenario(LAYOUTS["Alternate_Path"], 4.0, "partial_blockage")
+    path = export_scene_xml(scenario, tmp_path / "out" / "scene.xml", seed=3)
+    reopened = mujoco.MjModel.from_xml_path(str(path))
+    built = build_scene(scenario, np.random.default_rng(3)).model
+    assert (reopened.ngeom, reopened.nbody, reopened.nu, reopened.nsensor) == (
+        built.ngeom, built.nbody, built.nu, built.nsensor)
+    np.testing.assert_allclose(reopened.geom_pos, built.geom_pos, atol=1e-4)  # MJCF keeps 6 digits
+
+
+def test_debris_is_seeded():
+    scenario = uniform_scenario(LAYOUTS["Long_Return_Cost"], 2.0, "partial_blockage")
+    a = build_scene(scenario, np.random.default_rng(7))
+    b = build_scene(scenario, np.random.default_rng(7))
+    c = build_scene(scenario, np.random.default_rng(8))
+    assert a.obstacles == b.obstacles and a.to_xml() == b.to_xml()
+    assert a.obstacles != c.obstacles
+
+
+def test_terrain_resistance_grows_with_cost_and_rubble_is_rougher():
+    layout = LAYOUTS["Linear_Corridor"]
+    forces = [build_scene(uniform_scenario(layout, c, "none")).terrain for c in (1.0, 4.0, 7.0)]
+    for patches in zip(*forces):
+        assert patches[0].force_n < patches[1].force_n < patches[2].force_n
+    partial = build_scene(uniform_scenario(layout, 4.0, "partial_blockage"))
+    corridor = {p.edge: p.force_n for p in forces[1]}
+    rubble = [p for p in partial.terrain if p.force_n > corridor[p.edge]]
+    assert rubble, "debris pieces lie in rubble aprons"
+    x, y = partial.obstacles[0].center
+    assert partial.terrain_patch_at(x, y) in rubble
+    assert partial.terrain_patch_at(*layout.positions["Base"]) is None  # rooms are smooth
+
+
+def test_topology_mismatch_and_unknown_family_are_clear_errors():
+    layout = LAYOUTS["Linear_Corridor"]
+    scenario = uniform_scenario(layout, 2.0, "none")
+    with pytest.raises(MemoGuardError, match="edges do not match"):
+        build_scene(replace(scenario, edges=scenario.edges[:-1]))
+    with pytest.raises(MemoGuardError, match="no physical layout"):
+        build_scene(replace(scenario, map_class="Spiral"))
+
+
+def test_malformed_layouts_are_rejected():
+    good = {"family": "X", "room_size_m": 2.0,
+            "nodes": [{"id": "A", "position": [0, 0]}, {"id": "B", "position": [5, 0]}, {"id": "C", "position": [5, 5]}],
+            "edges": [{"nodes": ["A", "B"], "width_m": 1.4}], "beacons": [[1, 1]]}
+    layout_from_json(good, "x.json")
+    diagonal = dict(good, edges=[{"nodes": ["A", "C"], "width_m": 1.4}])
+    with pytest.raises(MemoGuardError, match="axis-aligned"):
+        layout_from_json(diagonal, "x.json")
+    too_wide = dict(good, edges=[{"nodes": ["A", "B"], "width_m": 2.5}])
+    with pytest.raises(MemoGuardError, match="width_m"):
+        layout_from_json(too_wide, "x.json")
+    with pytest.raises(MemoGuardError, match="unknown node"):
+        layout_from_json(dict(good, edges=[{"nodes": ["A", "Z"], "width_m": 1.0}]), "x.json")
+
+
+@pytest.mark.skipif(not (REFERENCE / "trap_scenarios").is_dir(), reason="reference samples not present")
+def test_reference_trap_scenarios_become_scenes():
+    for path in sorted((REFERENCE / "trap_scenarios").rglob("block_edges/scenario_*.json")):
+        scenario = load_scenario(path)
+        scene = build_scene(scenario)
+        blocked = {e.key for e in scenario.edges if e.obstacle == "blocked"}
+        assert {b.edge for b in scene.obstacles if b.kind == "barrier"} == blocked
