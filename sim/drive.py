@@ -5,9 +5,9 @@ corridor centre line by pure pursuit, maps debris from the rangefinder fan onto 
 through the gaps it finds, and declares the edge failed when no passable gap exists (blocked), when
 progress stalls despite backing up (stuck), or on timeout; it then backs out along the mapped
 corridor to the source node (turning round is only safe in a room), so a traversal always ends in
-a room. The pose it steers by comes from a
-`PoseEstimator` (the EKF) when one is given, else from ground truth; terrain resistance and energy
-always use the true state. Sensors are evaluated once per control step, not every physics step.
+a room. The pose it steers by comes from a `PoseEstimator` (the EKF) when one is given, else from
+ground truth; terrain resistance and energy always use the true state. Sensors are evaluated once
+per control step, not every physics step.
 """
 
 from __future__ import annotations
@@ -28,6 +28,9 @@ from sim.scene import Scene, TerrainPatch
 
 OUTCOMES = ("success", "blocked", "stuck", "timeout")
 _SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+_START_CELLS = 2
+"""The planner starts from the robot's lateral cell +- this many (it may be between cells)."""
+_START_WINDOW = (1 << (2 * _START_CELLS + 1)) - 1
 
 
 class PoseEstimator(Protocol):
@@ -53,7 +56,7 @@ class Traversal:
     source: str
     target: str
     outcome: str
-    """success, or why the edge failed: blocked / stuck / timeout (the robot then drove back)."""
+    """success, or why the edge failed: blocked / stuck / timeout (the robot then backed out)."""
     end_node: str | None
     """target on success, source after a failure; None only if the drive back failed too (stranded)."""
     sim_time_s: float
@@ -158,7 +161,7 @@ class _Leg:
             return 0.0, None, False
         near = self.first <= i0 + self.slow
         j0 = min(2 * self.c, max(0, round(d / self.dd + self.c)))
-        cur = full & ~occ[i0] & (0b11111 << j0 >> 2)
+        cur = full & ~occ[i0] & (_START_WINDOW << j0 >> _START_CELLS)
         escape = 0
         if not cur:  # too close to something (squeezing past, or turned round beside it): drive out
             cur, escape = 1 << j0, self.escape
@@ -209,6 +212,7 @@ class _Driver:
         self.kg = cfg.wheel_torque_constant
         self._sense()
         self.true_pose = planar_pose(data, self.h)
+        self.wheel_q = (float(data.qpos[self.h.wheel_qpos[0]]), float(data.qpos[self.h.wheel_qpos[1]]))
         self.enc = [self.sd[self.h.encoder_adr], self.sd[self.h.encoder_adr + 1]]
 
     # --- physics and sensing -----------------------------------------------------------------
@@ -232,7 +236,7 @@ class _Driver:
     def _step(self, volts: tuple[float, float]) -> None:
         """Hold `volts` for one control period and book its energy, distance and sensing."""
         m, d, h, cfg, dt = self.m, self.d, self.h, self.cfg, self.dt
-        q0 = (d.qpos[h.wheel_qpos[0]], d.qpos[h.wheel_qpos[1]])
+        q0 = self.wheel_q
         x0, y0 = self.true_pose[0], self.true_pose[1]
         self._set_terrain(x0, y0)
         d.ctrl[h.motors[0]] = volts[0]
@@ -241,8 +245,9 @@ class _Driver:
         mujoco.mj_step(m, d, self.nstep)
         m.opt.disableflags &= ~_SENSOR_OFF
         self.steps += self.nstep
-        self.energy_j += (motor_energy_j(volts[0], d.qpos[h.wheel_qpos[0]] - q0[0], dt, cfg)
-                          + motor_energy_j(volts[1], d.qpos[h.wheel_qpos[1]] - q0[1], dt, cfg)
+        self.wheel_q = (float(d.qpos[h.wheel_qpos[0]]), float(d.qpos[h.wheel_qpos[1]]))
+        self.energy_j += (motor_energy_j(volts[0], self.wheel_q[0] - q0[0], dt, cfg)
+                          + motor_energy_j(volts[1], self.wheel_q[1] - q0[1], dt, cfg)
                           + hotel_energy_j(dt, cfg))
         self.true_pose = planar_pose(d, h)
         self.distance += math.hypot(self.true_pose[0] - x0, self.true_pose[1] - y0)
@@ -261,12 +266,12 @@ class _Driver:
         """Unicycle command -> wheel speed references -> voltages (back-EMF feed-forward + PI, current limit)."""
         cfg, sd, h = self.cfg, self.sd, self.h
         half_track, r = cfg.wheel_track_m / 2, cfg.wheel_radius_m
-        kg, lim = self.kg, cfg.current_limit_a * cfg.motor_resistance_ohm
+        kg, lim, ilim = self.kg, cfg.current_limit_a * cfg.motor_resistance_ohm, cfg.wheel_speed_integral_limit_rad
         out = []
         for i, ref in enumerate(((v - w * half_track) / r, (v + w * half_track) / r)):
             speed = sd[h.wheelspeed_adr + i]
             err = ref - speed
-            self.integ[i] = max(-2.0, min(2.0, self.integ[i] + err * self.dt))
+            self.integ[i] = max(-ilim, min(ilim, self.integ[i] + err * self.dt))
             volt = kg * ref + cfg.wheel_speed_kp * err + cfg.wheel_speed_ki * self.integ[i]
             emf = kg * speed
             volt = max(emf - lim, min(emf + lim, volt))
@@ -334,11 +339,11 @@ class _Driver:
             w = max(-cfg.max_turn_rate_rps, min(cfg.max_turn_rate_rps, cfg.heading_gain * err))
             if now < reverse_until:
                 v_goal, w = -cfg.slow_speed_mps, 0.0  # unstick: back off (pull forward when reversing)
-            elif aligning or abs(err) > math.pi / 3:
+            elif aligning or abs(err) > cfg.turn_in_place_rad:
                 v_goal = 0.0
             else:
                 v_goal = min(cfg.cruise_speed_mps * math.cos(err),
-                             math.sqrt(cfg.max_accel_mps2 * remaining) + 0.05)
+                             math.sqrt(cfg.max_accel_mps2 * remaining) + cfg.creep_speed_mps)
                 if near:
                     v_goal = min(v_goal, cfg.slow_speed_mps)
                 if gap is not None:
@@ -352,7 +357,7 @@ class _Driver:
             else:
                 blocked_since = -1.0
             # stuck: commanded forward, no progress along the corridor over the window
-            if s > ref_s + cfg.stuck_min_progress_m or v_goal <= 0.05 or now < reverse_until:
+            if s > ref_s + cfg.stuck_min_progress_m or v_goal <= cfg.creep_speed_mps or now < reverse_until:
                 ref_s, ref_t = s, now
             elif now - ref_t > cfg.stuck_window_s:
                 if attempts <= 0:
@@ -366,7 +371,7 @@ class _Driver:
     def settle(self) -> None:
         """Brake to rest: hold wheel speed references at zero for a short while."""
         self.integ = [0.0, 0.0]
-        for _ in range(round(0.3 / self.dt)):
+        for _ in range(round(self.cfg.settle_s / self.dt)):
             self._step(self._volts(0.0, 0.0))
 
 

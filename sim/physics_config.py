@@ -1,8 +1,8 @@
 """Every physical constant of the MuJoCo world in one frozen dataclass, each with its reason.
 
 Scenes, the robot, the drive controller, the battery and the calibration all read `PhysicsConfig`;
-no other module carries a physical literal. Values describe a small (~20 kg) skid-plate inspection
-robot with two geared DC wheel motors on a 24 V bus; the battery capacity is scaled so that the
+no other module carries a physical literal. Values describe a ~20 kg indoor inspection robot with
+two geared DC wheel motors on a 24 V bus; the battery capacity is scaled so that the
 paper's abstract 0-100 units correspond to corridor-sized amounts of energy (see `joules_per_unit`).
 """
 
@@ -19,11 +19,13 @@ class PhysicsConfig:
     control_hz: float = 50.0
     """Typical embedded motion-controller rate; 10 physics steps per control step."""
     gravity: float = 9.81
+    """m/s^2, standard gravity."""
 
     # --- scene geometry (the layouts give positions and widths; these are shared dimensions) --
     wall_height_m: float = 0.6
     """Taller than the chassis and the range-sensor plane, low enough to see over in the viewer."""
     wall_thickness_m: float = 0.1
+    """Interior partition; thick enough that no contact tunnels through it at 2 ms."""
     floor_margin_m: float = 3.0
     """Floor plane extends this far beyond the outermost room so nothing falls off the world."""
     marker_radius_m: float = 0.25
@@ -31,22 +33,27 @@ class PhysicsConfig:
     beacon_height_m: float = 1.2
     """Beacons are wall-mounted well above the range-sensor plane, so rangefinders never see them."""
     beacon_radius_m: float = 0.05
+    """Visual size only (beacons are not collidable)."""
 
     # --- robot body --------------------------------------------------------------------------
     chassis_half_m: tuple[float, float, float] = (0.28, 0.22, 0.08)
     """Half length/width/height: a 0.56 x 0.44 m shell that covers the wheels (wheel wells), so the
     chassis box is the robot's whole collision footprint."""
     chassis_mass_kg: float = 18.0
+    """Shell, battery, computer and sensors; with the wheels a 19.6 kg robot."""
     chassis_offset_x_m: float = -0.04
     """Shell centre sits 4 cm behind the axle: the caster then carries ~15 % of the weight."""
     wheel_radius_m: float = 0.10
+    """20 cm tyres: step over cable ducts and floor seams."""
     wheel_half_width_m: float = 0.02
     wheel_mass_kg: float = 0.8
+    """Tyre and hub; the gearbox rotor's inertia is added as armature."""
     wheel_track_m: float = 0.36
     """Distance between wheel mid-planes (wheels sit inside the 0.44 m shell)."""
     wheel_friction: float = 1.0
     """Rubber on concrete."""
     caster_radius_m: float = 0.04
+    """Touches the floor exactly when the shell is level (4 cm ground clearance)."""
     caster_x_m: float = -0.24
     """Rear ball caster, condim 1 (frictionless): it carries weight but never resists motion."""
     rangefinder_angles_deg: tuple[float, ...] = (-90.0, -60.0, -35.0, -15.0, 0.0, 15.0, 35.0, 60.0, 90.0)
@@ -65,6 +72,7 @@ class PhysicsConfig:
     rotor_inertia_kgm2: float = 3e-6
     """Reflected through the gearbox as armature J * G^2 on the wheel joint."""
     supply_voltage_v: float = 24.0
+    """Battery bus; the dcmotor's control is the terminal voltage, clamped to +-24 V."""
     current_limit_a: float = 8.0
     """Driver current limit: 14 N*m per wheel, enough for the roughest corridor with margin."""
     driver_efficiency: float = 0.95
@@ -80,7 +88,7 @@ class PhysicsConfig:
     joules_per_unit: float = 80.0
     """Battery capacity / 100 (an 8 kJ pack scaled to the paper's abstract units). Together with the
     terrain model below it makes a clear, high-visibility corridor of graph cost c drain ~c units; it
-    must exceed the smooth-floor energy of the longest edge (10 m, ~66 J) so that cost 1 is realisable."""
+    must exceed the smooth-floor energy of the longest edge (10 m, ~62 J) so that cost 1 is realisable."""
     floor_rolling_coeff: float = 0.012
     """Rubber wheels on smooth concrete (rooms, and the base of every corridor)."""
     nominal_drive_efficiency: float = 0.87
@@ -99,17 +107,29 @@ class PhysicsConfig:
 
     # --- drive controller -----------------------------------------------------------------------
     cruise_speed_mps: float = 0.6
+    """Walking pace indoors; leaves headroom below the 1.3 m/s no-load speed for terrain load."""
     slow_speed_mps: float = 0.25
     """Speed when debris is within `slow_distance_m` ahead: enough time for the range fan to map it."""
     slow_distance_m: float = 1.0
     max_accel_mps2: float = 0.8
+    """Gentle enough that the wheels never slip on concrete (friction 1 x ~80 % of the weight)."""
     max_turn_rate_rps: float = 1.5
+    """Turning in place: the wheels then run at 0.27 m/s, well within the motors' range."""
     heading_gain: float = 2.5
-    """rad/s per rad of heading error (critically damped with the 0.6 m look-ahead at cruise)."""
+    """rad/s per rad of heading error: proportional within 0.6 rad, the rate limit beyond."""
     lookahead_m: float = 0.6
+    """Pure-pursuit look-ahead: about the robot's length, so lateral corrections stay smooth."""
     align_tolerance_rad: float = 0.2
     """Turn in place first when the start heading is off by more than this."""
+    turn_in_place_rad: float = 1.05
+    """Driving on, a heading error beyond 60 degrees stops the robot to turn in place."""
+    creep_speed_mps: float = 0.05
+    """Slowest approach speed near a node; below it the robot is not 'commanded to move'."""
+    settle_s: float = 0.3
+    """Braking to rest at the end of a traversal, so the next one starts from a standstill."""
     arrive_tolerance_m: float = 0.08
+    """A node is reached when the robot centre is this close along the corridor: well inside the
+    charging pad's 0.25 m radius."""
     wheel_speed_kp: float = 0.5
     """Volts per rad/s of wheel-speed error, on top of the back-EMF feed-forward Ke*G*w_ref. Kept well
     below Ke*G (1.8): the motor settles within one control period, so a gain near it overshoots
@@ -117,6 +137,8 @@ class PhysicsConfig:
     wheel_speed_ki: float = 20.0
     """Volts per rad of integrated wheel-speed error: removes the droop that terrain load causes;
     the error shrinks by (1 - ki*dt/(Ke*G)) = 0.78 per control step."""
+    wheel_speed_integral_limit_rad: float = 0.3
+    """Anti-windup: 6 V of integral authority, several times the ~1 V the roughest terrain needs."""
     obstacle_margin_m: float = 0.08
     """Keep-out between the chassis footprint and any sensed debris point."""
     wall_inflation_m: float = 0.28
@@ -136,9 +158,12 @@ class PhysicsConfig:
     blocked_stop_distance_m: float = 0.25
     """Stop the robot centre this far short of the first slice it cannot occupy."""
     stuck_window_s: float = 2.5
+    """Long enough to ride out a slow squeeze past a corner, short enough not to waste the battery
+    pushing against debris at the current limit."""
     stuck_min_progress_m: float = 0.05
     """Less progress than this over the window while commanded to move: stuck."""
     unstick_reverse_s: float = 1.0
+    """Back off 25 cm (at slow speed) before retrying."""
     unstick_attempts: int = 2
     """Back up and retry this many times before declaring the edge failed (stuck)."""
     return_unstick_attempts: int = 6
@@ -151,6 +176,7 @@ class PhysicsConfig:
     debris_count: tuple[int, int] = (1, 3)
     """Pieces per partially blocked corridor (inclusive range; short corridors hold fewer)."""
     debris_length_m: tuple[float, float] = (0.3, 0.6)
+    """Along the corridor: fallen ceiling panels, crates, a toppled cabinet."""
     debris_gap_m: tuple[float, float] = (0.6, 1.0)
     """Free width a piece leaves against the opposite wall. The planner needs half width + margin +
     wall keep-out = 0.58 m plus what the piece's skew takes, so most gaps pass, some (bottom of the
@@ -168,9 +194,11 @@ class PhysicsConfig:
     with the aprons a partially blocked corridor costs ~20-25 % more than a clear one of the same
     graph cost, close to the paper's obstacle multiplier (1.2)."""
     debris_height_m: float = 0.35
+    """Above the range-sensor plane (0.12 m), below the walls."""
     debris_end_clearance_m: float = 0.4
     """Debris stays this far inside the corridor ends, so rooms stay clear for turning."""
     barrier_thickness_m: float = 0.2
+    """A closed fire door / collapsed section: wall height, across the full width."""
 
     # --- derived ----------------------------------------------------------------------------
     @property
@@ -189,15 +217,6 @@ class PhysicsConfig:
     def wheel_torque_constant(self) -> float:
         """N*m of wheel torque per ampere (Kt through the gearbox); also V per wheel rad/s."""
         return self.motor_kt * self.gear_ratio
-
-    @property
-    def capacity_j(self) -> float:
-        return 100.0 * self.joules_per_unit
-
-    @property
-    def wait_net_power_w(self) -> float:
-        """Net battery power while waiting on the charging pad."""
-        return self.pad_power_w * self.pad_efficiency - self.hotel_power_w
 
     def nominal_base_energy_j(self, edge_length_m: float) -> float:
         """Energy of crossing an edge on smooth floor at cruise: hotel load plus floor rolling work."""

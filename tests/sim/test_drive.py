@@ -9,7 +9,7 @@ import pytest
 from memoguard.config import SimConfig
 from memoguard.errors import MemoGuardError
 from sim.calibrate import uniform_scenario
-from sim.drive import drive_edge, start_sim, wait_at_node
+from sim.drive import OUTCOMES, drive_edge, start_sim, wait_at_node
 from sim.families import FAMILIES
 from sim.layout import LAYOUTS
 from sim.physics_config import DEFAULT_PHYSICS as CFG
@@ -77,6 +77,7 @@ def test_debris_costs_more_than_a_clear_corridor_and_sometimes_fails():
                 data = start_sim(scene, c.a, _facing(scene, c.a, c.b))
                 ends[scene is partial] = drive_edge(scene, data, c.a, c.b)
             t = ends[True]
+            assert t.outcome in OUTCOMES
             outcomes.append(t.outcome)
             assert t.end_node == (c.b if t.success else c.a)
             if t.success:
