@@ -1,0 +1,363 @@
+"""Rerun recordings read back: entity paths, the series against the step records, crashes, the CLI."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import subprocess
+import sys
+from collections import defaultdict
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+from memoguard.config import Profile, SimConfig, profile_named
+from memoguard.graph import Edge, Node, TopoGraph
+from memoguard.policies import make_policy
+from memoguard.records import PhysicsTrace
+from sim.families import FAMILIES
+from sim.generate import generate_family
+from sim.graph_world import GraphWorld
+from sim.layout import layout_for
+from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from sim.runner import run_episode
+from sim.scenario import save_scenario
+from sim.worlds import RunSpec, build_runtime
+from viz import recording as R
+from viz.recording import TrialRecorder, covariance_ellipses, decision_text, node_positions, thin
+from viz.samples import OrientedBox, PhysicsSamples, StaticScene
+
+ROOT = Path(__file__).resolve().parents[2]
+RERUN = Path(sys.executable).with_name("rerun")
+GRAPH_WORLD_PATHS = [p for p in R.ENTITY_PATHS if p not in R.PHYSICAL_ONLY]
+
+
+# --- helpers -------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def scenario():
+    return generate_family(FAMILIES["Linear_Corridor"], 1, random.Random(0))[0]
+
+
+@pytest.fixture(scope="module")
+def runtime():
+    return build_runtime(RunSpec())
+
+
+def _world() -> GraphWorld:
+    return GraphWorld(SimConfig(), profile_named("default"))
+
+
+def record(path: Path, scenario, runtime, policy: str = "always_reasoning", world=None, seed: int = 0,
+           recorder=TrialRecorder):
+    with recorder(path, policy=policy) as rec:
+        return run_episode(world or _world(), make_policy(policy, runtime), scenario, seed, observer=rec)
+
+
+def read(path: Path) -> dict[str, list]:
+    """Chunks by entity path (without the leading slash)."""
+    out: dict[str, list] = defaultdict(list)
+    for chunk in RrdReader(path).stream().to_chunks():
+        out[chunk.entity_path.lstrip("/")].append(chunk)
+    return out
+
+
+def series(chunks: list, component: str, timeline: str) -> list[tuple[int, object]]:
+    """(time, value) rows of one component on one timeline, time-ordered (durations in ns)."""
+    rows = []
+    for chunk in chunks:
+        if chunk.is_static or timeline not in chunk.timeline_names:
+            continue
+        batch = chunk.to_record_batch()
+        if component not in batch.schema.names:
+            continue
+        times = batch.column(timeline).cast(pa.int64()).to_pylist()
+        rows += [(t, v) for t, v in zip(times, batch.column(component).to_pylist()) if v is not None]
+    return sorted(rows, key=lambda r: r[0])
+
+
+def scalars(chunks: list, timeline: str = R.DECISION) -> list[float]:
+    return [v[0] for _, v in series(chunks, "Scalars:scalars", timeline)]
+
+
+def texts(chunks: list) -> list[str]:
+    return [v[0] for _, v in series(chunks, "TextLog:text", R.DECISION)]
+
+
+def present(entities: dict, path: str) -> bool:
+    return any(e == path or e.startswith(path + "/") for e in entities)
+
+
+def verify(path: Path) -> subprocess.CompletedProcess:
+    assert RERUN.is_file(), f"the rerun CLI is not next to {sys.executable}"
+    return subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+
+
+# --- graph world ---------------------------------------------------------------------------------
+def test_graph_world_trial_records_every_non_physical_path_and_the_battery_series(tmp_path, scenario, runtime):
+    path = tmp_path / "trial.rrd"
+    result = record(path, scenario, runtime)
+    assert verify(path).returncode == 0
+    entities = read(path)
+    assert all(present(entities, p) for p in GRAPH_WORLD_PATHS), sorted(entities)
+    assert not any(present(entities, p) for p in R.PHYSICAL_ONLY), "physical-only entities in a graph-world file"
+    assert {R.MAP_NODES, R.MAP_CORRIDORS, R.MAP_LANDMARKS} <= set(entities)
+    # the battery series: the initial battery, then every step's battery_after, on both timelines
+    expected = [scenario.battery] + [s.execution.battery_after for s in result.steps]
+    assert scalars(entities[R.BATTERY]) == expected
+    assert scalars(entities[R.BATTERY], R.SIM_TIME) == expected
+    assert scalars(entities[R.CONFIDENCE]) == [scenario.confidence] + [s.execution.confidence_after
+                                                                       for s in result.steps]
+    n = len(result.steps)
+    assert [t for t, _ in series(entities[R.BATTERY], "Scalars:scalars", R.DECISION)] == list(range(n + 1))
+    step_ns = int(R.NOMINAL_STEP_S * 1e9)
+    assert [t for t, _ in series(entities[R.BATTERY], "Scalars:scalars", R.SIM_TIME)] == [k * step_ns
+                                                                                          for k in range(n + 1)]
+    # one decision entry per step, at the decision point it was taken
+    assert [t for t, _ in series(entities[R.DECISIONS], "TextLog:text", R.DECISION)] == list(range(n))
+    assert texts(entities[R.DECISIONS]) == [decision_text(s) for s in result.steps]
+    # the node path, one hop per step, drawn at the family layout
+    positions = layout_for(scenario.map_class).positions
+    hops = [v[0] for _, v in series(entities[R.TRAJECTORY_TRUE], "LineStrips2D:strips", R.DECISION)]
+    assert hops == [[list(positions[s.execution.from_node]), list(positions[s.execution.result_node])]
+                    for s in result.steps]
+    robot = [v[0] for _, v in series(entities[R.ROBOT], "Points2D:positions", R.DECISION)]
+    assert robot == [list(positions[scenario.start_node])] + [list(positions[s.execution.result_node])
+                                                              for s in result.steps]
+    assert RrdReader(path).blueprints(), "the default blueprint is not in the file"
+    trial = texts(entities[R.TRIAL])
+    assert scenario.id in trial[0] and trial[-1].startswith(result.termination)
+
+
+def test_graph_is_logged_with_obstacle_and_visibility_colours(tmp_path, scenario, runtime):
+    trap = next(t for t in make_traps([scenario], 0) if t.trap_type == "block_edges")
+    path = tmp_path / "trap.rrd"
+    record(path, trap, runtime)
+    entities = read(path)
+    (ids,) = [v for _, v in series(entities[R.GRAPH], "GraphNodes:node_ids", R.DECISION)]
+    (edges,) = [v for _, v in series(entities[R.GRAPH], "GraphEdges:edges", R.DECISION)]
+    assert ids == [n.id for n in trap.nodes]
+    assert [tuple(e.values()) if isinstance(e, dict) else tuple(e) for e in edges] == [(e.a, e.b) for e in trap.edges]
+    (markers,) = [v for _, v in series(entities[R.GRAPH_OBSTACLES], "GraphNodes:colors", R.DECISION)]
+    blocked = [i for i, e in enumerate(trap.edges) if e.obstacle == "blocked"]
+    assert blocked
+    red = int.from_bytes(bytes([*R.OBSTACLE_COLORS["blocked"], 255]), "big")
+    assert [i for i, c in enumerate(markers) if c == red] == blocked
+
+
+def test_decision_log_explains_memory_contracts_fallback_and_cost(tmp_path, scenario):
+    spec = RunSpec()
+    bank = build_bank([scenario], NOMINAL_BANK_POLICIES, 10, 0, spec, progress=False)
+    runtime = build_runtime(spec, bank)
+    trap = next(t for t in make_traps([scenario], 0) if t.trap_type == "reduce_battery")
+    path = tmp_path / "memo_guard.rrd"
+    result = record(path, trap, runtime, policy="memo_guard")
+    logged = texts(read(path)[R.DECISIONS])
+    assert len(logged) == len(result.steps)
+    rejected = [(s, text) for s, text in zip(result.steps, logged)
+                if s.decision.verdict is not None and not s.decision.verdict.accepted]
+    assert rejected, "the trap should make MemoGuard reject a memory"
+    step, text = rejected[0]
+    memory = step.decision.retrieved[0]
+    assert "memo_guard" in text and memory.memory.intent.scenario_id in text and f"score {memory.score:.3f}" in text
+    for check in step.decision.verdict.checks:
+        assert f"{check.name}: {'pass' if check.passed else 'FAIL'}" in text and check.reason in text
+    assert f"fallback: {step.decision.fallback.reasoner}" in text
+    assert (f"predicted {step.execution.predicted_cost:.3f}, realized {step.execution.realized_cost:.3f}"
+            in text)
+
+
+def test_trials_in_one_process_do_not_mix(tmp_path, scenario, runtime):
+    a, b = tmp_path / "a.rrd", tmp_path / "b.rrd"
+    with TrialRecorder(a, policy="always_reasoning") as rec_a, TrialRecorder(b, policy="follow_planner") as rec_b:
+        ra = run_episode(_world(), make_policy("always_reasoning", runtime), scenario, 1, observer=rec_a)
+        rb = run_episode(_world(), make_policy("follow_planner", runtime), scenario, 2, observer=rec_b)
+    for path, result in ((a, ra), (b, rb)):
+        entities = read(path)
+        assert scalars(entities[R.BATTERY]) == [scenario.battery] + [s.execution.battery_after for s in result.steps]
+        assert all(f" · {result.policy} · " in t for t in texts(entities[R.DECISIONS]))
+
+
+def test_rows_drained_mid_trial_read_back_the_same(tmp_path, scenario, runtime, monkeypatch):
+    monkeypatch.setattr(R, "DRAIN_INTERVAL_S", 0.0)  # send the queued rows after every step
+    path = tmp_path / "drained.rrd"
+    result = record(path, scenario, runtime)
+    battery = read(path)[R.BATTERY]
+    assert len([c for c in battery if not c.is_static]) > 1 or len(result.steps) == 1
+    assert scalars(battery) == [scenario.battery] + [s.execution.battery_after for s in result.steps]
+
+
+# --- crashes -------------------------------------------------------------------------------------
+class _FailingRecorder(TrialRecorder):
+    def on_step(self, record, state):
+        if record.step == 3:
+            raise RuntimeError("observer failed at step 3")
+        super().on_step(record, state)
+
+
+class _FailingWorld(GraphWorld):
+    def reset(self, scenario, seed):
+        self.executed = 0
+        return super().reset(scenario, seed)
+
+    def execute(self, decision):
+        if self.executed == 3:
+            raise RuntimeError("world failed at step 3")
+        self.executed += 1
+        return super().execute(decision)
+
+
+@pytest.mark.parametrize("who", ["observer", "world"])
+def test_a_trial_killed_mid_run_leaves_a_verifiable_recording(tmp_path, scenario, runtime, who):
+    path = tmp_path / f"crash_{who}.rrd"
+    world = _FailingWorld(SimConfig(), profile_named("default")) if who == "world" else None
+    recorder = _FailingRecorder if who == "observer" else TrialRecorder
+    with pytest.raises(RuntimeError, match=f"{who} failed at step 3"):
+        record(path, scenario, runtime, world=world, recorder=recorder)
+    checked = verify(path)
+    assert checked.returncode == 0, checked.stdout + checked.stderr
+    entities = read(path)
+    assert len(texts(entities[R.DECISIONS])) == 3
+    assert len(scalars(entities[R.BATTERY])) == 4
+    assert texts(entities[R.TRIAL])[-1] == f"trial aborted: RuntimeError: {who} failed at step 3"
+
+
+# --- physical entities (a stand-in world until sim/physical_world.py exists) ---------------------
+@dataclass(frozen=True)
+class _TraceWithSamples(PhysicsTrace):
+    samples: PhysicsSamples | None = None
+
+
+class _StandInPhysicalWorld(GraphWorld):
+    """The graph world dressed as a physical one: straight drives sampled at 200 Hz, a static scene."""
+
+    name = "physical"
+    RATE_HZ, STEP_S = 200, 2.0
+
+    def __init__(self, config: SimConfig, profile: Profile, family: str):
+        super().__init__(config, profile)
+        self.positions = layout_for(family).positions
+
+    def static_scene(self) -> StaticScene:
+        return StaticScene(walls=(((0.0, -1.0), (20.0, -1.0)), ((0.0, 1.0), (20.0, 1.0))),
+                           debris=(OrientedBox((12.0, 0.2), (0.2, 0.1), 0.5),),
+                           barriers=(OrientedBox((17.5, 0.0), (0.1, 0.7)),),
+                           landmarks=((0.95, 0.95), (9.05, -0.95)))
+
+    def execute(self, decision):
+        ex = super().execute(decision)
+        t = np.arange(0, self.STEP_S * self.RATE_HZ + 1) / self.RATE_HZ
+        a, b = np.array(self.positions[ex.from_node]), np.array(self.positions[ex.result_node])
+        xy = a + (b - a) * (t / self.STEP_S)[:, None]
+        true = np.column_stack([xy, np.zeros_like(t)])
+        cov = np.tile(np.diag([0.01, 0.04]), (len(t), 1, 1))
+        samples = PhysicsSamples(t, true, true + [0.1, 0.0, 0.0], cov, 20.0 + t)
+        trace = _TraceWithSamples(sim_time_s=self.STEP_S, energy_j=40.0, distance_m=float(np.linalg.norm(b - a)),
+                                  pose_error_m=0.1, samples=samples)
+        return replace(ex, physics=trace)
+
+
+def test_physical_samples_and_scene_fill_every_entity_path(tmp_path, scenario, runtime):
+    world = _StandInPhysicalWorld(SimConfig(), profile_named("default"), scenario.map_class)
+    path = tmp_path / "physical.rrd"
+    result = record(path, scenario, runtime, world=world)
+    assert verify(path).returncode == 0
+    entities = read(path)
+    assert all(present(entities, p) for p in R.ENTITY_PATHS), sorted(entities)
+    assert {R.MAP_WALLS, R.MAP_DEBRIS, R.MAP_BARRIERS, R.MAP_LANDMARKS} <= set(entities)
+    n = len(result.steps)
+    # step boundaries follow the physics clock; the battery series is unchanged
+    assert [t for t, _ in series(entities[R.BATTERY], "Scalars:scalars", R.SIM_TIME)] == [
+        int(k * world.STEP_S * 1e9) for k in range(n + 1)]
+    assert scalars(entities[R.BATTERY]) == [scenario.battery] + [s.execution.battery_after for s in result.steps]
+    # power at ≤ 50 Hz: 200 Hz samples over 2 s become 101 rows per step
+    power = series(entities[R.POWER], "Scalars:scalars", R.SIM_TIME)
+    per_step = int(world.STEP_S * R.MAX_RATE_HZ) + 1
+    assert len(power) == n * per_step
+    first = [v[0] for _, v in power[:per_step]]
+    assert first == pytest.approx(20.0 + np.arange(per_step) / R.MAX_RATE_HZ)
+    gaps = np.diff([t for t, _ in power[:per_step]])
+    assert gaps.min() >= 1e9 / R.MAX_RATE_HZ - 1
+    # the estimate trails the truth by the stand-in's 0.1 m bias and carries its covariance ellipse
+    true_trail = series(entities[R.TRAJECTORY_TRUE], "LineStrips2D:strips", R.DECISION)
+    est_trail = series(entities[R.TRAJECTORY_ESTIMATE], "LineStrips2D:strips", R.DECISION)
+    assert len(true_trail) == len(est_trail) == n
+    assert np.allclose(np.array(est_trail[0][1][0]) - np.array(true_trail[0][1][0]), [0.1, 0.0])
+    ellipses = series(entities[R.ROBOT_ESTIMATE], "LineStrips2D:strips", R.SIM_TIME)
+    assert len(ellipses) >= n * per_step
+    assert "physics: 2.00 s, 40.0 J" in texts(entities[R.DECISIONS])[0]
+
+
+# --- pieces --------------------------------------------------------------------------------------
+def test_thin_keeps_at_most_max_rate():
+    t = np.arange(0, 1001) / 1000.0
+    kept = t[thin(t)]
+    assert len(kept) == int(R.MAX_RATE_HZ) + 1 and np.diff(kept).min() >= 1 / R.MAX_RATE_HZ - 1e-9
+    exact = np.arange(0, 51) / R.MAX_RATE_HZ
+    assert len(thin(exact)) == len(exact)  # already at 50 Hz: nothing dropped to rounding
+
+
+def test_covariance_ellipse_has_the_sigma_semi_axes():
+    pts = covariance_ellipses(np.array([[1.0, 2.0, 0.0]]), np.array([np.diag([0.01, 0.04])]))[0]
+    assert pts.shape == (R.ELLIPSE_POINTS, 2)
+    assert np.ptp(pts[:, 0]) == pytest.approx(2 * R.ELLIPSE_SIGMA * 0.1)
+    assert np.ptp(pts[:, 1]) == pytest.approx(2 * R.ELLIPSE_SIGMA * 0.2)
+    assert np.allclose(pts[0], pts[-1])
+
+
+def test_a_graph_without_layout_is_laid_out_breadth_first_and_deterministically():
+    graph = TopoGraph([Node("C", "high"), Node("Base", "high"), Node("A", "low"), Node("B", "high")],
+                      [Edge("Base", "A", 1.0, "none"), Edge("A", "B", 1.0, "none"), Edge("Base", "C", 1.0, "none")])
+    s = R.GRID_SPACING_M
+    assert node_positions(graph, None) == {"Base": (0.0, 0.0), "A": (s, -s / 2), "C": (s, s / 2), "B": (2 * s, 0.0)}
+    placed = TopoGraph([replace(n, position=(float(i), 0.0)) for i, n in enumerate(graph.nodes.values())],
+                       graph.edges)
+    assert node_positions(placed, None)["A"] == (2.0, 0.0)  # the world's own positions win
+
+
+def test_physics_samples_reject_inconsistent_shapes():
+    t = np.linspace(0, 1, 5)
+    with pytest.raises(ValueError, match="est_cov_xy"):
+        PhysicsSamples(t, np.zeros((5, 3)), np.zeros((5, 3)), np.zeros((5, 3, 3)), np.zeros(5))
+    with pytest.raises(ValueError, match="must not decrease"):
+        PhysicsSamples(t[::-1], np.zeros((5, 3)), np.zeros((5, 3)), np.zeros((5, 2, 2)), np.zeros(5))
+    a = PhysicsSamples(t, np.zeros((5, 3)), np.zeros((5, 3)), np.zeros((5, 2, 2)), np.zeros(5))
+    assert a == PhysicsSamples(list(t), np.zeros((5, 3)), np.zeros((5, 3)), np.zeros((5, 2, 2)), [0.0] * 5)
+
+
+# --- command line --------------------------------------------------------------------------------
+def memoguard(*args, env=None):
+    return subprocess.run([sys.executable, "-m", "viz.cli", *map(str, args)], capture_output=True, text=True,
+                          cwd=ROOT, timeout=600, env=env)
+
+
+def test_cli_run_writes_a_verifiable_recording_matching_the_trial(tmp_path, scenario):
+    scenario_file, rrd, out = tmp_path / "scenario_0.json", tmp_path / "run.rrd", tmp_path / "trial.json"
+    save_scenario(scenario, scenario_file)
+    r = memoguard("run", scenario_file, "--policy", "always_reasoning", "--rrd", rrd, "--out", out)
+    assert r.returncode == 0, r.stderr
+    assert verify(rrd).returncode == 0
+    trial = json.loads(out.read_text())
+    assert scalars(read(rrd)[R.BATTERY]) == [scenario.battery] + [s["battery_after"] for s in trial["steps"]]
+
+
+def test_cli_run_to_an_unwritable_recording_is_one_line_and_exit_2(tmp_path, scenario):
+    scenario_file = tmp_path / "scenario_0.json"
+    save_scenario(scenario, scenario_file)
+    r = memoguard("run", scenario_file, "--policy", "always_reasoning", "--rrd", tmp_path)
+    assert r.returncode == 2 and "cannot write the recording" in r.stderr and r.stderr.count("\n") == 1
+
+
+@pytest.mark.skipif(sys.platform == "darwin", reason="macOS always has a display")
+def test_view_without_a_display_exits_2_with_a_message(tmp_path, scenario, runtime):
+    rrd = tmp_path / "v.rrd"
+    record(rrd, scenario, runtime)
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    r = memoguard("view", rrd, env=env)
+    assert r.returncode == 2 and "no display" in r.stderr and r.stderr.count("\n") == 1
+    r = memoguard("view", tmp_path / "missing.rrd", env=env)
+    assert r.returncode == 2 and "no such recording" in r.stderr
