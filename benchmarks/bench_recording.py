@@ -35,7 +35,8 @@ from sim.layout import layout_for  # noqa: E402
 from sim.runner import run_episode  # noqa: E402
 from sim.worlds import RunSpec, build_runtime  # noqa: E402
 from viz.recording import TrialRecorder  # noqa: E402
-from viz.samples import PhysicsSamples, StaticScene  # noqa: E402
+from memoguard.records import PhysicsSamples  # noqa: E402
+from sim.static_scene import StaticScene  # noqa: E402
 
 POLICY = "always_reasoning"
 RAW_RATE_HZ = 500

@@ -3,13 +3,60 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
+
+import numpy as np
 
 from memoguard.contracts import ContractVerdict
 from memoguard.policies import Decision
 from memoguard.retrieval import Retrieved
 from memoguard.state import RobotState
+
+
+@dataclass(frozen=True, eq=False)
+class PhysicsSamples:
+    """The robot's state during one step, sampled by the drive loop (the recorder thins to ≤ 50 Hz).
+
+    N samples; times are seconds since the step started (0 ≤ t ≤ the step's `sim_time_s`, not
+    decreasing); poses are (x, y, yaw) in metres and radians in the map frame; `est_cov_xy` is the
+    EKF's position covariance block in m²; `power_w` is the battery's electrical power draw in watts
+    (negative while the pad charges it).
+    """
+
+    times_s: np.ndarray
+    """(N,) float"""
+    true_pose: np.ndarray
+    """(N, 3) float: ground-truth x, y, yaw"""
+    est_pose: np.ndarray
+    """(N, 3) float: EKF x, y, yaw"""
+    est_cov_xy: np.ndarray
+    """(N, 2, 2) float: EKF covariance of (x, y)"""
+    power_w: np.ndarray
+    """(N,) float"""
+
+    def __post_init__(self) -> None:
+        shapes = {"times_s": (), "true_pose": (3,), "est_pose": (3,), "est_cov_xy": (2, 2), "power_w": ()}
+        n = None
+        for name, tail in shapes.items():
+            value = np.asarray(getattr(self, name), dtype=float)
+            n = value.shape[0] if n is None and value.ndim else n
+            if value.shape != (n, *tail):
+                raise ValueError(f"PhysicsSamples.{name}: shape {value.shape}, expected {(n, *tail)}")
+            object.__setattr__(self, name, value)
+        if n and np.any(np.diff(self.times_s) < 0):
+            raise ValueError("PhysicsSamples.times_s must not decrease")
+
+    def __len__(self) -> int:
+        return len(self.times_s)
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, PhysicsSamples):
+            return NotImplemented
+        return all(np.array_equal(getattr(self, f), getattr(other, f))
+                   for f in ("times_s", "true_pose", "est_pose", "est_cov_xy", "power_w"))
+
+    __hash__ = None  # mutable-array payload: equal by value, so not hashable
 
 
 @dataclass(frozen=True)
@@ -22,6 +69,8 @@ class PhysicsTrace:
     pose_error_m: float
     fallback_time_s: float = 0.0
     fallback_energy_j: float = 0.0
+    samples: PhysicsSamples | None = None
+    """The step as the drive loop sampled it (for recordings; not written to results.jsonl)."""
 
 
 @dataclass(frozen=True)
@@ -152,7 +201,7 @@ def step_json(s: StepRecord) -> dict[str, Any]:
     if e.attempted_to_node is not None:
         out["attempted_to_node"] = e.attempted_to_node
     if e.physics is not None:
-        out["physics"] = asdict(e.physics)
+        out["physics"] = {f.name: getattr(e.physics, f.name) for f in fields(e.physics) if f.name != "samples"}
     return out
 
 

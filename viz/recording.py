@@ -41,7 +41,8 @@ from memoguard.records import StepRecord, TrialResult, decision_json
 from memoguard.state import RobotState
 from sim.layout import Layout, layout_for
 from sim.scenario import Scenario
-from viz.samples import PhysicsSamples, Point, StaticScene
+from memoguard.records import PhysicsSamples
+from sim.static_scene import Point, StaticScene
 
 # --- the interface: timelines and entity paths ----------------------------------------------------
 SIM_TIME = "sim_time"

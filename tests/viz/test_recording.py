@@ -30,7 +30,8 @@ from sim.scenario import save_scenario
 from sim.worlds import RunSpec, build_runtime
 from viz import recording as R
 from viz.recording import TrialRecorder, covariance_ellipses, decision_text, node_positions, thin
-from viz.samples import OrientedBox, PhysicsSamples, StaticScene
+from memoguard.records import PhysicsSamples
+from sim.static_scene import OrientedBox, StaticScene
 
 ROOT = Path(__file__).resolve().parents[2]
 RERUN = Path(sys.executable).with_name("rerun")
