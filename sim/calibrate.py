@@ -37,7 +37,7 @@ CAL_COSTS = (1.0, 3.0, 5.0, 7.0)
 """Spans the graph costs the scenario families use (1-7)."""
 START_JITTER = (0.03, math.radians(5.0))
 """Docking variation at the start node (m, rad), drawn per trial: trials differ even when clear."""
-RAW_STEPS = 2000
+RAW_STEPS = 10000
 """Physics steps of the raw mj_step reference timed on every calibration scene."""
 _SOURCES = ("drive.py", "battery.py", "scene.py", "robot.py", "physics_config.py", "layout.py", "calibrate.py")
 

@@ -368,10 +368,10 @@ class _Driver:
             self.v_cmd += max(-step, min(step, v_goal - self.v_cmd))
             self._step(self._volts(sign * self.v_cmd, w))
 
-    def settle(self) -> None:
-        """Brake to rest: hold wheel speed references at zero for a short while."""
+    def hold(self, duration_s: float) -> None:
+        """Brake to rest and stay there: wheel speed references at zero for `duration_s`."""
         self.integ = [0.0, 0.0]
-        for _ in range(round(self.cfg.settle_s / self.dt)):
+        for _ in range(max(1, round(duration_s / self.dt))):
             self._step(self._volts(0.0, 0.0))
 
 
@@ -380,10 +380,17 @@ def _leg(scene: Scene, corridor: Corridor, frm: str, reverse: bool = False) -> _
     return _Leg(a, b, corridor.width_m / 2, scene.layout.room_size_m / 2, scene.cfg, reverse)
 
 
+def _require_in_room(scene: Scene, data: mujoco.MjData, node: str, what: str) -> None:
+    x, y, _ = planar_pose(data, scene.handles)
+    nx, ny = scene.node_position(node)
+    if math.hypot(x - nx, y - ny) > scene.layout.room_size_m / 2:
+        raise MemoGuardError(f"{what}: the robot is not in {node}'s room (it is at {x:.2f}, {y:.2f})")
+
+
 def drive_edge(scene: Scene, data: mujoco.MjData, source: str, target: str,
                pose_estimator: PoseEstimator | None = None,
                landmark_sensor: LandmarkSensor | None = None) -> Traversal:
-    """Drive from `source`'s room to `target`'s along their corridor, or fail and return to `source`.
+    """Drive from `source`'s room to `target`'s along their corridor, or fail and back out to `source`.
 
     `data` is the live simulation (the robot should be in `source`'s room); it is advanced in place.
     With `pose_estimator` the controller steers by its estimate (fed wheel odometry every control
@@ -391,11 +398,7 @@ def drive_edge(scene: Scene, data: mujoco.MjData, source: str, target: str,
     """
     corridor = scene.corridor(source, target)
     cfg = scene.cfg
-    x, y, _ = planar_pose(data, scene.handles)
-    sx, sy = scene.node_position(source)
-    if math.hypot(x - sx, y - sy) > scene.layout.room_size_m / 2:
-        raise MemoGuardError(f"drive {source}->{target}: the robot is not in {source}'s room "
-                             f"(it is at {x:.2f}, {y:.2f})")
+    _require_in_room(scene, data, source, f"drive {source}->{target}")
     wall0 = time.perf_counter()
     t0 = data.time
     drv = _Driver(scene, data, pose_estimator, landmark_sensor)
@@ -405,7 +408,7 @@ def drive_edge(scene: Scene, data: mujoco.MjData, source: str, target: str,
     if outcome != "success":
         back = drv.run_leg(_leg(scene, corridor, target, reverse=True), timeout, cfg.return_unstick_attempts)
         end_node = source if back == "success" else None
-    drv.settle()
+    drv.hold(cfg.settle_s)
     problem = check_healthy(data)
     if problem:
         raise RuntimeError(f"drive {source}->{target} in {scene.scenario.id}: {problem}")
@@ -418,14 +421,17 @@ def drive_edge(scene: Scene, data: mujoco.MjData, source: str, target: str,
 def wait_at_node(scene: Scene, data: mujoco.MjData, node: str, duration_s: float | None = None) -> Wait:
     """Stand still for one wait_for_recovery step; on the Safe_WP pad the battery charges."""
     cfg = scene.cfg
+    _require_in_room(scene, data, node, f"wait at {node}")
     duration_s = cfg.wait_duration_s if duration_s is None else duration_s
     drv = _Driver(scene, data, None, None)
     x, y, _ = drv.true_pose
     on_pad = scene.on_charging_pad(x, y)
     t0 = data.time
-    for _ in range(max(1, round(duration_s / drv.dt))):
-        drv._step(drv._volts(0.0, 0.0))
+    drv.hold(duration_s)
     if on_pad:
         drv.energy_j -= pad_energy_j(data.time - t0, cfg)
+    problem = check_healthy(data)
+    if problem:
+        raise RuntimeError(f"wait at {node} in {scene.scenario.id}: {problem}")
     return Wait(node=node, on_pad=on_pad, sim_time_s=data.time - t0, energy_j=drv.energy_j,
                 energy_units=to_units(drv.energy_j, cfg))
