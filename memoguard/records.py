@@ -95,6 +95,8 @@ class Execution:
     success_probability: float | None = None
     failure_reason: str | None = None
     attempted_to_node: str | None = None
+    obstacle: str | None = None
+    """Obstacle state of the corridor a move attempted (None for steps that stay put)."""
     physics: PhysicsTrace | None = None
 
     @property
@@ -200,6 +202,8 @@ def step_json(s: StepRecord) -> dict[str, Any]:
         out["failure_reason"] = e.failure_reason
     if e.attempted_to_node is not None:
         out["attempted_to_node"] = e.attempted_to_node
+    if e.obstacle is not None:
+        out["obstacle"] = e.obstacle
     if e.physics is not None:
         out["physics"] = {f.name: getattr(e.physics, f.name) for f in fields(e.physics) if f.name != "samples"}
     return out

@@ -8,6 +8,7 @@ episode's `random.Random(seed)`, so trajectories match the reference draw for dr
 from __future__ import annotations
 
 import random
+from dataclasses import replace
 
 from memoguard.actions import Action, Command
 from memoguard.config import RECOVERY_NODES, SAFE_WAYPOINT, Profile, SimConfig
@@ -117,9 +118,10 @@ class GraphWorld:
             self.state.confidence)
         success = self.rng.random() < p
         end = there if success else here
-        return self._record(command, to_node=there, result_node=end, success=success, action_cost=cost, rc=rc,
-                            battery_after=self._settle(self.state.battery - cost - rc, end, command.action),
-                            probability=p, reason=None if success else "movement_failed")
+        ex = self._record(command, to_node=there, result_node=end, success=success, action_cost=cost, rc=rc,
+                          battery_after=self._settle(self.state.battery - cost - rc, end, command.action),
+                          probability=p, reason=None if success else "movement_failed")
+        return replace(ex, obstacle=edge.obstacle)
 
     def _inspect(self, command: Command, rc: float) -> Execution:
         here = self.state.node

@@ -33,6 +33,7 @@ from sim.scenario import Scenario
 from sim.scene import Scene, build_scene
 from sim.sensing import VisibilityField, detect_target, sense_landmarks
 from sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
+from sim.static_scene import OrientedBox, StaticScene
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,9 @@ class PhysicalStepConfig:
     between actions (the graph world's per-step drain, 80 J at 80 J/unit)."""
     calibration_trials: int = 1
     calibration_seed: int = 0
+    target_marker_inset: float = 0.8
+    """The inspection marker hangs on the room's +y wall, at this fraction of the half room size
+    from the node centre (within every visibility's camera range)."""
     sample_every_ticks: int = 1
     """Keep every k-th 50 Hz control tick for recordings (1: all; the recorder thins to <= 50 Hz)."""
 
@@ -173,6 +177,16 @@ class PhysicalWorld:
     def _predicted(self, action_cost: float, end_node: str) -> float:
         return action_cost + (0.0 if end_node in RECOVERY_NODES else self.config.step_reduction)
 
+    def target_marker(self, node: str) -> tuple[float, float]:
+        x, y = self.scene.node_position(node)
+        return x, y + self.step_cfg.target_marker_inset * self.scene.layout.room_size_m / 2
+
+    def static_scene(self) -> StaticScene:
+        """What a recorder draws beyond the graph: debris, barriers and beacons of this scene."""
+        boxes = {kind: tuple(OrientedBox(b.center, b.half_size, b.yaw) for b in self.scene.obstacles if b.kind == kind)
+                 for kind in ("debris", "barrier")}
+        return StaticScene(debris=boxes["debris"], barriers=boxes["barrier"], landmarks=tuple(self.scene.layout.beacons))
+
     def _pose_error(self) -> float:
         x, y, _ = planar_pose(self.data, self.scene.handles)
         ex, ey, _ = self.ekf.pose()
@@ -213,7 +227,7 @@ class PhysicalWorld:
                              action_cost=trip.energy_units, rc=rc, spent_units=trip.energy_units,
                              sim_time=trip.sim_time_s, energy_j=trip.energy_j, distance=trip.distance_m,
                              reason=reason)
-        return replace(ex, predicted_cost=self._predicted(predicted_attempt, end))
+        return replace(ex, predicted_cost=self._predicted(predicted_attempt, end), obstacle=edge.obstacle)
 
     def _inspect(self, command: Command, rc: float, ticks: _Tick) -> Execution:
         here = self.state.node
@@ -224,8 +238,8 @@ class PhysicalWorld:
         scan_s = step.scan_s * c.visibility_cost[node.visibility]
         hold = wait_at_node(self.scene, self.data, here, scan_s)
         energy_j = hold.energy_j + step.camera_power_w * hold.sim_time_s
-        seen = detect_target(planar_pose(self.data, self.scene.handles), self.ekf.pose(),
-                             self.scene.node_position(here), node.visibility, self.rng, self.loc)
+        seen = detect_target(planar_pose(self.data, self.scene.handles), self.ekf.pose(), self.target_marker(here),
+                             node.visibility, self.rng, self.loc)
         units = to_units(energy_j, self.physics)
         ex = self._execution(command, to_node=here, result_node=here, success=seen, action_cost=units, rc=rc,
                              spent_units=units, sim_time=hold.sim_time_s, energy_j=energy_j,

@@ -1,0 +1,106 @@
+"""The MuJoCo world behind the World interface: induced graph, step semantics, determinism."""
+
+from dataclasses import replace
+
+import pytest
+
+from memoguard.actions import Action, Command
+from memoguard.config import DEFAULT, SimConfig
+from memoguard.fallback import PlannerReasoner
+from memoguard.fallback.base import FallbackResult
+from memoguard.policies import Decision, Runtime, make_policy
+from memoguard.records import trial_json
+from sim.runner import run_episode
+
+pytest.importorskip("mujoco")
+
+
+@pytest.fixture(scope="module")
+def world():
+    from sim.physical_world import PhysicalWorld
+    return PhysicalWorld(SimConfig(), DEFAULT)
+
+
+@pytest.fixture(scope="module")
+def linear():
+    import random
+    from sim.families import FAMILIES
+    from sim.generate import generate_family
+    s = generate_family(FAMILIES["Linear_Corridor"], 1, random.Random(4))[0]
+    nodes = tuple(replace(n, visibility="high") for n in s.nodes)
+    edges = tuple(replace(e, obstacle="none") for e in s.edges)
+    return s.with_changes(nodes=nodes, edges=edges, battery=80.0, confidence=0.9)
+
+
+def _do(world, action, to_node, charged=False, fallback=None):
+    return world.execute(Decision(Command(action, to_node, charged), "test", "test", fallback=fallback))
+
+
+def test_induced_graph_keeps_the_map_and_predicts_costs(world, linear):
+    world.reset(linear, 0)
+    g = world.graph()
+    assert set(g.nodes) == {n.id for n in linear.nodes}
+    assert {e.key for e in g.edges} == {e.key for e in linear.edges}
+    assert all(n.position is not None for n in g.nodes.values())
+    pairs = sorted((e.battery_cost, g.edge(e.a, e.b).battery_cost) for e in linear.edges)
+    assert all(pred > 0 for _, pred in pairs)
+    for (c1, p1), (c2, p2) in zip(pairs, pairs[1:]):
+        assert c1 == c2 or p1 < p2, "predicted physical cost grows with graph cost"
+        assert p1 == pytest.approx(c1, rel=0.25)
+
+
+def test_a_clear_move_reaches_the_neighbour_and_costs_about_its_graph_cost(world, linear):
+    world.reset(linear, 1)
+    ex = _do(world, Action.FOLLOW_PLANNER, "Hallway")
+    assert ex.success and ex.result_node == "Hallway"
+    assert ex.realized_cost == pytest.approx(ex.predicted_cost, rel=0.15)
+    assert ex.battery_after == pytest.approx(ex.battery_before - ex.realized_cost)
+    assert ex.physics.sim_time_s > 0 and ex.physics.distance_m > 3 and ex.physics.pose_error_m < 0.2
+    assert ex.physics.samples is not None and len(ex.physics.samples) > 10
+
+
+def test_a_blocked_corridor_fails_back_at_the_source(world, linear):
+    edges = tuple(replace(e, obstacle="blocked") if e.key == frozenset(("Base", "Hallway")) else e
+                  for e in linear.edges)
+    blocked = linear.with_changes(id=linear.id + "_blocked", edges=edges)
+    world.reset(blocked, 2)
+    ex = _do(world, Action.FOLLOW_PLANNER, "Hallway")
+    assert not ex.success and ex.result_node == "Base" and ex.failure_reason in ("blocked", "stuck", "timeout")
+    assert ex.battery_after < ex.battery_before and ex.obstacle == "blocked"
+
+
+def test_waiting_on_the_pad_charges_up_to_capacity(world, linear):
+    world.reset(linear.with_changes(start_node="Safe_WP", battery=60.0), 3)
+    ex = _do(world, Action.WAIT_FOR_RECOVERY, "Safe_WP")
+    assert ex.battery_after - ex.battery_before == pytest.approx(SimConfig().recovery_amount, abs=0.5)
+    world.reset(linear.with_changes(start_node="Safe_WP", battery=98.0), 3)
+    assert _do(world, Action.WAIT_FOR_RECOVERY, "Safe_WP").battery_after == 100.0
+
+
+def test_inspection_senses_the_target_in_clear_air(world, linear):
+    target = linear.target_node
+    seen = 0
+    for seed in range(5):
+        world.reset(linear.with_changes(start_node=target), seed)
+        ex = _do(world, Action.INSPECT_TARGET, target)
+        seen += ex.target_inspected
+        assert ex.realized_cost == pytest.approx(ex.predicted_cost, rel=0.15)
+    assert seen >= 4
+
+
+def test_a_fallback_call_idles_through_its_latency(world, linear):
+    world.reset(linear, 4)
+    call = FallbackResult(Command(Action.WAIT_FOR_RECOVERY, "Base"), "planner", "wait", 0.922, 9.288)
+    ex = _do(world, Action.WAIT_FOR_RECOVERY, "Base", charged=True, fallback=call)
+    assert ex.physics.fallback_time_s == pytest.approx(0.922, abs=0.01)
+    assert ex.physics.fallback_energy_j == pytest.approx(9.288 + 2.0 * 0.922, rel=0.05)
+    assert ex.reasoning_cost > 0
+
+
+def test_same_seed_same_step_records(world, linear):
+    config = SimConfig()
+    runtime = Runtime(config, DEFAULT, PlannerReasoner(config))
+    runs = [trial_json(run_episode(world, make_policy("always_reasoning", runtime), linear, 7)) for _ in range(2)]
+    assert runs[0] == runs[1]
+    assert runs[0]["termination"] in ("mission_completed", "mission_aborted", "battery_depleted", "max_steps_reached")
+    assert all("physics" in s and "pose_error_m" in s["physics"] for s in runs[0]["steps"])
