@@ -159,3 +159,16 @@ def test_a_traversal_continues_from_where_the_last_one_left_the_robot():
     times = [drive_edge(scene, data, u, v).sim_time_s for u, v in zip(route, route[1:])]
     assert _at(scene, data, "Safe_WP", 2 * CFG.arrive_tolerance_m)
     assert data.time == pytest.approx(sum(times), abs=1e-6)
+
+
+def test_no_progress_is_detected_as_stuck_and_arrival_is_judged_on_the_pose_source():
+    """An estimate frozen at the start: the robot drives, sees no progress, backs off and retries,
+    then gives up; coming back it believes itself home at once (so end_node is where it *thinks*
+    it is, which is why the world's EKF matters)."""
+    scene = build_scene(uniform_scenario(LAYOUTS["Linear_Corridor"], 2.0, "none"))
+    data = start_sim(scene, "Base")
+    frozen = _BiasedTruth(scene, start_sim(scene, "Base"), (0.0, 0.0))  # reads a copy that never moves
+    t = drive_edge(scene, data, "Base", "Hallway", pose_estimator=frozen)
+    assert t.outcome == "stuck" and t.end_node == "Base"
+    assert t.sim_time_s > (CFG.unstick_attempts + 1) * CFG.stuck_window_s
+    assert not _at(scene, data, "Base", 0.3)
