@@ -23,9 +23,9 @@ from memoguard.graph import Node, TopoGraph
 from memoguard.policies import Decision
 from memoguard.records import Execution, PhysicsSamples, PhysicsTrace
 from memoguard.state import RobotState
-from sim.battery import compute_call_energy_j, to_units
+from sim.battery import compute_call_energy_j, hotel_energy_j, pad_energy_j, to_units
 from sim.calibrate import EdgeCostModel, calibrate
-from sim.drive import drive_edge, start_sim, wait_at_node
+from sim.drive import drive_edge, start_sim
 from sim.ekf import LocalizationEKF
 from sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
 from sim.robot import place_robot, planar_pose
@@ -141,8 +141,8 @@ class PhysicalWorld:
         f = decision.fallback
         latency = f.latency_s if f is not None else self.config.llm_call_latency_s
         compute = f.energy_j if f is not None else self.config.llm_call_energy_j
-        idle = wait_at_node(self.scene, self.data, self.state.node, latency)
-        return idle.sim_time_s, compute_call_energy_j(compute, 0.0, self.physics) + idle.energy_j
+        idle_s, idle_j = self._hold(latency)
+        return idle_s, compute_call_energy_j(compute, 0.0, self.physics) + idle_j
 
     def _sensor(self, ticks: _Tick):
         """Landmark observations for the EKF at the true pose, in the local smoke; also samples the tick."""
@@ -186,6 +186,19 @@ class PhysicalWorld:
         boxes = {kind: tuple(OrientedBox(b.center, b.half_size, b.yaw) for b in self.scene.obstacles if b.kind == kind)
                  for kind in ("debris", "barrier")}
         return StaticScene(debris=boxes["debris"], barriers=boxes["barrier"], landmarks=tuple(self.scene.layout.beacons))
+
+    def _hold(self, duration_s: float) -> tuple[float, float]:
+        """The robot at rest for `duration_s`: (sim time, battery energy), negative while the pad charges.
+
+        Nothing moves, so the interval is integrated in closed form instead of stepped (waits and
+        fallback idles would otherwise be ~40 % of a trial's physics).
+        """
+        x, y, _ = planar_pose(self.data, self.scene.handles)
+        energy = hotel_energy_j(duration_s, self.physics)
+        if self.scene.on_charging_pad(x, y):
+            energy -= pad_energy_j(duration_s, self.physics)
+        self.data.time += duration_s
+        return duration_s, energy
 
     def _pose_error(self) -> float:
         x, y, _ = planar_pose(self.data, self.scene.handles)
@@ -236,13 +249,13 @@ class PhysicalWorld:
             return self._stay(command, rc, ticks, success=False, reason="nothing_to_inspect")
         c, step = self.config, self.step_cfg
         scan_s = step.scan_s * c.visibility_cost[node.visibility]
-        hold = wait_at_node(self.scene, self.data, here, scan_s)
-        energy_j = hold.energy_j + step.camera_power_w * hold.sim_time_s
+        held_s, held_j = self._hold(scan_s)
+        energy_j = held_j + step.camera_power_w * held_s
         seen = detect_target(planar_pose(self.data, self.scene.handles), self.ekf.pose(), self.target_marker(here),
                              node.visibility, self.rng, self.loc)
         units = to_units(energy_j, self.physics)
         ex = self._execution(command, to_node=here, result_node=here, success=seen, action_cost=units, rc=rc,
-                             spent_units=units, sim_time=hold.sim_time_s, energy_j=energy_j,
+                             spent_units=units, sim_time=held_s, energy_j=energy_j,
                              inspected=self.state.target_inspected or seen,
                              reason=None if seen else "inspection_failed")
         return replace(ex, predicted_cost=self._predicted(self.mission.inspect_cost * c.visibility_cost[node.visibility],
@@ -250,12 +263,11 @@ class PhysicalWorld:
 
     def _wait(self, command: Command, rc: float, ticks: _Tick) -> Execution:
         here = self.state.node
-        hold = wait_at_node(self.scene, self.data, here)
-        units = to_units(hold.energy_j, self.physics)  # negative on the charging pad
+        held_s, held_j = self._hold(self.physics.wait_duration_s)
+        units = to_units(held_j, self.physics)  # negative on the charging pad
         drain = max(0.0, units) + (0.0 if here in RECOVERY_NODES else self.step_cfg.station_keeping_units)
         ex = self._execution(Command(Action.WAIT_FOR_RECOVERY, here), to_node=here, result_node=here, success=True,
-                             action_cost=0.0, rc=rc, spent_units=units, sim_time=hold.sim_time_s,
-                             energy_j=hold.energy_j)
+                             action_cost=0.0, rc=rc, spent_units=units, sim_time=held_s, energy_j=held_j)
         return replace(ex, realized_cost=drain)
 
     def _stay(self, command: Command, rc: float, ticks: _Tick, *, success: bool, reason: str | None,
