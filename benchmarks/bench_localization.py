@@ -64,7 +64,7 @@ def run(world: PhysicalWorld, visibility: str, trials: int) -> dict:
     for seed in range(trials):
         world.reset(s, seed)
         timed = _TimedEKF(world.ekf)
-        world.ekf = timed
+        world.ekf = timed  # the world's odometry adapter and sensor callback now go through the timer
         for there in route[1:]:
             if world.state.node != route[route.index(there) - 1]:
                 break

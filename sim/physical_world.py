@@ -31,7 +31,7 @@ from sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
 from sim.robot import place_robot, planar_pose
 from sim.scenario import Scenario
 from sim.scene import Scene, build_scene
-from sim.sensing import VisibilityField, detect_target, sense_landmarks
+from sim.sensing import VisibilityField, detect_target, sense_landmarks, wheel_odometry
 from sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
 from sim.static_scene import OrientedBox, StaticScene
 
@@ -69,6 +69,26 @@ class _Tick:
     true: list[tuple[float, float, float]] = field(default_factory=list)
     est: list[tuple[float, float, float]] = field(default_factory=list)
     cov: list[np.ndarray] = field(default_factory=list)
+
+
+class _SlippingOdometry:
+    """Feeds the EKF encoder deltas with the wheel slip its process noise assumes.
+
+    MuJoCo's wheels barely slip on the smooth floor, so the raw encoders would make dead reckoning
+    unrealistically exact (smoke would then cost confidence but never position). Real wheels on
+    rubble-strewn floors slip; this adds that slip to the *measurement*, not to the motion."""
+
+    def __init__(self, ekf: LocalizationEKF, rng: np.random.Generator, config: LocalizationConfig):
+        self.ekf, self.rng, self.config = ekf, rng, config
+
+    def predict(self, d_left_rad: float, d_right_rad: float) -> None:
+        self.ekf.predict(*wheel_odometry(d_left_rad, d_right_rad, self.rng, self.config))
+
+    def update(self, observations):
+        return self.ekf.update(observations)
+
+    def pose(self) -> tuple[float, float, float]:
+        return self.ekf.pose()
 
 
 class PhysicalWorld:
@@ -229,7 +249,8 @@ class PhysicalWorld:
         c = self.config
         vis = self._graph.nodes[here].visibility
         predicted_attempt = edge.battery_cost * c.visibility_cost[vis] * c.obstacle_cost[edge.obstacle]
-        trip = drive_edge(self.scene, self.data, here, there, self.ekf, self._sensor(ticks))
+        trip = drive_edge(self.scene, self.data, here, there, _SlippingOdometry(self.ekf, self.rng, self.loc),
+                          self._sensor(ticks))
         end = trip.end_node
         reason = None if trip.success else trip.outcome
         if end is None:  # stranded mid-corridor: recovered to the source room by teleoperation
