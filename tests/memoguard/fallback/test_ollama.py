@@ -382,10 +382,12 @@ def test_trial_decides_by_llm_and_records_timings(ollama):
 @pytest.mark.parametrize("fault", ["HTTP 500", "truncated reply", "slow reply past the read timeout"])
 def test_trial_under_faults_is_the_planner_trial(ollama, fault):
     ollama.reply, reason = FAULTS[fault]
-    trial = run_trial(OllamaReasoner(OllamaConfig(url=ollama.url, connect_timeout_s=0.3, read_timeout_s=0.05)))
+    slow = fault.startswith("slow")  # only that case needs a tight read timeout; the rest must not hit one
+    read_timeout = 0.05 if slow else 5.0
+    trial = run_trial(OllamaReasoner(OllamaConfig(url=ollama.url, connect_timeout_s=0.3, read_timeout_s=read_timeout)))
     planner_trial = run_trial(PlannerReasoner())
-    assert all(f.reasoner == "planner" and f.note.startswith(reason.replace("0.3", "0.05"))
-               for f in fallbacks(trial))
+    expected = reason.replace("0.3", "0.05") if slow else reason
+    assert all(f.reasoner == "planner" and f.note.startswith(expected) for f in fallbacks(trial))
     assert (commands(trial), trial.termination) == (commands(planner_trial), planner_trial.termination)
     assert trial.metrics == planner_trial.metrics
 
