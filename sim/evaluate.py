@@ -1,91 +1,55 @@
-"""Batch evaluation: trials as tasks over a local process pool, results appended as they finish.
+"""Batch evaluation: trials as tasks on a backend (local processes or Ray), results appended as they finish.
 
 `results.jsonl` holds one finished trial a line and is the source of truth: a rerun skips every key
 already there (scenario × policy × trial × world × profile), so an interrupted sweep resumes without
 losing or duplicating a trial. Summaries are recomputed from that file, sorted by key, so they do not
-depend on the order in which workers finished.
+depend on the backend or on the order in which workers finished.
 """
 
 from __future__ import annotations
 
 import json
-import multiprocessing as mp
 import os
 import sys
 import time
-import traceback
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
-from typing import Callable, Iterable, Iterator, Sequence
+from typing import Any, Callable, Iterable, Sequence
 
 from memoguard.atomic import write_json_atomic, write_text_atomic
+from memoguard.memory import MemoryBank
 from memoguard.metrics import aggregate
-from memoguard.policies import make_policy
 from memoguard.records import TrialResult, TrialSummary, trial_json, trial_key
-from sim.runner import run_episode, trial_seed
+from sim.backends import DEFAULT_RETRIES, Backend, Done, Failed, Job, LocalBackend, TrialTask, run_tasks
+from sim.runner import trial_seed
 from sim.scenario import Scenario
-from sim.worlds import RunSpec, build_runtime, make_world
+from sim.worlds import RunSpec, build_runtime
+
+# --- what workers send back ------------------------------------------------------------------------
+def _line(result: TrialResult, with_steps: bool) -> str:
+    return json.dumps(trial_json(result, with_steps), separators=(",", ":"))
 
 
-@dataclass(frozen=True)
-class TrialTask:
-    scenario_index: int
-    policy: str
-    trial: int
-    seed: int
+def _whole(result: TrialResult) -> TrialResult:
+    return result
 
 
-# --- worker side -----------------------------------------------------------------------------------
-_WORKER: dict = {}
+def _failed_line(scenario: Scenario, spec: RunSpec, task: TrialTask, failure: Failed) -> str:
+    line: dict[str, Any] = {
+        "key": trial_key(scenario.id, task.policy, task.trial, spec.world, spec.profile),
+        "scenario_id": scenario.id, "family": scenario.family, "trap": scenario.trap_type, "policy": task.policy,
+        "world": spec.world, "profile": spec.profile, "trial": task.trial, "seed": task.seed,
+        "error": failure.error, "attempts": failure.attempts, "traceback": failure.traceback}
+    return json.dumps(line, separators=(",", ":"))
 
 
-def _init_worker(scenarios: Sequence[Scenario], spec: RunSpec) -> None:
-    _WORKER.clear()
-    _WORKER.update(scenarios=scenarios, spec=spec, runtime=build_runtime(spec), world=make_world(spec))
-
-
-def _run(task: TrialTask) -> TrialResult:
-    scenario = _WORKER["scenarios"][task.scenario_index]
-    policy = make_policy(task.policy, _WORKER["runtime"])
-    return run_episode(_WORKER["world"], policy, scenario, task.seed, trial=task.trial,
-                       profile=_WORKER["spec"].profile)
-
-
-def _run_to_line(task: TrialTask, with_steps: bool) -> tuple[str, bool]:
-    """A finished trial as its results.jsonl line (and whether it failed); an exception becomes a failed-trial line."""
-    try:
-        return json.dumps(trial_json(_run(task), with_steps), separators=(",", ":")), False
-    except Exception as err:  # a broken trial must not stop the sweep
-        scenario = _WORKER["scenarios"][task.scenario_index]
-        spec: RunSpec = _WORKER["spec"]
-        line = {"key": trial_key(scenario.id, task.policy, task.trial, spec.world, spec.profile),
-                "scenario_id": scenario.id, "family": scenario.family, "trap": scenario.trap_type,
-                "policy": task.policy, "world": spec.world, "profile": spec.profile, "trial": task.trial,
-                "seed": task.seed, "error": f"{type(err).__name__}: {err}",
-                "traceback": traceback.format_exc(limit=5)}
-        return json.dumps(line, separators=(",", ":")), True
-
-
-def _run_line_star(args: tuple[TrialTask, bool]) -> tuple[str, bool]:
-    return _run_to_line(*args)
-
-
-def _run_result(task: TrialTask) -> TrialResult:
-    return _run(task)
-
-
-def map_tasks(fn: Callable, tasks: Sequence, scenarios: Sequence[Scenario], spec: RunSpec,
-              workers: int, ordered: bool) -> Iterator:
-    """Run `fn` over tasks in `workers` processes (in-process for 1), each worker built once."""
-    if workers <= 1 or len(tasks) <= 1:
-        _init_worker(scenarios, spec)
-        yield from map(fn, tasks)
-        return
-    ctx = mp.get_context("fork" if sys.platform.startswith("linux") else "spawn")
-    with ctx.Pool(workers, initializer=_init_worker, initargs=(scenarios, spec)) as pool:
-        chunk = max(1, min(16, len(tasks) // (workers * 8)))
-        it = pool.imap(fn, tasks, chunk) if ordered else pool.imap_unordered(fn, tasks, chunk)
-        yield from it
+def _job(scenarios: Sequence[Scenario], spec: RunSpec, emit: Callable[[TrialResult], Any]) -> Job:
+    """The bank is loaded once here and shipped; the runtime is built here first so that a bad bank or an
+    unreachable reasoner fails before any worker starts."""
+    bank = MemoryBank.load(spec.bank_path) if spec.bank_path is not None else None
+    build_runtime(spec, bank)
+    return Job(tuple(scenarios), spec, bank, emit)
 
 
 # --- tasks, progress, files ------------------------------------------------------------------------
@@ -166,7 +130,12 @@ def summarise(rows: Iterable[dict], policies: Sequence[str]) -> dict:
 
 def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int, base_seed: int,
              spec: RunSpec, out_dir: str | os.PathLike, workers: int = 1, with_steps: bool = True,
-             progress: bool = True, render_table: Callable[[dict], str] | None = None) -> EvalOutcome:
+             progress: bool = True, render_table: Callable[[dict], str] | None = None, *,
+             backend: Backend | None = None, retries: int = DEFAULT_RETRIES) -> EvalOutcome:
+    """Run the missing trials on `backend` (default: a local pool of `workers` processes) and summarise.
+
+    A trial that raises or loses its worker is retried `retries` times, then written as a failed-trial
+    line (`error`, `attempts`) that the summary leaves out and a rerun tries again."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results = out / "results.jsonl"
@@ -174,15 +143,19 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
     tasks = [t for t in make_tasks(scenarios, policies, trials, base_seed)
              if trial_key(scenarios[t.scenario_index].id, t.policy, t.trial, spec.world, spec.profile) not in done]
     failed = 0
-    bar = Progress(len(tasks), enabled=progress)
     if tasks:
-        build_runtime(spec)  # fail fast (bad bank, unreachable reasoner) before spawning workers
-        with open(results, "a") as fh:
-            for line, trial_failed in map_tasks(_run_line_star, [(t, with_steps) for t in tasks], scenarios, spec,
-                                         workers, ordered=False):
+        job = _job(scenarios, spec, partial(_line, with_steps=with_steps))
+        with (backend or LocalBackend(workers)).open(job) as session, open(results, "a") as fh:
+            bar = Progress(len(tasks), enabled=progress)
+            for outcome in run_tasks(session, tasks, retries):
+                if isinstance(outcome, Done):
+                    line = outcome.value
+                else:
+                    failed += 1
+                    task = tasks[outcome.index]
+                    line = _failed_line(scenarios[task.scenario_index], spec, task, outcome)
                 fh.write(line + "\n")
                 fh.flush()
-                failed += trial_failed
                 bar.advance()
     rows = read_results(results)
     summary = summarise(rows, policies)
@@ -196,10 +169,16 @@ def rollouts(scenarios: Sequence[Scenario], policy: str, trials: int, base_seed:
              workers: int = 1, progress: bool = True) -> list[tuple[Scenario, TrialResult]]:
     """Full trial records in (scenario, trial) order — the input of memory extraction."""
     tasks = make_tasks(scenarios, [policy], trials, base_seed)
+    if not tasks:
+        return []
     bar = Progress(len(tasks), "rollouts", enabled=progress)
-    out = []
-    for task, result in zip(tasks, map_tasks(_run_result, tasks, scenarios, spec, workers, ordered=True)):
-        out.append((scenarios[task.scenario_index], result))
-        bar.advance()
-    return out
-
+    results: list[TrialResult | None] = [None] * len(tasks)
+    with LocalBackend(workers).open(_job(scenarios, spec, _whole)) as session:
+        for outcome in run_tasks(session, tasks):
+            if isinstance(outcome, Failed):
+                task = tasks[outcome.index]
+                raise RuntimeError(f"rollout {scenarios[task.scenario_index].id} trial {task.trial} ({policy}) "
+                                   f"failed {outcome.attempts} times: {outcome.error}\n{outcome.traceback}")
+            results[outcome.index] = outcome.value
+            bar.advance()
+    return [(scenarios[t.scenario_index], r) for t, r in zip(tasks, results)]

@@ -140,16 +140,18 @@ def cmd_run(args: argparse.Namespace) -> None:
 
 
 def cmd_eval(args: argparse.Namespace) -> None:
+    from sim.backends import make_backend
     from sim.evaluate import evaluate
     from sim.scenario import load_scenarios
     from viz.tables import metrics_table, render_summary, claims
+    backend = make_backend(args.backend, args.workers, args.ray_address)
     policies = policy_names(args.policies)
     _needs_bank(policies, args.memory)
     spec = _run_spec(args, args.memory)
     scenarios = load_scenarios(args.paths, spec.config)
     started = time.monotonic()
-    outcome = evaluate(scenarios, policies, args.trials, args.seed, spec, args.out, args.workers,
-                       with_steps=not args.no_steps, render_table=render_summary)
+    outcome = evaluate(scenarios, policies, args.trials, args.seed, spec, args.out,
+                       with_steps=not args.no_steps, render_table=render_summary, backend=backend)
     print(metrics_table(outcome.summary["overall"]))
     for line in claims(outcome.summary["overall"]):
         print(f"* {line}")
@@ -284,7 +286,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policies", required=True, help="comma-separated, or 'paper' for the four paper policies")
     p.add_argument("--memory", default=None)
     p.add_argument("--trials", type=_positive_int("--trials"), default=1)
-    p.add_argument("--workers", **workers)
+    p.add_argument("--workers", **{**workers, "help": "worker processes, or Ray tasks in flight (default 1)"})
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="local process pool (default) or Ray (pip install 'memoguard[ray]')")
+    p.add_argument("--ray-address", default=None,
+                   help="with --backend ray: auto, ray://HEAD:10001 or HOST:PORT of an existing cluster "
+                        "(default: start a local Ray instance for the run)")
     p.add_argument("--out", required=True)
     p.add_argument("--no-steps", action="store_true", help="keep only trial summaries in results.jsonl")
     _add_common(p)

@@ -1,0 +1,96 @@
+"""Sweep throughput on the local and Ray backends at 1 and 2 workers, per world, and the 2-worker speed-up.
+
+    python benchmarks/bench_backends.py [--per-family N] [--trials N] [--physical-trials N]
+                                        [--backends local,ray] [--no-steps] [--repeat N]
+
+Each figure is a whole `evaluate` call into a fresh folder (pool start-up, shipping the job, writing
+results.jsonl and the summary included) on the paper's four policies over the trap scenarios. Ray runs
+on one local instance with 2 CPUs, started once; its start-up is reported on its own. The physical
+world is measured when sim/physical_world.py exists. Other load on the machine lowers the speed-up:
+the load average is printed before and after.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import random
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from memoguard.policies import PAPER_POLICIES  # noqa: E402
+from sim.backends import Backend, LocalBackend, RayBackend  # noqa: E402
+from sim.evaluate import evaluate  # noqa: E402
+from sim.families import FAMILIES  # noqa: E402
+from sim.generate import generate_family  # noqa: E402
+from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
+from sim.worlds import RunSpec  # noqa: E402
+
+
+def loadavg() -> str:
+    return Path("/proc/loadavg").read_text().split()[0] if Path("/proc/loadavg").exists() else "?"
+
+
+def rate(backend: Backend, traps, spec: RunSpec, trials: int, steps: bool, repeat: int) -> float:
+    """Best trials/s over `repeat` whole sweeps."""
+    best = 0.0
+    for _ in range(repeat):
+        with tempfile.TemporaryDirectory() as out:
+            t = time.perf_counter()
+            ran = evaluate(traps, PAPER_POLICIES, trials, 0, spec, out, with_steps=steps, progress=False,
+                           backend=backend).ran
+            best = max(best, ran / (time.perf_counter() - t))
+    return best
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--per-family", type=int, default=5, help="clean scenarios per family (3 traps each)")
+    ap.add_argument("--trials", type=int, default=100, help="graph-world trials per trap scenario and policy")
+    ap.add_argument("--physical-trials", type=int, default=2, help="physical-world trials per trap and policy")
+    ap.add_argument("--backends", default="local,ray")
+    ap.add_argument("--no-steps", action="store_true", help="results.jsonl without step records")
+    ap.add_argument("--repeat", type=int, default=1)
+    args = ap.parse_args()
+    print(f"{os.cpu_count()} CPUs, load average {loadavg()} before")
+
+    rng = random.Random(0)
+    clean = [s for fam in FAMILIES.values() for s in generate_family(fam, args.per_family, rng)]
+    traps = make_traps(clean, 0)
+    work = Path(tempfile.mkdtemp())
+    build_bank(clean, NOMINAL_BANK_POLICIES, 20, 0, RunSpec(), progress=False).save(work / "bank.json")
+
+    worlds = [("graph", args.trials)]
+    if importlib.util.find_spec("sim.physical_world") is not None:
+        worlds.append(("physical", args.physical_trials))
+    else:
+        print("physical world: skipped, sim/physical_world.py does not exist yet")
+
+    backends = args.backends.split(",")
+    if "ray" in backends:
+        import ray
+        t = time.perf_counter()
+        ray.init(address="local", num_cpus=2, include_dashboard=False, logging_level="warning")
+        print(f"ray {ray.__version__}: local instance (2 CPUs) started in {time.perf_counter() - t:.1f} s, "
+              "not counted below")
+
+    for world, trials in worlds:
+        spec = RunSpec(world=world, bank_path=str(work / "bank.json"))
+        n = len(traps) * len(PAPER_POLICIES) * trials
+        print(f"\n{world} world: {len(traps)} traps × {len(PAPER_POLICIES)} policies × {trials} trials = {n} trials"
+              f"{'' if args.no_steps else ', with step records'}")
+        for kind in backends:
+            make = LocalBackend if kind == "local" else RayBackend
+            one = rate(make(1), traps, spec, trials, not args.no_steps, args.repeat)
+            two = rate(make(2), traps, spec, trials, not args.no_steps, args.repeat)
+            print(f"  {kind:5s}  1 worker {one:8.1f} trials/s   2 workers {two:8.1f} trials/s   → {two / one:.2f}×")
+    print(f"\nload average {loadavg()} after")
+
+
+if __name__ == "__main__":
+    main()
