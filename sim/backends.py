@@ -20,7 +20,7 @@ import signal
 import time
 import traceback
 from collections import deque
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait as wait_ready
 from multiprocessing.process import BaseProcess
@@ -63,6 +63,8 @@ class Job:
     emit: Callable[[TrialResult], Any]
     """What a worker sends back for a finished trial (e.g. its results.jsonl line); a module-level
     function, so it pickles by reference."""
+    observe: Callable[[Scenario, TrialTask], ContextManager[Any]] | None = None
+    """Per trial, a context manager giving an episode observer or None (e.g. a Rerun recorder)."""
 
 
 Batch = tuple[tuple[int, TrialTask], ...]
@@ -185,10 +187,12 @@ class _Worker:
         start = time.perf_counter()
         outcomes: list[Done | Raised] = []
         for index, task in batch:
+            scenario = self.job.scenarios[task.scenario_index]
             try:
-                result = run_episode(self.world, make_policy(task.policy, self.runtime),
-                                     self.job.scenarios[task.scenario_index], task.seed, trial=task.trial,
-                                     profile=self.job.spec.profile)
+                observing = self.job.observe(scenario, task) if self.job.observe else nullcontext(None)
+                with observing as observer:
+                    result = run_episode(self.world, make_policy(task.policy, self.runtime), scenario, task.seed,
+                                         trial=task.trial, profile=self.job.spec.profile, observer=observer)
                 outcomes.append(Done(index, self.job.emit(result)))
             except Exception as err:  # one broken trial must not take its batch with it
                 outcomes.append(Raised(index, f"{type(err).__name__}: {err}", traceback.format_exc(limit=5)))

@@ -21,10 +21,12 @@ from memoguard.atomic import write_json_atomic, write_text_atomic
 from memoguard.memory import MemoryBank
 from memoguard.metrics import aggregate
 from memoguard.records import TrialResult, TrialSummary, trial_json, trial_key
+from sim.audit import audit
 from sim.backends import DEFAULT_RETRIES, Backend, Done, Failed, Job, LocalBackend, TrialTask, run_tasks
 from sim.runner import trial_seed
 from sim.scenario import Scenario
-from sim.worlds import RunSpec, build_runtime
+from sim.worlds import RunSpec, build_runtime, make_world
+
 
 # --- what workers send back ------------------------------------------------------------------------
 def _line(result: TrialResult, with_steps: bool) -> str:
@@ -44,12 +46,16 @@ def _failed_line(scenario: Scenario, spec: RunSpec, task: TrialTask, failure: Fa
     return json.dumps(line, separators=(",", ":"))
 
 
-def _job(scenarios: Sequence[Scenario], spec: RunSpec, emit: Callable[[TrialResult], Any]) -> Job:
-    """The bank is loaded once here and shipped; the runtime is built here first so that a bad bank or an
-    unreachable reasoner fails before any worker starts."""
+def _job(scenarios: Sequence[Scenario], spec: RunSpec, emit: Callable[[TrialResult], Any],
+         observe: Callable[[Scenario, TrialTask], Any] | None = None) -> Job:
+    """The bank is loaded once here and shipped; the runtime (and, for the physical world, its
+    calibration) is built here first so that a bad bank or an unreachable reasoner fails before any
+    worker starts, and workers never calibrate concurrently."""
     bank = MemoryBank.load(spec.bank_path) if spec.bank_path is not None else None
     build_runtime(spec, bank)
-    return Job(tuple(scenarios), spec, bank, emit)
+    if spec.world != "graph":
+        make_world(spec)
+    return Job(tuple(scenarios), spec, bank, emit, observe)
 
 
 # --- tasks, progress, files ------------------------------------------------------------------------
@@ -131,11 +137,13 @@ def summarise(rows: Iterable[dict], policies: Sequence[str]) -> dict:
 def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int, base_seed: int,
              spec: RunSpec, out_dir: str | os.PathLike, workers: int = 1, with_steps: bool = True,
              progress: bool = True, render_table: Callable[[dict], str] | None = None, *,
-             backend: Backend | None = None, retries: int = DEFAULT_RETRIES) -> EvalOutcome:
+             backend: Backend | None = None, retries: int = DEFAULT_RETRIES,
+             observe: Callable[[Scenario, TrialTask], Any] | None = None) -> EvalOutcome:
     """Run the missing trials on `backend` (default: a local pool of `workers` processes) and summarise.
 
     A trial that raises or loses its worker is retried `retries` times, then written as a failed-trial
-    line (`error`, `attempts`) that the summary leaves out and a rerun tries again."""
+    line (`error`, `attempts`) that the summary leaves out and a rerun tries again. `observe` gives
+    each trial an observer (e.g. a recorder). A physical-world sweep also writes the contract audit."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results = out / "results.jsonl"
@@ -144,7 +152,7 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
              if trial_key(scenarios[t.scenario_index].id, t.policy, t.trial, spec.world, spec.profile) not in done]
     failed = 0
     if tasks:
-        job = _job(scenarios, spec, partial(_line, with_steps=with_steps))
+        job = _job(scenarios, spec, partial(_line, with_steps=with_steps), observe)
         with (backend or LocalBackend(workers)).open(job) as session, open(results, "a") as fh:
             bar = Progress(len(tasks), enabled=progress)
             for outcome in run_tasks(session, tasks, retries):
@@ -160,6 +168,8 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
     rows = read_results(results)
     summary = summarise(rows, policies)
     write_json_atomic(out / "summary.json", summary)
+    if spec.world == "physical":
+        write_json_atomic(out / "audit.json", audit(rows, spec.config))
     if render_table is not None:
         write_text_atomic(out / "table.md", render_table(summary))
     return EvalOutcome(out, len(tasks), len(done), failed, summary)

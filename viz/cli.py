@@ -149,9 +149,14 @@ def cmd_eval(args: argparse.Namespace) -> None:
     _needs_bank(policies, args.memory)
     spec = _run_spec(args, args.memory)
     scenarios = load_scenarios(args.paths, spec.config)
+    observe = None
+    if args.rrd_dir:
+        from viz.recording import RecordingPlan
+        Path(args.rrd_dir).mkdir(parents=True, exist_ok=True)
+        observe = RecordingPlan(str(Path(args.rrd_dir).resolve()), args.rrd_every)
     started = time.monotonic()
     outcome = evaluate(scenarios, policies, args.trials, args.seed, spec, args.out,
-                       with_steps=not args.no_steps, render_table=render_summary, backend=backend)
+                       with_steps=not args.no_steps, render_table=render_summary, backend=backend, observe=observe)
     print(metrics_table(outcome.summary["overall"]))
     for line in claims(outcome.summary["overall"]):
         print(f"* {line}")
@@ -294,6 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: start a local Ray instance for the run)")
     p.add_argument("--out", required=True)
     p.add_argument("--no-steps", action="store_true", help="keep only trial summaries in results.jsonl")
+    p.add_argument("--rrd-dir", default=None, help="write a Rerun recording per recorded trial into this folder")
+    p.add_argument("--rrd-every", type=_positive_int("--rrd-every"), default=1,
+                   help="record every N-th trial (default: all)")
     _add_common(p)
     _add_fallback(p)
     p.set_defaults(func=cmd_eval)

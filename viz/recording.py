@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import time
+from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -37,11 +38,10 @@ import rerun.blueprint as rrb
 from memoguard.config import BASE_NODE
 from memoguard.errors import MemoGuardError
 from memoguard.graph import TopoGraph
-from memoguard.records import StepRecord, TrialResult, decision_json
+from memoguard.records import PhysicsSamples, StepRecord, TrialResult, decision_json
 from memoguard.state import RobotState
 from sim.layout import Layout, layout_for
 from sim.scenario import Scenario
-from memoguard.records import PhysicsSamples
 from sim.static_scene import Point, StaticScene
 
 # --- the interface: timelines and entity paths ----------------------------------------------------
@@ -457,3 +457,20 @@ class TrialRecorder:
                                                        *rr.LineStrips2D.columns(strips=ellipses)])
         self._rec.send_columns(POWER, times, rr.Scalars.columns(scalars=power))
         return ellipses
+
+
+@dataclass(frozen=True)
+class RecordingPlan:
+    """Which trials of a sweep get a recording, and where: `<folder>/<scenario>__<policy>__t<trial>.rrd`.
+
+    Every `every`-th trial (counting scenario × trial, so each policy records the same ones). Picklable,
+    so a sweep ships it to its workers; called per trial, it gives a recorder or nothing."""
+
+    folder: str
+    every: int = 1
+
+    def __call__(self, scenario, task):
+        if (task.scenario_index + task.trial) % self.every:
+            return nullcontext(None)
+        name = f"{scenario.id}__{task.policy}__t{task.trial}.rrd"
+        return TrialRecorder(Path(self.folder) / name, policy=task.policy)
