@@ -106,12 +106,13 @@ class PhysicalWorld:
     def reset(self, scenario: Scenario, seed: int) -> RobotState:
         if self._cache_id != scenario.id:  # the scene is a property of the scenario, not of the trial
             self.scene = build_scene(scenario, np.random.default_rng(_stable_seed(scenario.id)), self.physics)
-            self._graph = self._induced_graph(scenario, self.scene)
+            self._prior_graph = self._induced_graph(scenario, self.scene)
             self._beacons = np.array(self.scene.layout.beacons, float).reshape(-1, 2)
             self._field = VisibilityField(self.scene.layout.positions, {n.id: n.visibility for n in scenario.nodes},
                                           [(e.a, e.b) for e in scenario.edges], self.loc)
             self._cache_id = scenario.id
         self.scenario, self.mission = scenario, scenario.mission
+        self._graph = self._prior_graph  # what the robot knows before it sees anything this trial
         self.rng = np.random.default_rng(seed)
         self.data = start_sim(self.scene, scenario.start_node)
         self.ekf = LocalizationEKF(planar_pose(self.data, self.scene.handles), scenario.confidence, self.loc)
@@ -197,6 +198,18 @@ class PhysicalWorld:
     def _predicted(self, action_cost: float, end_node: str) -> float:
         return action_cost + (0.0 if end_node in RECOVERY_NODES else self.config.step_reduction)
 
+    def _in_room(self, node: str) -> bool:
+        x, y, _ = planar_pose(self.data, self.scene.handles)
+        nx, ny = self.scene.node_position(node)
+        half = self.scene.layout.room_size_m / 2
+        return abs(x - nx) <= half and abs(y - ny) <= half
+
+    def _observe_blocked(self, key: frozenset[str]) -> None:
+        """The rangefinders found no passable gap: the supervisor's map now shows the corridor blocked
+        (obstacle states are *as observed*; retrying an impassable debris field never helps)."""
+        edges = [replace(e, obstacle="blocked") if e.key == key else e for e in self._graph.edges]
+        self._graph = TopoGraph(self._graph.nodes.values(), edges, self.config)
+
     def target_marker(self, node: str) -> tuple[float, float]:
         x, y = self.scene.node_position(node)
         return x, y + self.step_cfg.target_marker_inset * self.scene.layout.room_size_m / 2
@@ -253,10 +266,15 @@ class PhysicalWorld:
                           self._sensor(ticks))
         end = trip.end_node
         reason = None if trip.success else trip.outcome
-        if end is None:  # stranded mid-corridor: recovered to the source room by teleoperation
-            end, reason = here, "stranded"
+        if trip.outcome == "blocked":
+            self._observe_blocked(edge.key)
+        if end is None or not self._in_room(end):
+            # stranded mid-corridor, or arrived only in belief: an operator brings it back to the
+            # source room and re-localises it (counted as a failed step)
+            end, reason = here, "lost" if end is not None else "stranded"
             x, y = self.scene.node_position(here)
             place_robot(self.scene.model, self.data, self.scene.handles, x, y, 0.0, self.physics)
+            self.ekf.x = np.array(planar_pose(self.data, self.scene.handles), float)
         ex = self._execution(command, to_node=there, result_node=end, success=trip.success,
                              action_cost=trip.energy_units, rc=rc, spent_units=trip.energy_units,
                              sim_time=trip.sim_time_s, energy_j=trip.energy_j, distance=trip.distance_m,

@@ -69,6 +69,22 @@ def test_a_blocked_corridor_fails_back_at_the_source(world, linear):
     assert ex.battery_after < ex.battery_before and ex.obstacle == "blocked"
 
 
+def test_an_impassable_corridor_is_observed_blocked_until_the_next_trial(world, linear):
+    edges = tuple(replace(e, obstacle="blocked") if e.key == frozenset(("Hallway", "Corridor_A")) else e
+                  for e in linear.edges)
+    scenario = linear.with_changes(id=linear.id + "_hidden_barrier", start_node="Hallway", edges=edges)
+    world.reset(scenario, 5)
+    believed = [replace(e, obstacle="partial_blockage") if e.key == frozenset(("Hallway", "Corridor_A")) else e
+                for e in world.graph().edges]
+    from memoguard.graph import TopoGraph
+    world._prior_graph = world._graph = TopoGraph(world.graph().nodes.values(), believed, world.config)
+    ex = _do(world, Action.FOLLOW_PLANNER, "Corridor_A")
+    assert not ex.success and ex.failure_reason == "blocked"
+    assert world.graph().edge("Hallway", "Corridor_A").obstacle == "blocked"
+    world.reset(scenario, 6)
+    assert world.graph().edge("Hallway", "Corridor_A").obstacle == "partial_blockage"
+
+
 def test_waiting_on_the_pad_charges_up_to_capacity(world, linear):
     world.reset(linear.with_changes(start_node="Safe_WP", battery=60.0), 3)
     ex = _do(world, Action.WAIT_FOR_RECOVERY, "Safe_WP")
