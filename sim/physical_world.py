@@ -11,7 +11,6 @@ obstacle states, and edge costs predicted in battery units from the calibration 
 
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass, field, replace
 
@@ -30,7 +29,7 @@ from sim.ekf import LocalizationEKF
 from sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
 from sim.robot import place_robot, planar_pose
 from sim.scenario import Scenario
-from sim.scene import Scene, build_scene
+from sim.scene import Scene, build_scene, scene_seed
 from sim.sensing import VisibilityField, detect_target, sense_landmarks, wheel_odometry
 from sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
 from sim.static_scene import OrientedBox, StaticScene
@@ -55,10 +54,6 @@ class PhysicalStepConfig:
     from the node centre (within every visibility's camera range)."""
     sample_every_ticks: int = 1
     """Keep every k-th 50 Hz control tick for recordings (1: all; the recorder thins to <= 50 Hz)."""
-
-
-def _stable_seed(text: str) -> int:
-    return int.from_bytes(hashlib.sha256(text.encode()).digest()[:8], "big") >> 1
 
 
 @dataclass
@@ -105,7 +100,7 @@ class PhysicalWorld:
     # --- World interface -------------------------------------------------------------------
     def reset(self, scenario: Scenario, seed: int) -> RobotState:
         if self._cache_id != scenario.id:  # the scene is a property of the scenario, not of the trial
-            self.scene = build_scene(scenario, np.random.default_rng(_stable_seed(scenario.id)), self.physics)
+            self.scene = build_scene(scenario, np.random.default_rng(scene_seed(scenario)), self.physics)
             self._prior_graph = self._induced_graph(scenario, self.scene)
             self._beacons = np.array(self.scene.layout.beacons, float).reshape(-1, 2)
             self._field = VisibilityField(self.scene.layout.positions, {n.id: n.visibility for n in scenario.nodes},

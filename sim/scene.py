@@ -11,6 +11,7 @@ that the drive loop sets from the patch under the robot (`Scene.terrain_patch_at
 
 from __future__ import annotations
 
+import hashlib
 import math
 import os
 from dataclasses import dataclass
@@ -294,11 +295,17 @@ def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
                  terrain=tuple(terrain), obstacles=tuple(obstacles), cfg=cfg)
 
 
-def export_scene_xml(scenario: Scenario, path: str | os.PathLike, seed: int = 0,
+def scene_seed(scenario: Scenario) -> int:
+    """The debris layout is a property of the scenario, not of a trial: seeded by its id."""
+    return int.from_bytes(hashlib.sha256(scenario.id.encode()).digest()[:8], "big") >> 1
+
+
+def export_scene_xml(scenario: Scenario, path: str | os.PathLike, seed: int | None = None,
                      cfg: PhysicsConfig = DEFAULT_PHYSICS) -> Path:
-    """Write the MJCF that `scenario` becomes (debris placed with `seed`); returns the path written."""
+    """Write the MJCF that `scenario` becomes (debris placed as the physical world places it, unless
+    `seed` says otherwise); returns the path written."""
     path = Path(path)
-    xml = build_scene(scenario, np.random.default_rng(seed), cfg).to_xml()
+    xml = build_scene(scenario, np.random.default_rng(scene_seed(scenario) if seed is None else seed), cfg).to_xml()
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(xml)
