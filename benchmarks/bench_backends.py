@@ -36,23 +36,24 @@ def loadavg() -> str:
     return Path("/proc/loadavg").read_text().split()[0] if Path("/proc/loadavg").exists() else "?"
 
 
-def rate(backend: Backend, traps, spec: RunSpec, trials: int, steps: bool, repeat: int) -> float:
-    """Best trials/s over `repeat` whole sweeps."""
-    best = 0.0
+def rate(backend: Backend, traps, spec: RunSpec, trials: int, steps: bool, repeat: int) -> tuple[float, int]:
+    """Best trials/s over `repeat` whole sweeps, and how many trials failed (they count: they ran)."""
+    best, failed = 0.0, 0
     for _ in range(repeat):
         with tempfile.TemporaryDirectory() as out:
             t = time.perf_counter()
-            ran = evaluate(traps, PAPER_POLICIES, trials, 0, spec, out, with_steps=steps, progress=False,
-                           backend=backend).ran
-            best = max(best, ran / (time.perf_counter() - t))
-    return best
+            outcome = evaluate(traps, PAPER_POLICIES, trials, 0, spec, out, with_steps=steps, progress=False,
+                               backend=backend)
+            best, failed = max(best, outcome.ran / (time.perf_counter() - t)), outcome.failed
+    return best, failed
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--per-family", type=int, default=5, help="clean scenarios per family (3 traps each)")
     ap.add_argument("--trials", type=int, default=100, help="graph-world trials per trap scenario and policy")
-    ap.add_argument("--physical-trials", type=int, default=2, help="physical-world trials per trap and policy")
+    ap.add_argument("--physical-traps", type=int, default=9, help="trap scenarios for the physical world")
+    ap.add_argument("--physical-trials", type=int, default=1, help="physical-world trials per trap and policy")
     ap.add_argument("--backends", default="local,ray")
     ap.add_argument("--no-steps", action="store_true", help="results.jsonl without step records")
     ap.add_argument("--repeat", type=int, default=1)
@@ -65,9 +66,10 @@ def main() -> None:
     work = Path(tempfile.mkdtemp())
     build_bank(clean, NOMINAL_BANK_POLICIES, 20, 0, RunSpec(), progress=False).save(work / "bank.json")
 
-    worlds = [("graph", args.trials)]
+    worlds = [("graph", traps, args.trials)]
     if importlib.util.find_spec("sim.physical_world") is not None:
-        worlds.append(("physical", args.physical_trials))
+        spread = traps[:: max(1, len(traps) // args.physical_traps)][: args.physical_traps]
+        worlds.append(("physical", spread, args.physical_trials))
     else:
         print("physical world: skipped, sim/physical_world.py does not exist yet")
 
@@ -79,16 +81,17 @@ def main() -> None:
         print(f"ray {ray.__version__}: local instance (2 CPUs) started in {time.perf_counter() - t:.1f} s, "
               "not counted below")
 
-    for world, trials in worlds:
+    for world, scenarios, trials in worlds:
         spec = RunSpec(world=world, bank_path=str(work / "bank.json"))
-        n = len(traps) * len(PAPER_POLICIES) * trials
-        print(f"\n{world} world: {len(traps)} traps × {len(PAPER_POLICIES)} policies × {trials} trials = {n} trials"
-              f"{'' if args.no_steps else ', with step records'}")
+        n = len(scenarios) * len(PAPER_POLICIES) * trials
+        print(f"\n{world} world: {len(scenarios)} traps × {len(PAPER_POLICIES)} policies × {trials} trials = {n} "
+              f"trials{'' if args.no_steps else ', with step records'}", flush=True)
         for kind in backends:
             make = LocalBackend if kind == "local" else RayBackend
-            one = rate(make(1), traps, spec, trials, not args.no_steps, args.repeat)
-            two = rate(make(2), traps, spec, trials, not args.no_steps, args.repeat)
-            print(f"  {kind:5s}  1 worker {one:8.1f} trials/s   2 workers {two:8.1f} trials/s   → {two / one:.2f}×")
+            (one, failed), (two, _) = (rate(make(w), scenarios, spec, trials, not args.no_steps, args.repeat)
+                                       for w in (1, 2))
+            print(f"  {kind:5s}  1 worker {one:8.2f} trials/s   2 workers {two:8.2f} trials/s   → {two / one:.2f}×"
+                  f"{f'   ({failed} failed trials, retried then recorded)' if failed else ''}", flush=True)
     print(f"\nload average {loadavg()} after")
 
 

@@ -2,8 +2,9 @@
 
 `results.jsonl` holds one finished trial a line and is the source of truth: a rerun skips every key
 already there (scenario × policy × trial × world × profile), so an interrupted sweep resumes without
-losing or duplicating a trial. Summaries are recomputed from that file, sorted by key, so they do not
-depend on the backend or on the order in which workers finished.
+losing or duplicating a trial. Summaries are computed from the trials in that file (those found at the
+start and those appended), sorted by key, so they do not depend on the backend or on the order in which
+workers finished.
 """
 
 from __future__ import annotations
@@ -29,8 +30,11 @@ from sim.worlds import RunSpec, build_runtime, make_world
 
 
 # --- what workers send back ------------------------------------------------------------------------
-def _line(result: TrialResult, with_steps: bool) -> str:
-    return json.dumps(trial_json(result, with_steps), separators=(",", ":"))
+def _line(result: TrialResult, with_steps: bool) -> tuple[str, dict]:
+    """The results.jsonl line and its step-free head, which is all the summary needs: the driver never
+    parses a line it wrote (re-reading a 200 MB results file was the serial tail of every sweep)."""
+    row = trial_json(result, with_steps)
+    return json.dumps(row, separators=(",", ":")), {k: v for k, v in row.items() if k != "steps"}
 
 
 def _whole(result: TrialResult) -> TrialResult:
@@ -116,7 +120,11 @@ class EvalOutcome:
 
 def summarise(rows: Iterable[dict], policies: Sequence[str]) -> dict:
     """{"overall": {policy: M}, "by_trap": {trap: {policy: M}}, "by_family": {family: {policy: M}}}."""
-    good = sorted((TrialSummary.from_json(r) for r in rows if not r.get("error")), key=lambda t: t.key)
+    return _summarise([TrialSummary.from_json(r) for r in rows if not r.get("error")], policies)
+
+
+def _summarise(trials: Iterable[TrialSummary], policies: Sequence[str]) -> dict:
+    good = sorted(trials, key=lambda t: t.key)
     order = [p for p in policies if any(t.policy == p for t in good)] + sorted(
         {t.policy for t in good} - set(policies))
 
@@ -147,7 +155,8 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     results = out / "results.jsonl"
-    done = {r["key"] for r in read_results(results) if not r.get("error")}
+    finished = [TrialSummary.from_json(r) for r in read_results(results) if not r.get("error")]
+    done = {t.key for t in finished}
     tasks = [t for t in make_tasks(scenarios, policies, trials, base_seed)
              if trial_key(scenarios[t.scenario_index].id, t.policy, t.trial, spec.world, spec.profile) not in done]
     failed = 0
@@ -157,7 +166,8 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
             bar = Progress(len(tasks), enabled=progress)
             for outcome in run_tasks(session, tasks, retries):
                 if isinstance(outcome, Done):
-                    line = outcome.value
+                    line, head = outcome.value
+                    finished.append(TrialSummary.from_json(head))
                 else:
                     failed += 1
                     task = tasks[outcome.index]
@@ -165,11 +175,10 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
                 fh.write(line + "\n")
                 fh.flush()
                 bar.advance()
-    rows = read_results(results)
-    summary = summarise(rows, policies)
+    summary = _summarise(finished, policies)  # = summarise(read_results(results)): the same trials
     write_json_atomic(out / "summary.json", summary)
     if spec.world == "physical":
-        write_json_atomic(out / "audit.json", audit(rows, spec.config))
+        write_json_atomic(out / "audit.json", audit(read_results(results), spec.config))
     if render_table is not None:
         write_text_atomic(out / "table.md", render_table(summary))
     return EvalOutcome(out, len(tasks), len(done), failed, summary)

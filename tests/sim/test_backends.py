@@ -16,7 +16,7 @@ from memoguard import policies as policy_registry
 from memoguard.errors import MemoGuardError
 from memoguard.policies import FollowPlanner
 from sim.backends import LocalBackend, RayBackend, check_ray_address, make_backend
-from sim.evaluate import evaluate, read_results
+from sim.evaluate import evaluate, read_results, summarise
 from sim.scenario import load_scenarios
 from sim.worlds import RunSpec
 
@@ -137,6 +137,7 @@ def test_local_and_ray_summaries_are_byte_identical(ray_cluster, sweep, tmp_path
     assert local == on_ray and json.loads(local)["overall"]["memo_guard"]["trials"] == 3 * len(traps)
     rows = lambda d: sorted(read_results(tmp_path / d / "results.jsonl"), key=lambda r: r["key"])  # noqa: E731
     assert rows("local") == rows("ray")
+    assert json.loads(local) == summarise(rows("local"), PAPER)  # what the file says, not just what the driver saw
 
 
 def _session_alive(sid: int) -> list[int]:
