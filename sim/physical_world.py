@@ -108,6 +108,7 @@ class PhysicalWorld:
             self._cache_id = scenario.id
         self.scenario, self.mission = scenario, scenario.mission
         self._graph = self._prior_graph  # what the robot knows before it sees anything this trial
+        self._crossed: set[frozenset[str]] = set()  # corridors proven passable this trial (debris is static)
         self.rng = np.random.default_rng(seed)
         self.data = start_sim(self.scene, scenario.start_node)
         self.ekf = LocalizationEKF(planar_pose(self.data, self.scene.handles), scenario.confidence, self.loc)
@@ -200,8 +201,10 @@ class PhysicalWorld:
         return abs(x - nx) <= half and abs(y - ny) <= half
 
     def _observe_blocked(self, key: frozenset[str]) -> None:
-        """The rangefinders found no passable gap: the supervisor's map now shows the corridor blocked
-        (obstacle states are *as observed*; retrying an impassable debris field never helps)."""
+        """The rangefinders found no passable gap in a corridor not crossed yet this trial: the
+        supervisor's map now shows it blocked (obstacle states are *as observed*; retrying an
+        impassable debris field never helps). A corridor already crossed is known passable, so a
+        failure there is taken as bad luck and may be retried — it is often the only way home."""
         edges = [replace(e, obstacle="blocked") if e.key == key else e for e in self._graph.edges]
         self._graph = TopoGraph(self._graph.nodes.values(), edges, self.config)
 
@@ -261,7 +264,9 @@ class PhysicalWorld:
                           self._sensor(ticks))
         end = trip.end_node
         reason = None if trip.success else trip.outcome
-        if trip.outcome == "blocked":
+        if trip.success:
+            self._crossed.add(edge.key)
+        elif trip.outcome == "blocked" and edge.key not in self._crossed:
             self._observe_blocked(edge.key)
         if end is None or not self._in_room(end):
             # stranded mid-corridor, or arrived only in belief: an operator brings it back to the
