@@ -1,8 +1,8 @@
 """Contract audit: do graph-level predictions and MemoGuard's promises hold when execution is physical?
 
-For every step with a positive predicted drain, the audit compares the graph model's prediction
-(the induced graph's cost of the attempt plus the per-step drain) with the drain the world
-realised. For every memory MemoGuard's contracts accepted, it checks whether executing it left the
+For every step that did physical work (a move or an inspection scan), the audit compares the graph
+model's prediction (the induced graph's cost of the attempt plus the per-step drain) with the drain
+the world realised; steps that stay put are priced identically by both and would only dilute it. For every memory MemoGuard's contracts accepted, it checks whether executing it left the
 battery below the safe floor the resource contract promised to keep (a *false accept*).
 """
 
@@ -38,7 +38,8 @@ def audit(rows: Iterable[dict], config: SimConfig | None = None) -> dict:
     steps, accepted, false_accepts = [], 0, 0
     for row in rows:
         for s in row.get("steps", ()):
-            steps.append(s)
+            if s["action_cost"] > 0:
+                steps.append(s)
             if row["policy"] == "memo_guard" and s["decision"]["source"] == "memory":
                 accepted += 1
                 false_accepts += s["battery_after"] < floor
