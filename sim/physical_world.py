@@ -136,8 +136,9 @@ class PhysicalWorld:
             ex = self._stay(command, rc, ticks, success=False, reason="invalid_transition", attempted=command.to_node)
         else:
             ex = self._move(command, rc, ticks)
+        mean_power = ex.physics.energy_j / ex.physics.sim_time_s if ex.physics.sim_time_s > 0 else 0.0
         physics = replace(ex.physics, fallback_time_s=fallback_s, fallback_energy_j=fallback_j,
-                          samples=self._samples(ticks))
+                          samples=self._samples(ticks, mean_power))
         ex = replace(ex, physics=physics)
         self.state = RobotState(ex.result_node, ex.battery_after, ex.confidence_after, ex.target_inspected)
         return ex
@@ -176,13 +177,15 @@ class PhysicalWorld:
             return obs
         return sense
 
-    def _samples(self, ticks: _Tick) -> PhysicsSamples | None:
+    def _samples(self, ticks: _Tick, mean_power_w: float) -> PhysicsSamples | None:
+        """The step as sampled; power is the step's mean battery power (the drive loop books energy
+        per step, not per tick)."""
         if not ticks.times:
             return None
         t0 = ticks.times[0]
         return PhysicsSamples(times_s=np.array(ticks.times) - t0, true_pose=np.array(ticks.true),
                               est_pose=np.array(ticks.est), est_cov_xy=np.array(ticks.cov),
-                              power_w=np.zeros(len(ticks.times)))
+                              power_w=np.full(len(ticks.times), mean_power_w))
 
     def _settle(self, battery: float, spent_units: float, end_node: str) -> tuple[float, float]:
         """Battery after a step and the drain it counts (station keeping off recovery nodes)."""
@@ -237,8 +240,7 @@ class PhysicalWorld:
         return math.hypot(x - ex, y - ey)
 
     def _execution(self, command: Command, *, to_node, result_node, success, action_cost, rc, spent_units,
-                   sim_time, energy_j, distance=0.0, inspected=None, reason=None, attempted=None,
-                   probability=None) -> Execution:
+                   sim_time, energy_j, distance=0.0, inspected=None, reason=None, attempted=None) -> Execution:
         s = self.state
         after, drain = self._settle(s.battery - rc, spent_units, result_node)
         if s.battery - rc - drain <= 0:
@@ -249,7 +251,7 @@ class PhysicalWorld:
             confidence_after=self.ekf.confidence,
             target_inspected=s.target_inspected if inspected is None else inspected,
             predicted_cost=self._predicted(action_cost, result_node), realized_cost=drain,
-            success_probability=probability, failure_reason=reason, attempted_to_node=attempted,
+            failure_reason=reason, attempted_to_node=attempted,
             physics=PhysicsTrace(sim_time_s=sim_time, energy_j=energy_j, distance_m=distance,
                                  pose_error_m=self._pose_error()))
 
