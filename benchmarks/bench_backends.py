@@ -1,7 +1,7 @@
 """Sweep throughput on the local and Ray backends at 1 and 2 workers, per world, and the 2-worker speed-up.
 
     python benchmarks/bench_backends.py [--per-family N] [--trials N] [--physical-trials N]
-                                        [--backends local,ray] [--no-steps] [--repeat N]
+                                        [--backends local,ray] [--worlds graph,physical] [--no-steps] [--repeat N]
 
 Each figure is a whole `evaluate` call into a fresh folder (pool start-up, shipping the job, writing
 results.jsonl and the summary included) on the paper's four policies over the trap scenarios. Ray runs
@@ -55,6 +55,7 @@ def main() -> None:
     ap.add_argument("--physical-traps", type=int, default=9, help="trap scenarios for the physical world")
     ap.add_argument("--physical-trials", type=int, default=1, help="physical-world trials per trap and policy")
     ap.add_argument("--backends", default="local,ray")
+    ap.add_argument("--worlds", default="graph,physical")
     ap.add_argument("--no-steps", action="store_true", help="results.jsonl without step records")
     ap.add_argument("--repeat", type=int, default=1)
     args = ap.parse_args()
@@ -66,12 +67,13 @@ def main() -> None:
     work = Path(tempfile.mkdtemp())
     build_bank(clean, NOMINAL_BANK_POLICIES, 20, 0, RunSpec(), progress=False).save(work / "bank.json")
 
-    worlds = [("graph", traps, args.trials)]
-    if importlib.util.find_spec("sim.physical_world") is not None:
+    wanted = args.worlds.split(",")
+    worlds = [("graph", traps, args.trials)] if "graph" in wanted else []
+    if "physical" in wanted and importlib.util.find_spec("sim.physical_world") is None:
+        print("physical world: skipped, sim/physical_world.py does not exist yet")
+    elif "physical" in wanted:
         spread = traps[:: max(1, len(traps) // args.physical_traps)][: args.physical_traps]
         worlds.append(("physical", spread, args.physical_trials))
-    else:
-        print("physical world: skipped, sim/physical_world.py does not exist yet")
 
     backends = args.backends.split(",")
     if "ray" in backends:
