@@ -14,15 +14,13 @@ from __future__ import annotations
 
 import argparse
 import math
-import time
 
 import mujoco
 import numpy as np
 
-from sim.calibrate import uniform_scenario
+from sim.calibrate import raw_rate, uniform_scenario
 from sim.drive import drive_edge, start_sim
 from sim.layout import LAYOUTS
-from sim.robot import place_robot
 from sim.scene import build_scene
 
 CASES = (  # family, u, v, obstacle, cost, debris seed
@@ -33,22 +31,10 @@ CASES = (  # family, u, v, obstacle, cost, debris seed
 )
 
 
-def raw_rate(scene, u: str, v: str, steps: int) -> float:
+def raw_steps_per_s(scene, u: str, v: str, steps: int) -> float:
     """Steps/s of bare mj_step(m, d, nstep) chunks on `scene`, the robot driving from u towards v."""
-    m, cfg = scene.model, scene.cfg
-    data = mujoco.MjData(m)
-    (ux, uy), (vx, vy) = scene.node_position(u), scene.node_position(v)
-    place_robot(m, data, scene.handles, ux, uy, math.atan2(vy - uy, vx - ux), cfg)
-    data.ctrl[list(scene.handles.motors)] = 0.5 * cfg.supply_voltage_v
-    nstep = cfg.control_substeps
-    flags = m.opt.disableflags
-    m.opt.disableflags = flags | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
-    t0 = time.perf_counter()
-    for _ in range(steps // nstep):
-        mujoco.mj_step(m, data, nstep)
-    wall = time.perf_counter() - t0
-    m.opt.disableflags = flags
-    return (steps // nstep) * nstep / wall
+    n, wall = raw_rate(scene, u, scene.node_position(v), steps)
+    return n / wall
 
 
 def main() -> None:
@@ -65,7 +51,7 @@ def main() -> None:
             data = start_sim(scene, u, math.atan2(vy - uy, vx - ux))
             t = drive_edge(scene, data, u, v)
             best_wall = min(best_wall, t.wall_time_s)
-            best_raw = max(best_raw, raw_rate(scene, u, v, t.physics_steps))
+            best_raw = max(best_raw, raw_steps_per_s(scene, u, v, t.physics_steps))
         rate = t.physics_steps / best_wall
         label = f"{family} {u}->{v} {obstacle} ({t.outcome})"
         print(f"{label:66s} {t.sim_time_s:6.1f} {best_wall * 1e3:8.1f} {t.sim_time_s / best_wall:6.0f} "

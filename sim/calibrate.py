@@ -75,7 +75,7 @@ def default_cache_dir() -> Path:
     return Path(base) / "calibration"
 
 
-def _raw_rate(scene: Scene, node: str, toward: tuple[float, float]) -> tuple[int, float]:
+def raw_rate(scene: Scene, node: str, toward: tuple[float, float], steps: int = RAW_STEPS) -> tuple[int, float]:
     """Steps and seconds of raw mj_step(m, d, nstep) with the robot driving, sensors off as in traversals."""
     m, cfg = scene.model, scene.cfg
     data = mujoco.MjData(m)
@@ -86,11 +86,11 @@ def _raw_rate(scene: Scene, node: str, toward: tuple[float, float]) -> tuple[int
     flags = m.opt.disableflags
     m.opt.disableflags = flags | int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
     t0 = time.perf_counter()
-    for _ in range(RAW_STEPS // nstep):
+    for _ in range(steps // nstep):
         mujoco.mj_step(m, data, nstep)
     wall = time.perf_counter() - t0
     m.opt.disableflags = flags
-    return (RAW_STEPS // nstep) * nstep, wall
+    return (steps // nstep) * nstep, wall
 
 
 def _run(trials: int, seed: int, cfg: PhysicsConfig, families: tuple[str, ...],
@@ -118,7 +118,7 @@ def _run(trials: int, seed: int, cfg: PhysicsConfig, families: tuple[str, ...],
                                          "energy_units": round(float(t.energy_units), 4),
                                          "time_s": round(float(t.sim_time_s), 3), "distance_m": round(float(t.distance_m), 3)})
                     c0 = layout.corridors[0]
-                    n, w = _raw_rate(scene, c0.a, c0.end)
+                    n, w = raw_rate(scene, c0.a, c0.end)
                     raw_steps += n
                     raw_wall += w
     return {"edges": rows, "summary": _summary(rows, (steps / wall) / (raw_steps / raw_wall))}
