@@ -24,12 +24,12 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from memoguard.policies import PAPER_POLICIES  # noqa: E402
-from sim.backends import Backend, LocalBackend, RayBackend  # noqa: E402
-from sim.evaluate import evaluate  # noqa: E402
-from sim.families import FAMILIES  # noqa: E402
-from sim.generate import generate_family  # noqa: E402
-from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
-from sim.worlds import RunSpec  # noqa: E402
+from memoguard.sim.backends import Backend, LocalBackend, RayBackend  # noqa: E402
+from memoguard.sim.evaluate import evaluate  # noqa: E402
+from memoguard.sim.families import FAMILIES  # noqa: E402
+from memoguard.sim.generate import generate_family  # noqa: E402
+from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
+from memoguard.sim.worlds import RunSpec  # noqa: E402
 
 
 def loadavg() -> str:
@@ -69,7 +69,7 @@ def main() -> None:
 
     wanted = args.worlds.split(",")
     worlds = [("graph", traps, args.trials)] if "graph" in wanted else []
-    if "physical" in wanted and importlib.util.find_spec("sim.physical_world") is None:
+    if "physical" in wanted and importlib.util.find_spec("memoguard.sim.physical_world") is None:
         print("physical world: skipped, sim/physical_world.py does not exist yet")
     elif "physical" in wanted:
         spread = traps[:: max(1, len(traps) // args.physical_traps)][: args.physical_traps]

@@ -21,9 +21,9 @@ import mujoco
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from sim.ekf import LocalizationEKF
-from sim.sensing import sense_landmarks, wheel_odometry
-from sim.sensing_config import DEFAULT_LOCALIZATION
+from memoguard.sim.ekf import LocalizationEKF
+from memoguard.sim.sensing import sense_landmarks, wheel_odometry
+from memoguard.sim.sensing_config import DEFAULT_LOCALIZATION
 
 STEPS_PER_TRAVERSAL = 1000
 STEPS_PER_TICK = 10

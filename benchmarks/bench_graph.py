@@ -24,20 +24,20 @@ from memoguard.memory import MemoryBank  # noqa: E402
 from memoguard.policies import PAPER_POLICIES, make_policy  # noqa: E402
 from memoguard.retrieval import Retriever  # noqa: E402
 from memoguard.state import RobotState  # noqa: E402
-from sim.graph_world import GraphWorld  # noqa: E402
-from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
-from sim.runner import run_episode, trial_seed  # noqa: E402
-from sim.worlds import RunSpec, build_runtime  # noqa: E402
+from memoguard.sim.graph_world import GraphWorld  # noqa: E402
+from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
+from memoguard.sim.runner import run_episode, trial_seed  # noqa: E402
+from memoguard.sim.worlds import RunSpec, build_runtime  # noqa: E402
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "filtered_scenarios"
 
 
 def clean_scenarios():
-    from sim.scenario import load_scenarios
+    from memoguard.sim.scenario import load_scenarios
     if REFERENCE.exists():
         return load_scenarios([REFERENCE])
-    from sim.families import FAMILIES
-    from sim.generate import generate_family
+    from memoguard.sim.families import FAMILIES
+    from memoguard.sim.generate import generate_family
     rng = random.Random(0)
     return [s for f in FAMILIES.values() for s in generate_family(f, 60, rng)]
 

@@ -23,9 +23,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from memoguard.actions import Action, Command  # noqa: E402
 from memoguard.config import DEFAULT, SimConfig  # noqa: E402
 from memoguard.policies import Decision  # noqa: E402
-from sim.families import FAMILIES  # noqa: E402
-from sim.generate import generate_family  # noqa: E402
-from sim.physical_world import PhysicalWorld  # noqa: E402
+from memoguard.sim.families import FAMILIES  # noqa: E402
+from memoguard.sim.generate import generate_family  # noqa: E402
+from memoguard.sim.physical_world import PhysicalWorld  # noqa: E402
 
 
 class _TimedEKF:

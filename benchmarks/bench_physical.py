@@ -20,19 +20,19 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from memoguard.policies import PAPER_POLICIES, make_policy  # noqa: E402
-from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
-from sim.runner import run_episode, trial_seed  # noqa: E402
-from sim.worlds import RunSpec, build_runtime, make_world  # noqa: E402
+from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
+from memoguard.sim.runner import run_episode, trial_seed  # noqa: E402
+from memoguard.sim.worlds import RunSpec, build_runtime, make_world  # noqa: E402
 
 
 def trap_set(per_group: int, traps_dir: str | None):
-    from sim.scenario import load_scenarios
+    from memoguard.sim.scenario import load_scenarios
     if traps_dir:
         traps = load_scenarios([traps_dir])
     else:
         import random
-        from sim.families import FAMILIES
-        from sim.generate import generate_family
+        from memoguard.sim.families import FAMILIES
+        from memoguard.sim.generate import generate_family
         rng = random.Random(0)
         traps = make_traps([s for f in FAMILIES.values() for s in generate_family(f, 6, rng)], 0)
     groups: dict[tuple[str, str], list] = {}
@@ -72,7 +72,7 @@ def main() -> None:
         print(f"  {policy:18s} median {statistics.median(ws):5.2f} s  p90 {sorted(ws)[int(0.9 * len(ws))]:5.2f} s")
     print(f"  all policies       median {statistics.median(every):5.2f} s; {sim_s / wall_total:.0f}× real time")
 
-    from viz.recording import TrialRecorder
+    from memoguard.viz.recording import TrialRecorder
     plain = recorded = 0.0
     with tempfile.TemporaryDirectory() as tmp:
         for i, s in enumerate(subset):

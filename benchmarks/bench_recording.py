@@ -28,15 +28,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from memoguard.config import SimConfig, profile_named  # noqa: E402
 from memoguard.policies import make_policy  # noqa: E402
 from memoguard.records import PhysicsTrace  # noqa: E402
-from sim.families import FAMILIES  # noqa: E402
-from sim.generate import generate_family  # noqa: E402
-from sim.graph_world import GraphWorld  # noqa: E402
-from sim.layout import layout_for  # noqa: E402
-from sim.runner import run_episode  # noqa: E402
-from sim.worlds import RunSpec, build_runtime  # noqa: E402
-from viz.recording import TrialRecorder  # noqa: E402
+from memoguard.sim.families import FAMILIES  # noqa: E402
+from memoguard.sim.generate import generate_family  # noqa: E402
+from memoguard.sim.graph_world import GraphWorld  # noqa: E402
+from memoguard.sim.layout import layout_for  # noqa: E402
+from memoguard.sim.runner import run_episode  # noqa: E402
+from memoguard.sim.worlds import RunSpec, build_runtime  # noqa: E402
+from memoguard.viz.recording import TrialRecorder  # noqa: E402
 from memoguard.records import PhysicsSamples  # noqa: E402
-from sim.static_scene import StaticScene  # noqa: E402
+from memoguard.sim.static_scene import StaticScene  # noqa: E402
 
 POLICY = "always_reasoning"
 RAW_RATE_HZ = 500
@@ -94,8 +94,8 @@ def best_of(repeats: int, fn) -> tuple[float, int]:
 
 def drive_rate() -> tuple[float, float]:
     """(wall seconds per simulated second, mean simulated seconds per traversal) of real MuJoCo drives."""
-    from sim.drive import drive_edge, start_sim
-    from sim.scene import build_scene
+    from memoguard.sim.drive import drive_edge, start_sim
+    from memoguard.sim.scene import build_scene
     scenario = generate_family(FAMILIES["Linear_Corridor"], 1, random.Random(0))[0]
     scene = build_scene(scenario)
     data = start_sim(scene, DRIVE_CHAIN[0])

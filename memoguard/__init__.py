@@ -4,4 +4,4 @@ The supervisory runtime is pure Python + numpy + networkx. It never imports a ph
 recorder, so the same policies run unchanged over the graph world and the MuJoCo world.
 """
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"

@@ -32,9 +32,9 @@ from memoguard.errors import MemoGuardError
 from memoguard.memory import MemoryBank
 from memoguard.policies import make_policy
 from memoguard.records import TrialResult
-from sim.runner import run_episode
-from sim.scenario import Scenario
-from sim.worlds import RunSpec, build_runtime, make_world
+from memoguard.sim.runner import run_episode
+from memoguard.sim.scenario import Scenario
+from memoguard.sim.worlds import RunSpec, build_runtime, make_world
 
 RAY_INSTALL_HINT = "pip install 'memoguard[ray]'"
 DEFAULT_RETRIES = 2
@@ -288,7 +288,7 @@ class _Pool:
     def __init__(self, job: Job, workers: int, worker_init: Callable[[], None] | None):
         self.ctx = mp.get_context(_START_METHOD)
         if _START_METHOD == "forkserver":
-            self.ctx.set_forkserver_preload(["sim.backends"])  # workers start with the imports done
+            self.ctx.set_forkserver_preload(["memoguard.sim.backends"])  # workers start with the imports done
         self.args = (job, worker_init)
         self.slots = workers
         self.idle = [self._spawn() for _ in range(workers)]

@@ -11,7 +11,7 @@ from memoguard.config import SimConfig
 from memoguard.memory import EpisodicMemory, Intent, MemoryBank, Outcome, RetrievalKey, battery_range
 from memoguard.pathrisk import path_risk_profile
 from memoguard.records import TrialResult
-from sim.scenario import Scenario
+from memoguard.sim.scenario import Scenario
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ regeneration policy turn motor energy into battery energy. State of charge is in
 
 from __future__ import annotations
 
-from sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
+from memoguard.sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
 
 
 def motor_energy_j(voltage: float, wheel_dq_rad: float, dt: float, cfg: PhysicsConfig = DEFAULT_PHYSICS) -> float:

@@ -26,12 +26,12 @@ import numpy as np
 from memoguard.config import OBSTACLES, SimConfig
 from memoguard.errors import MemoGuardError
 from memoguard.graph import Edge, Node
-from sim.drive import drive_edge, start_sim
-from sim.layout import LAYOUTS, Layout
-from sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
-from sim.robot import place_robot
-from sim.scenario import Scenario, write_json_atomic
-from sim.scene import Scene, build_scene
+from memoguard.sim.drive import drive_edge, start_sim
+from memoguard.sim.layout import LAYOUTS, Layout
+from memoguard.sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
+from memoguard.sim.robot import place_robot
+from memoguard.sim.scenario import Scenario, write_json_atomic
+from memoguard.sim.scene import Scene, build_scene
 
 CAL_COSTS = (1.0, 3.0, 5.0, 7.0)
 """Spans the graph costs the scenario families use (1-7)."""

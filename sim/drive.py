@@ -20,11 +20,11 @@ from typing import Any, Callable, Protocol, Sequence
 import mujoco
 
 from memoguard.errors import MemoGuardError
-from sim.battery import hotel_energy_j, motor_energy_j, pad_energy_j, to_units
-from sim.layout import Corridor
-from sim.physics_config import PhysicsConfig
-from sim.robot import check_healthy, place_robot, planar_pose
-from sim.scene import Scene, TerrainPatch
+from memoguard.sim.battery import hotel_energy_j, motor_energy_j, pad_energy_j, to_units
+from memoguard.sim.layout import Corridor
+from memoguard.sim.physics_config import PhysicsConfig
+from memoguard.sim.robot import check_healthy, place_robot, planar_pose
+from memoguard.sim.scene import Scene, TerrainPatch
 
 OUTCOMES = ("success", "blocked", "stuck", "timeout")
 _SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)

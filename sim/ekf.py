@@ -17,8 +17,8 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
 from memoguard.config import SimConfig
-from sim.sensing import Observation, Pose, wrap_angle
-from sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
+from memoguard.sim.sensing import Observation, Pose, wrap_angle
+from memoguard.sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
 
 _LEVELS = SimConfig()
 

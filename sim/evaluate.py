@@ -22,11 +22,11 @@ from memoguard.atomic import write_json_atomic, write_text_atomic
 from memoguard.memory import MemoryBank
 from memoguard.metrics import aggregate
 from memoguard.records import TrialResult, TrialSummary, trial_json, trial_key
-from sim.audit import audit
-from sim.backends import DEFAULT_RETRIES, Backend, Done, Failed, Job, LocalBackend, TrialTask, run_tasks
-from sim.runner import trial_seed
-from sim.scenario import Scenario
-from sim.worlds import RunSpec, build_runtime, make_world
+from memoguard.sim.audit import audit
+from memoguard.sim.backends import DEFAULT_RETRIES, Backend, Done, Failed, Job, LocalBackend, TrialTask, run_tasks
+from memoguard.sim.runner import trial_seed
+from memoguard.sim.scenario import Scenario
+from memoguard.sim.worlds import RunSpec, build_runtime, make_world
 
 
 # --- what workers send back ------------------------------------------------------------------------

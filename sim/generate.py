@@ -9,8 +9,8 @@ from dataclasses import dataclass
 from typing import Callable, Iterable, Sequence
 
 from memoguard.graph import Edge, Node
-from sim.families import FamilySpec
-from sim.scenario import Scenario, instruction_for
+from memoguard.sim.families import FamilySpec
+from memoguard.sim.scenario import Scenario, instruction_for
 
 
 def generate_scenario(family: FamilySpec, index: int, rng: random.Random) -> Scenario:
@@ -78,7 +78,7 @@ def scenario_file_name(s: Scenario) -> str:
 
 def write_scenarios(scenarios: Iterable[Scenario], folder) -> list:
     from pathlib import Path
-    from sim.scenario import save_scenario
+    from memoguard.sim.scenario import save_scenario
     paths = []
     for s in scenarios:
         path = Path(folder) / scenario_file_name(s)

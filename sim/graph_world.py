@@ -16,7 +16,7 @@ from memoguard.graph import TopoGraph
 from memoguard.policies import Decision
 from memoguard.records import Execution
 from memoguard.state import Mission, RobotState
-from sim.scenario import Scenario
+from memoguard.sim.scenario import Scenario
 
 
 class GraphWorld:

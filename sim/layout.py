@@ -12,13 +12,15 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from importlib import resources
+from importlib.resources.abc import Traversable
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
 from memoguard.errors import MemoGuardError
 
-MAPS_DIR = Path(__file__).resolve().parent.parent / "models" / "maps"
+MAPS_DIR = resources.files("memoguard.models") / "maps"  # package data, also in a wheel
 
 Point = tuple[float, float]
 
@@ -138,7 +140,7 @@ def layout_from_json(data: Any, where: str) -> Layout:
     return layout
 
 
-def load_layout(path: Path) -> Layout:
+def load_layout(path: Path | Traversable) -> Layout:
     try:
         data = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as err:
@@ -147,7 +149,7 @@ def load_layout(path: Path) -> Layout:
 
 
 def _load_registry() -> Mapping[str, Layout]:
-    layouts = [load_layout(p) for p in sorted(MAPS_DIR.glob("*.json"))]
+    layouts = [load_layout(p) for p in sorted(MAPS_DIR.iterdir(), key=lambda p: p.name) if p.name.endswith(".json")]
     return MappingProxyType({lay.family: lay for lay in layouts})
 
 

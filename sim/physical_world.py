@@ -22,17 +22,17 @@ from memoguard.graph import Node, TopoGraph
 from memoguard.policies import Decision
 from memoguard.records import Execution, PhysicsSamples, PhysicsTrace
 from memoguard.state import RobotState
-from sim.battery import compute_call_energy_j, hotel_energy_j, pad_energy_j, to_units
-from sim.calibrate import EdgeCostModel, calibrate
-from sim.drive import drive_edge, start_sim
-from sim.ekf import LocalizationEKF
-from sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
-from sim.robot import place_robot, planar_pose
-from sim.scenario import Scenario
-from sim.scene import Scene, build_scene, scene_seed
-from sim.sensing import VisibilityField, detect_target, sense_landmarks, wheel_odometry
-from sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
-from sim.static_scene import OrientedBox, StaticScene
+from memoguard.sim.battery import compute_call_energy_j, hotel_energy_j, pad_energy_j, to_units
+from memoguard.sim.calibrate import EdgeCostModel, calibrate
+from memoguard.sim.drive import drive_edge, start_sim
+from memoguard.sim.ekf import LocalizationEKF
+from memoguard.sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
+from memoguard.sim.robot import place_robot, planar_pose
+from memoguard.sim.scenario import Scenario
+from memoguard.sim.scene import Scene, build_scene, scene_seed
+from memoguard.sim.sensing import VisibilityField, detect_target, sense_landmarks, wheel_odometry
+from memoguard.sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
+from memoguard.sim.static_scene import OrientedBox, StaticScene
 
 
 @dataclass(frozen=True)

@@ -13,13 +13,13 @@ from pathlib import Path
 from typing import Sequence
 
 from memoguard.memory import MemoryBank
-from sim.bank import extract_memories
-from sim.evaluate import rollouts
-from sim.families import FAMILIES, family_of
-from sim.generate import filter_by_success, generate_family, write_scenarios
-from sim.scenario import Scenario
-from sim.traps import trap_variants
-from sim.worlds import RunSpec
+from memoguard.sim.bank import extract_memories
+from memoguard.sim.evaluate import rollouts
+from memoguard.sim.families import FAMILIES, family_of
+from memoguard.sim.generate import filter_by_success, generate_family, write_scenarios
+from memoguard.sim.scenario import Scenario
+from memoguard.sim.traps import trap_variants
+from memoguard.sim.worlds import RunSpec
 
 NOMINAL_BANK_POLICIES = ("inspect_alternate_viewpoint", "follow_planner")
 """Default bank recipe: the robot's nominal, planner-flown missions (see README, 'The memory bank')."""

@@ -10,14 +10,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import mujoco
 import numpy as np
 
-from sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
+from memoguard.sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
 
-ROBOT_XML = Path(__file__).resolve().parent.parent / "models" / "robot.xml"
+ROBOT_XML = resources.files("memoguard.models") / "robot.xml"  # package data, also in a wheel
 ROBOT = "robot"
 WHEELS = ("left", "right")
 _X_TO_Y = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0]  # cylinder axis z -> y

@@ -12,7 +12,7 @@ from memoguard.metrics import trial_metrics
 from memoguard.policies import Decision, Policy
 from memoguard.records import Execution, StepRecord, TrialResult
 from memoguard.state import RobotState
-from sim.scenario import Scenario
+from memoguard.sim.scenario import Scenario
 
 
 class World(Protocol):

@@ -21,10 +21,10 @@ import mujoco
 import numpy as np
 
 from memoguard.errors import MemoGuardError
-from sim.layout import Corridor, Layout, layout_for
-from sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
-from sim.robot import RobotHandles, build_robot_spec
-from sim.scenario import Scenario
+from memoguard.sim.layout import Corridor, Layout, layout_for
+from memoguard.sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
+from memoguard.sim.robot import RobotHandles, build_robot_spec
+from memoguard.sim.scenario import Scenario
 
 VISIBILITY_RGBA = {"high": [0.2, 0.75, 0.3, 1.0], "low": [0.9, 0.75, 0.2, 1.0], "near_zero": [0.85, 0.25, 0.2, 1.0]}
 PAD_RGBA = [0.2, 0.4, 0.95, 1.0]

@@ -16,7 +16,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from memoguard.config import VISIBILITIES
-from sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
+from memoguard.sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
 
 Pose = tuple[float, float, float]
 

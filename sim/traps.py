@@ -7,8 +7,8 @@ import random
 from dataclasses import replace
 
 from memoguard.errors import MemoGuardError
-from sim.families import family_of
-from sim.scenario import TRAP_TYPES, Scenario, TrapInfo
+from memoguard.sim.families import family_of
+from memoguard.sim.scenario import TRAP_TYPES, Scenario, TrapInfo
 
 
 def _mark(source: Scenario, trap_type: str, **changes) -> Scenario:

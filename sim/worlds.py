@@ -13,11 +13,11 @@ from memoguard.fallback import registry
 from memoguard.memory import MemoryBank
 from memoguard.policies import Runtime
 from memoguard.retrieval import Retriever
-from sim.graph_world import GraphWorld
+from memoguard.sim.graph_world import GraphWorld
 
 
 def _physical_world(config: SimConfig, profile: Profile):
-    from sim.physical_world import PhysicalWorld  # imported lazily: mujoco only where needed
+    from memoguard.sim.physical_world import PhysicalWorld  # imported lazily: mujoco only where needed
     return PhysicalWorld(config, profile)
 
 

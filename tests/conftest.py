@@ -19,7 +19,7 @@ def reference_path(*parts: str) -> Path:
 @pytest.fixture
 def golden_scenario():
     """clean_linear_corridor_0_10, the scenario of the spec's golden values."""
-    from sim.scenario import load_scenario
+    from memoguard.sim.scenario import load_scenario
     return load_scenario(reference_path("filtered_scenarios", "clean_linear_corridor_0", "scenario_10.json"))
 
 
@@ -27,7 +27,7 @@ def golden_scenario():
 def generated_scenarios():
     """A few generated clean scenarios of every family (no reference data needed)."""
     import random
-    from sim.families import FAMILIES
-    from sim.generate import generate_family
+    from memoguard.sim.families import FAMILIES
+    from memoguard.sim.generate import generate_family
     rng = random.Random(7)
     return {name: generate_family(fam, 3, rng) for name, fam in FAMILIES.items()}

@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 from typing import Callable, Sequence
 
+import memoguard
 from memoguard.atomic import write_json_atomic
 from memoguard.errors import MemoGuardError
 from memoguard.policies import PAPER_POLICIES, make_policy, policy_names
@@ -58,7 +59,7 @@ def _add_fallback(p: argparse.ArgumentParser) -> None:
 
 
 def _run_spec(args: argparse.Namespace, bank: str | None = None):
-    from sim.worlds import FallbackSpec, RunSpec
+    from memoguard.sim.worlds import FallbackSpec, RunSpec
     spec = RunSpec(profile=args.profile, world=getattr(args, "world", "graph"), bank_path=bank,
                    fallback=FallbackSpec(args.fallback, args.ollama_url, args.ollama_model, args.fallback_timeout)
                    if hasattr(args, "fallback") else FallbackSpec())
@@ -81,7 +82,7 @@ def _needs_bank(policies: Sequence[str], bank: str | None) -> None:
 
 # --- commands ------------------------------------------------------------------------------------
 def cmd_scenarios_generate(args: argparse.Namespace) -> None:
-    from sim.pipeline import generate_set, write_generated_set
+    from memoguard.sim.pipeline import generate_set, write_generated_set
     spec = _run_spec(args)
     gen = generate_set(args.per_family, args.seed, spec, args.filter_policy, args.filter_trials, args.workers)
     write_generated_set(gen, Path(args.out))
@@ -89,16 +90,16 @@ def cmd_scenarios_generate(args: argparse.Namespace) -> None:
 
 
 def cmd_scenarios_traps(args: argparse.Namespace) -> None:
-    from sim.pipeline import make_traps, write_trap_tree
-    from sim.scenario import load_scenarios
+    from memoguard.sim.pipeline import make_traps, write_trap_tree
+    from memoguard.sim.scenario import load_scenarios
     traps = make_traps(load_scenarios(args.paths), args.seed)
     write_trap_tree(traps, Path(args.out))
     print(f"{len(traps)} trap scenarios → {args.out}")
 
 
 def cmd_memory_build(args: argparse.Namespace) -> None:
-    from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank
-    from sim.scenario import load_scenarios
+    from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank
+    from memoguard.sim.scenario import load_scenarios
     policies = policy_names(args.policy) if args.policy else NOMINAL_BANK_POLICIES
     _needs_bank(policies, None)
     spec = _run_spec(args)
@@ -110,9 +111,9 @@ def cmd_memory_build(args: argparse.Namespace) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> None:
-    from sim.runner import run_episode
-    from sim.scenario import load_scenario
-    from sim.worlds import build_runtime, make_world
+    from memoguard.sim.runner import run_episode
+    from memoguard.sim.scenario import load_scenario
+    from memoguard.sim.worlds import build_runtime, make_world
     (name,) = policy_names(args.policy)
     _needs_bank([name], args.memory)
     spec = _run_spec(args, args.memory)
@@ -120,7 +121,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     runtime = build_runtime(spec)
     world = make_world(spec)
     if args.rrd:
-        from viz.recording import TrialRecorder
+        from memoguard.viz.recording import TrialRecorder
         with TrialRecorder(args.rrd, policy=name) as recorder:
             result = run_episode(world, make_policy(name, runtime), scenario, args.seed, profile=args.profile,
                                  observer=recorder)
@@ -140,10 +141,10 @@ def cmd_run(args: argparse.Namespace) -> None:
 
 
 def cmd_eval(args: argparse.Namespace) -> None:
-    from sim.backends import make_backend
-    from sim.evaluate import evaluate
-    from sim.scenario import load_scenarios
-    from viz.tables import metrics_table, render_summary, claims
+    from memoguard.sim.backends import make_backend
+    from memoguard.sim.evaluate import evaluate
+    from memoguard.sim.scenario import load_scenarios
+    from memoguard.viz.tables import metrics_table, render_summary, claims
     backend = make_backend(args.backend, args.workers, args.ray_address)
     policies = policy_names(args.policies)
     _needs_bank(policies, args.memory)
@@ -151,7 +152,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
     scenarios = load_scenarios(args.paths, spec.config)
     observe = None
     if args.rrd_dir:
-        from viz.recording import RecordingPlan
+        from memoguard.viz.recording import RecordingPlan
         Path(args.rrd_dir).mkdir(parents=True, exist_ok=True)
         observe = RecordingPlan(str(Path(args.rrd_dir).resolve()), args.rrd_every)
     started = time.monotonic()
@@ -166,10 +167,10 @@ def cmd_eval(args: argparse.Namespace) -> None:
 
 def cmd_demo(args: argparse.Namespace) -> None:
     """Generate scenarios, build a bank, evaluate the four paper policies, print the table."""
-    from sim.evaluate import evaluate
-    from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, generate_set, write_generated_set
-    from sim.worlds import RunSpec
-    from viz.tables import claims, metrics_table, render_summary
+    from memoguard.sim.evaluate import evaluate
+    from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, generate_set, write_generated_set
+    from memoguard.sim.worlds import RunSpec
+    from memoguard.viz.tables import claims, metrics_table, render_summary
     out = Path(args.out)
     started = time.monotonic()
     spec = RunSpec(profile=args.profile)
@@ -200,14 +201,14 @@ def cmd_demo(args: argparse.Namespace) -> None:
 
 
 def cmd_scene(args: argparse.Namespace) -> None:
-    from sim.scenario import load_scenario
-    from sim.scene import export_scene_xml
+    from memoguard.sim.scenario import load_scenario
+    from memoguard.sim.scene import export_scene_xml
     export_scene_xml(load_scenario(args.scenario), args.out)
     print(f"MJCF scene → {args.out} (open it with `python -m mujoco.viewer --mjcf {args.out}`)")
 
 
 def cmd_calibrate(args: argparse.Namespace) -> None:
-    from sim.calibrate import calibrate
+    from memoguard.sim.calibrate import calibrate
     table = calibrate(args.trials, args.seed)
     write_json_atomic(args.out, table)
     print(json.dumps(table["summary"], indent=2))
@@ -235,6 +236,7 @@ class _Parser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="memoguard", description=__doc__)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {memoguard.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     workers = {"type": _positive_int("--workers"), "default": 1, "help": "worker processes (default 1)"}
 

@@ -40,9 +40,9 @@ from memoguard.errors import MemoGuardError
 from memoguard.graph import TopoGraph
 from memoguard.records import PhysicsSamples, StepRecord, TrialResult, decision_json
 from memoguard.state import RobotState
-from sim.layout import Layout, layout_for
-from sim.scenario import Scenario
-from sim.static_scene import Point, StaticScene
+from memoguard.sim.layout import Layout, layout_for
+from memoguard.sim.scenario import Scenario
+from memoguard.sim.static_scene import Point, StaticScene
 
 # --- the interface: timelines and entity paths ----------------------------------------------------
 SIM_TIME = "sim_time"

@@ -3,8 +3,8 @@ from dataclasses import replace
 import pytest
 
 from memoguard.pathrisk import bfs_path, nearest_recovery_by_hops, path_risk_profile, profile_similarity
-from sim.families import FAMILIES
-from sim.generate import generate_scenario
+from memoguard.sim.families import FAMILIES
+from memoguard.sim.generate import generate_scenario
 
 import random
 
@@ -52,7 +52,7 @@ def test_nearest_recovery_golden(family, node, recovery):
 
 
 def test_block_edges_show_up_as_risk(golden_scenario):
-    from sim.traps import block_edges
+    from memoguard.sim.traps import block_edges
     blocked = block_edges(golden_scenario, random.Random(1))
     g = blocked.graph()
     ends = next(e for e in blocked.edges if e.obstacle == "blocked")

@@ -15,10 +15,10 @@ import pytest
 from memoguard import policies as policy_registry
 from memoguard.errors import MemoGuardError
 from memoguard.policies import FollowPlanner
-from sim.backends import LocalBackend, RayBackend, check_ray_address, make_backend
-from sim.evaluate import evaluate, read_results, summarise
-from sim.scenario import load_scenarios
-from sim.worlds import RunSpec
+from memoguard.sim.backends import LocalBackend, RayBackend, check_ray_address, make_backend
+from memoguard.sim.evaluate import evaluate, read_results, summarise
+from memoguard.sim.scenario import load_scenarios
+from memoguard.sim.worlds import RunSpec
 
 try:
     import ray
@@ -33,9 +33,9 @@ PAPER = ("top1_reuse", "threshold_reuse", "always_reasoning", "memo_guard")
 def sweep(tmp_path_factory):
     """18 trap scenarios written as files, and a nominal bank."""
     import random
-    from sim.families import FAMILIES
-    from sim.generate import generate_family
-    from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
+    from memoguard.sim.families import FAMILIES
+    from memoguard.sim.generate import generate_family
+    from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
     root = tmp_path_factory.mktemp("sweep")
     rng = random.Random(5)
     clean = [s for fam in FAMILIES.values() for s in generate_family(fam, 2, rng)]
@@ -156,7 +156,7 @@ def _session_alive(sid: int) -> list[int]:
 @pytest.mark.parametrize("kind", ["local", "ray"])
 def test_killed_sweep_resumes_with_every_trial_once(kind, sweep, tmp_path, request):
     traps, spec, root = sweep
-    args = [sys.executable, "-m", "viz.cli", "eval", str(root / "traps"), "--policies", "paper", "--memory",
+    args = [sys.executable, "-m", "memoguard.viz.cli", "eval", str(root / "traps"), "--policies", "paper", "--memory",
             spec.bank_path, "--trials", "30", "--seed", "4", "--workers", "2", "--out", str(tmp_path / "eval"),
             "--backend", kind]
     # on Ray: killed while connected to a running cluster (HOST:PORT), resumed on a Ray instance of its own
@@ -192,7 +192,7 @@ def test_killed_sweep_resumes_with_every_trial_once(kind, sweep, tmp_path, reque
 
 def test_backend_ray_without_ray_says_how_to_install(sweep, tmp_path):
     _, _, root = sweep
-    code = "import sys; sys.modules['ray'] = None; from viz.cli import main; sys.exit(main(sys.argv[1:]))"
+    code = "import sys; sys.modules['ray'] = None; from memoguard.viz.cli import main; sys.exit(main(sys.argv[1:]))"
     r = subprocess.run([sys.executable, "-c", code, "eval", str(root / "traps"), "--policies", "follow_planner",
                         "--backend", "ray", "--out", str(tmp_path / "e")], cwd=ROOT, capture_output=True, text=True,
                        timeout=120)

@@ -1,8 +1,8 @@
 from memoguard.actions import Action
 from memoguard.config import SimConfig
-from sim.bank import extract_memories
-from sim.evaluate import rollouts
-from sim.worlds import RunSpec
+from memoguard.sim.bank import extract_memories
+from memoguard.sim.evaluate import rollouts
+from memoguard.sim.worlds import RunSpec
 
 
 def test_memories_come_from_successful_missions_only(golden_scenario):

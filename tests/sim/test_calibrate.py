@@ -7,8 +7,8 @@ import json
 import pytest
 
 from memoguard.errors import MemoGuardError
-from sim.calibrate import EdgeCostModel, calibrate, model_hash
-from sim.layout import LAYOUTS
+from memoguard.sim.calibrate import EdgeCostModel, calibrate, model_hash
+from memoguard.sim.layout import LAYOUTS
 
 FAMILY = ("Linear_Corridor",)
 COSTS = (2.0, 6.0)

@@ -8,13 +8,13 @@ import pytest
 
 from memoguard.config import SimConfig
 from memoguard.errors import MemoGuardError
-from sim.calibrate import uniform_scenario
-from sim.drive import OUTCOMES, drive_edge, start_sim, wait_at_node
-from sim.families import FAMILIES
-from sim.layout import LAYOUTS
-from sim.physics_config import DEFAULT_PHYSICS as CFG
-from sim.robot import planar_pose
-from sim.scene import build_scene
+from memoguard.sim.calibrate import uniform_scenario
+from memoguard.sim.drive import OUTCOMES, drive_edge, start_sim, wait_at_node
+from memoguard.sim.families import FAMILIES
+from memoguard.sim.layout import LAYOUTS
+from memoguard.sim.physics_config import DEFAULT_PHYSICS as CFG
+from memoguard.sim.robot import planar_pose
+from memoguard.sim.scene import build_scene
 
 
 def _facing(scene, u, v):
@@ -124,7 +124,7 @@ def test_the_controller_steers_by_the_estimator_when_given():
 
 
 def test_the_ekf_fits_the_estimator_interface():
-    from sim.ekf import LocalizationEKF
+    from memoguard.sim.ekf import LocalizationEKF
     scene = build_scene(uniform_scenario(LAYOUTS["Linear_Corridor"], 2.0, "none"))
     data = start_sim(scene, "Corridor_A", _facing(scene, "Corridor_A", "Safe_WP"))
     ekf = LocalizationEKF(planar_pose(data, scene.handles), 0.9)

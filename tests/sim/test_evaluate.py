@@ -2,11 +2,11 @@ import json
 
 import pytest
 
-from sim.evaluate import evaluate, make_tasks, read_results
-from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
-from sim.runner import trial_seed
-from sim.worlds import RunSpec
-from viz.tables import render_summary
+from memoguard.sim.evaluate import evaluate, make_tasks, read_results
+from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.runner import trial_seed
+from memoguard.sim.worlds import RunSpec
+from memoguard.viz.tables import render_summary
 
 POLICIES = ("top1_reuse", "always_reasoning", "memo_guard")
 
@@ -14,8 +14,8 @@ POLICIES = ("top1_reuse", "always_reasoning", "memo_guard")
 @pytest.fixture(scope="module")
 def small_set(tmp_path_factory):
     import random
-    from sim.families import FAMILIES
-    from sim.generate import generate_family
+    from memoguard.sim.families import FAMILIES
+    from memoguard.sim.generate import generate_family
     rng = random.Random(2)
     clean = [s for fam in FAMILIES.values() for s in generate_family(fam, 2, rng)]
     bank_path = tmp_path_factory.mktemp("bank") / "bank.json"

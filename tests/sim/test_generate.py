@@ -4,10 +4,10 @@ from collections import Counter
 import pytest
 
 from memoguard.errors import MemoGuardError
-from sim.families import FAMILIES
-from sim.generate import filter_by_success, generate_family
-from sim.scenario import load_scenario
-from sim.traps import block_edges, reduce_battery, remove_alt_viewpoint, trap_variants
+from memoguard.sim.families import FAMILIES
+from memoguard.sim.generate import filter_by_success, generate_family
+from memoguard.sim.scenario import load_scenario
+from memoguard.sim.traps import block_edges, reduce_battery, remove_alt_viewpoint, trap_variants
 
 from conftest import reference_path
 

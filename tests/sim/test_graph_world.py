@@ -2,8 +2,8 @@ from memoguard.actions import Action, Command
 from memoguard.config import DEFAULT, PAPER, SimConfig
 from memoguard.fallback import PlannerReasoner
 from memoguard.policies import Decision, Runtime, make_policy
-from sim.graph_world import GraphWorld
-from sim.runner import run_episode
+from memoguard.sim.graph_world import GraphWorld
+from memoguard.sim.runner import run_episode
 
 
 def _episode(scenario, policy, seed=1, profile=PAPER):
@@ -51,7 +51,7 @@ def test_paper_battery_is_uncapped_default_caps_at_100(golden_scenario):
 
 
 def test_blocked_edge_always_fails_but_costs(golden_scenario):
-    from sim.traps import block_edges
+    from memoguard.sim.traps import block_edges
     import random
     trap = block_edges(golden_scenario, random.Random(0))
     edge = next(e for e in trap.edges if e.obstacle == "blocked")

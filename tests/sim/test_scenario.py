@@ -3,7 +3,7 @@ import json
 import pytest
 
 from memoguard.errors import MemoGuardError
-from sim.scenario import find_scenario_files, load_scenario, load_scenarios, scenario_from_json
+from memoguard.sim.scenario import find_scenario_files, load_scenario, load_scenarios, scenario_from_json
 
 from conftest import reference_path
 

@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 
 from memoguard.errors import MemoGuardError
-from sim.calibrate import uniform_scenario
-from sim.families import FAMILIES
-from sim.layout import LAYOUTS, layout_from_json, layout_for
-from sim.physics_config import DEFAULT_PHYSICS as CFG
-from sim.robot import ROBOT_XML, build_robot_spec
-from sim.scenario import load_scenario
-from sim.scene import build_scene, export_scene_xml
+from memoguard.sim.calibrate import uniform_scenario
+from memoguard.sim.families import FAMILIES
+from memoguard.sim.layout import LAYOUTS, layout_from_json, layout_for
+from memoguard.sim.physics_config import DEFAULT_PHYSICS as CFG
+from memoguard.sim.robot import ROBOT_XML, build_robot_spec
+from memoguard.sim.scenario import load_scenario
+from memoguard.sim.scene import build_scene, export_scene_xml
 
 REFERENCE = Path(__file__).resolve().parents[3] / "shared" / "reference"
 

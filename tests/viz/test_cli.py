@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def memoguard(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "viz.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "memoguard.viz.cli", *map(str, args)], capture_output=True, text=True,
                           cwd=cwd or ROOT, timeout=600)
 
 

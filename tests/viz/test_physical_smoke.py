@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from sim.families import FAMILIES
-from sim.generate import generate_family
-from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
-from sim.worlds import RunSpec
+from memoguard.sim.families import FAMILIES
+from memoguard.sim.generate import generate_family
+from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
+from memoguard.sim.worlds import RunSpec
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "ci_artifacts" / "physical_smoke"
@@ -29,7 +29,7 @@ def smoke_run():
     traps = make_traps(clean, 5)[:3]  # one of each trap type
     write_trap_tree(traps, ARTIFACTS / "traps")
     build_bank(clean, NOMINAL_BANK_POLICIES, 5, 0, RunSpec(), progress=False).save(ARTIFACTS / "bank.json")
-    r = subprocess.run([sys.executable, "-m", "viz.cli", "eval", str(ARTIFACTS / "traps"), "--policies", "paper",
+    r = subprocess.run([sys.executable, "-m", "memoguard.viz.cli", "eval", str(ARTIFACTS / "traps"), "--policies", "paper",
                         "--memory", str(ARTIFACTS / "bank.json"), "--world", "physical", "--trials", "1",
                         "--workers", "2", "--rrd-dir", str(ARTIFACTS / "recordings"), "--out", str(ARTIFACTS / "eval")],
                        capture_output=True, text=True, cwd=ROOT, timeout=1200)

@@ -20,18 +20,18 @@ from memoguard.config import Profile, SimConfig, profile_named
 from memoguard.graph import Edge, Node, TopoGraph
 from memoguard.policies import make_policy
 from memoguard.records import PhysicsTrace
-from sim.families import FAMILIES
-from sim.generate import generate_family
-from sim.graph_world import GraphWorld
-from sim.layout import layout_for
-from sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
-from sim.runner import run_episode
-from sim.scenario import save_scenario
-from sim.worlds import RunSpec, build_runtime
-from viz import recording as R
-from viz.recording import TrialRecorder, covariance_ellipses, decision_text, node_positions, thin
+from memoguard.sim.families import FAMILIES
+from memoguard.sim.generate import generate_family
+from memoguard.sim.graph_world import GraphWorld
+from memoguard.sim.layout import layout_for
+from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.runner import run_episode
+from memoguard.sim.scenario import save_scenario
+from memoguard.sim.worlds import RunSpec, build_runtime
+from memoguard.viz import recording as R
+from memoguard.viz.recording import TrialRecorder, covariance_ellipses, decision_text, node_positions, thin
 from memoguard.records import PhysicsSamples
-from sim.static_scene import OrientedBox, StaticScene
+from memoguard.sim.static_scene import OrientedBox, StaticScene
 
 ROOT = Path(__file__).resolve().parents[2]
 RERUN = Path(sys.executable).with_name("rerun")
@@ -332,7 +332,7 @@ def test_physics_samples_reject_inconsistent_shapes():
 
 # --- command line --------------------------------------------------------------------------------
 def memoguard(*args, env=None):
-    return subprocess.run([sys.executable, "-m", "viz.cli", *map(str, args)], capture_output=True, text=True,
+    return subprocess.run([sys.executable, "-m", "memoguard.viz.cli", *map(str, args)], capture_output=True, text=True,
                           cwd=ROOT, timeout=600, env=env)
 
 

@@ -1,0 +1,1 @@
+"""MJCF assets and map layouts, shipped as package data (found through importlib.resources)."""
