@@ -1,12 +1,24 @@
-"""Shared fixtures: the reference data (tests skip when ../shared/reference is absent) and small builders."""
+"""Shared fixtures: small committed scenario files (tests/fixtures/), the optional reference data and builders.
+
+Every test that needs a scenario of the reference format reads one from tests/fixtures/, so the suite
+stands alone. Only tests that compare against the reference data itself (all 179 filtered scenarios,
+the reference trap files) read it, from ../shared/reference or from $MEMOGUARD_REFERENCE, and skip
+when it is absent (`MEMOGUARD_REFERENCE=/nonexistent` simulates that).
+"""
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
-REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference"
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
+REFERENCE = Path(os.environ.get("MEMOGUARD_REFERENCE") or Path(__file__).resolve().parents[2] / "shared" / "reference")
+
+
+def reference_available(*parts: str) -> bool:
+    return REFERENCE.joinpath(*parts).exists()
 
 
 def reference_path(*parts: str) -> Path:
@@ -16,11 +28,16 @@ def reference_path(*parts: str) -> Path:
     return path
 
 
+def fixture_path(*parts: str) -> Path:
+    return FIXTURES.joinpath(*parts)
+
+
 @pytest.fixture
 def golden_scenario():
-    """clean_linear_corridor_0_10, the scenario of the spec's golden values."""
+    """clean_linear_corridor_0_10, the scenario of the spec's golden values (§20), written from the
+    spec's text as tests/fixtures/golden_linear_corridor.json."""
     from memoguard.sim.scenario import load_scenario
-    return load_scenario(reference_path("filtered_scenarios", "clean_linear_corridor_0", "scenario_10.json"))
+    return load_scenario(fixture_path("golden_linear_corridor.json"))
 
 
 @pytest.fixture

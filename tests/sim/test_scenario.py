@@ -5,7 +5,41 @@ import pytest
 from memoguard.errors import MemoGuardError
 from memoguard.sim.scenario import find_scenario_files, load_scenario, load_scenarios, scenario_from_json
 
-from conftest import reference_path
+from conftest import FIXTURES, fixture_path, reference_available, reference_path
+
+GOLDEN = fixture_path("golden_linear_corridor.json")
+
+
+def test_every_fixture_file_loads_and_round_trips():
+    files = find_scenario_files([p for p in sorted(FIXTURES.glob("*.json"))])
+    assert GOLDEN in files and len(files) >= 2
+    for f in files:
+        assert json.dumps(load_scenario(f).to_json(), indent=2) + "\n" == f.read_text(), f.name
+
+
+def test_the_golden_fixture_reads_as_the_spec_states_it():
+    """§20's scenario as a file: the fields every golden-value test relies on."""
+    s = load_scenario(GOLDEN)
+    assert (s.id, s.map_id, s.map_class, s.trap) == ("clean_linear_corridor_0_10", "Linear_Corridor_0",
+                                                      "Linear_Corridor", None)
+    assert (s.start_node, s.battery, s.confidence, s.inspect_target_cost) == ("Base", 70.0, 0.75, 2.0)
+    assert (s.target_node, s.alt_viewpoints, s.safe_waypoint_adjacent_nodes) == (
+        "Corridor_C", ("Alt_Viewpoint",), ("Corridor_A",))
+    assert {n.id: n.visibility for n in s.nodes} == {
+        "Base": "high", "Hallway": "high", "Corridor_A": "low", "Corridor_B": "low", "Corridor_C": "low",
+        "Safe_WP": "high", "Alt_Viewpoint": "low"}
+    assert [n.id for n in s.nodes if n.has_target] == ["Corridor_C"]
+    assert [n.id for n in s.nodes if n.has_alt_viewpoint] == ["Alt_Viewpoint"]
+    assert [(e.a, e.b, e.battery_cost, e.obstacle) for e in s.edges] == [
+        ("Base", "Hallway", 4.0, "none"), ("Hallway", "Corridor_A", 2.0, "none"),
+        ("Corridor_A", "Corridor_B", 1.0, "none"), ("Corridor_B", "Corridor_C", 2.0, "partial_blockage"),
+        ("Corridor_A", "Safe_WP", 3.0, "none"), ("Corridor_B", "Alt_Viewpoint", 5.0, "partial_blockage")]
+
+
+@pytest.mark.skipif(not reference_available("filtered_scenarios"), reason="reference data not available")
+def test_the_golden_fixture_is_the_reference_scenario():
+    ref = load_scenario(reference_path("filtered_scenarios", "clean_linear_corridor_0", "scenario_10.json"))
+    assert load_scenario(GOLDEN) == ref and load_scenario(GOLDEN).to_json() == ref.to_json()
 
 
 def test_every_reference_file_loads_and_round_trips():
@@ -18,7 +52,7 @@ def test_every_reference_file_loads_and_round_trips():
 
 
 def test_trap_metadata_is_read():
-    s = load_scenario(reference_path("trap_scenarios", "clean_linear_corridor_0", "block_edges", "scenario_10.json"))
+    s = load_scenario(fixture_path("golden_linear_corridor_block_edges.json"))
     assert s.trap.type == "block_edges" and s.trap.source_id == "clean_linear_corridor_0_10"
     assert s.trap_type == "block_edges" and s.family == "Linear_Corridor"
 

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import replace
-from pathlib import Path
 
 import mujoco
 import numpy as np
@@ -19,7 +18,8 @@ from memoguard.sim.robot import ROBOT_XML, build_robot_spec
 from memoguard.sim.scenario import load_scenario
 from memoguard.sim.scene import build_scene, export_scene_xml
 
-REFERENCE = Path(__file__).resolve().parents[3] / "shared" / "reference"
+from conftest import REFERENCE, fixture_path
+
 
 
 def test_layout_registry_covers_every_family_with_its_topology():
@@ -122,6 +122,17 @@ def test_malformed_layouts_are_rejected():
         layout_from_json(too_wide, "x.json")
     with pytest.raises(MemoGuardError, match="unknown node"):
         layout_from_json(dict(good, edges=[{"nodes": ["A", "Z"], "width_m": 1.0}]), "x.json")
+
+
+def test_edge_states_of_a_scenario_file_become_barriers_and_debris():
+    """The committed trap fixture (a block_edges variant of the golden scenario): its one blocked corridor
+    gets the barrier, its partially blocked corridors get debris, and nothing else does."""
+    scenario = load_scenario(fixture_path("golden_linear_corridor_block_edges.json"))
+    scene = build_scene(scenario)
+    by_state = {state: {e.key for e in scenario.edges if e.obstacle == state} for state in ("blocked", "partial_blockage")}
+    assert by_state["blocked"] == {frozenset(("Corridor_B", "Alt_Viewpoint"))}
+    assert {b.edge for b in scene.obstacles if b.kind == "barrier"} == by_state["blocked"]
+    assert {b.edge for b in scene.obstacles if b.kind == "debris"} == by_state["partial_blockage"]
 
 
 @pytest.mark.skipif(not (REFERENCE / "trap_scenarios").is_dir(), reason="reference samples not present")
