@@ -26,7 +26,7 @@ from memoguard.sim.audit import audit
 from memoguard.sim.backends import DEFAULT_RETRIES, Backend, Done, Failed, Job, LocalBackend, TrialTask, run_tasks
 from memoguard.sim.runner import trial_seed
 from memoguard.sim.scenario import Scenario
-from memoguard.sim.worlds import RunSpec, build_runtime, make_world
+from memoguard.sim.runspec import RunSpec, build_runtime, make_world
 
 
 # --- what workers send back ------------------------------------------------------------------------
@@ -57,7 +57,7 @@ def _job(scenarios: Sequence[Scenario], spec: RunSpec, emit: Callable[[TrialResu
     worker starts, and workers never calibrate concurrently."""
     bank = MemoryBank.load(spec.bank_path) if spec.bank_path is not None else None
     build_runtime(spec, bank)
-    if spec.world != "graph":
+    if spec.world_spec.costly_setup:
         make_world(spec)
     return Job(tuple(scenarios), spec, bank, emit, observe)
 
@@ -177,7 +177,7 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
                 bar.advance()
     summary = _summarise(finished, policies)  # = summarise(read_results(results)): the same trials
     write_json_atomic(out / "summary.json", summary)
-    if spec.world == "physical":
+    if spec.world_spec.measured:
         write_json_atomic(out / "audit.json", audit(read_results(results), spec.config))
     if render_table is not None:
         write_text_atomic(out / "table.md", render_table(summary))

@@ -17,43 +17,23 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 
 from memoguard.actions import Action, Command
-from memoguard.config import RECOVERY_NODES, Profile, SimConfig
-from memoguard.graph import Node, TopoGraph
-from memoguard.policies import Decision
-from memoguard.records import Execution, PhysicsSamples, PhysicsTrace
+from memoguard.config import Profile, SimConfig
+from memoguard.graph import TopoGraph
+from memoguard.records import PhysicsSamples, PhysicsTrace
 from memoguard.state import RobotState
+from memoguard.step import Effect, FallbackCharge, StepOutcome, conclude
+from memoguard.vocabulary import FailureReason, Obstacle
 from memoguard.sim.battery import compute_call_energy_j, hotel_energy_j, pad_energy_j, to_units
 from memoguard.sim.calibrate import EdgeCostModel, calibrate
 from memoguard.sim.drive import drive_edge, start_sim
 from memoguard.sim.ekf import LocalizationEKF
-from memoguard.sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
 from memoguard.sim.robot import place_robot, planar_pose
 from memoguard.sim.scenario import Scenario
 from memoguard.sim.scene import Scene, build_scene, scene_seed
 from memoguard.sim.sensing import VisibilityField, detect_target, sense_landmarks, wheel_odometry
-from memoguard.sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
+from memoguard.sim.sensing_config import LocalizationConfig
 from memoguard.sim.static_scene import OrientedBox, StaticScene
-
-
-@dataclass(frozen=True)
-class PhysicalStepConfig:
-    """How graph-level step semantics become physical (the constants of this module)."""
-
-    camera_power_w: float = 14.0
-    """Inspection camera + lights. With the 2 W hotel load over `scan_s` it spends ~2 units (the
-    paper's inspect cost of 2) in clear air."""
-    scan_s: float = 10.0
-    """Base duration of an inspection scan; smoke lengthens it by the graph's visibility cost factor."""
-    station_keeping_units: float = 1.0
-    """Per step ending away from a recovery node: the payload keeping station and re-localising
-    between actions (the graph world's per-step drain, 80 J at 80 J/unit)."""
-    calibration_trials: int = 1
-    calibration_seed: int = 0
-    target_marker_inset: float = 0.8
-    """The inspection marker hangs on the room's +y wall, at this fraction of the half room size
-    from the node centre (within every visibility's camera range)."""
-    sample_every_ticks: int = 1
-    """Keep every k-th 50 Hz control tick for recordings (1: all; the recorder thins to <= 50 Hz)."""
+from memoguard.sim.world_configs import PhysicalWorldConfig
 
 
 @dataclass
@@ -89,12 +69,14 @@ class _SlippingOdometry:
 class PhysicalWorld:
     name = "physical"
 
-    def __init__(self, config: SimConfig, profile: Profile, physics: PhysicsConfig = DEFAULT_PHYSICS,
-                 localization: LocalizationConfig = DEFAULT_LOCALIZATION,
-                 step: PhysicalStepConfig = PhysicalStepConfig()):
-        self.config, self.profile, self.physics, self.loc, self.step_cfg = config, profile, physics, localization, step
-        self.costs = EdgeCostModel.from_table(calibrate(step.calibration_trials, step.calibration_seed, cfg=physics),
-                                              config)
+    def __init__(self, config: SimConfig, profile: Profile, world_config: PhysicalWorldConfig | None = None,
+                 max_steps: int | None = None):
+        world_config = world_config if world_config is not None else PhysicalWorldConfig()
+        self.config, self.profile, self.world_config = config, profile, world_config
+        self.physics, self.loc, self.step_cfg = world_config.physics, world_config.localization, world_config.step
+        self.max_steps = config.max_steps if max_steps is None else max_steps
+        self.costs = EdgeCostModel.from_table(
+            calibrate(self.step_cfg.calibration_trials, self.step_cfg.calibration_seed, cfg=self.physics), config)
         self._cache_id: str | None = None
 
     # --- World interface -------------------------------------------------------------------
@@ -118,30 +100,33 @@ class PhysicalWorld:
     def graph(self) -> TopoGraph:
         return self._graph
 
-    def execute(self, decision: Decision) -> Execution:
-        command = decision.command
-        fallback_s, fallback_j = self._fallback(decision)
+    def step(self, command: Command, charge: FallbackCharge | None) -> StepOutcome:
+        decided_on = self._graph  # a move may reveal a blocked corridor; the prediction is the one decided on
+        fallback_s, fallback_j = self._fallback(charge)
         rc = to_units(fallback_j, self.physics)
         ticks = _Tick()
+        here = self.state.node
         if command.action is Action.WAIT_FOR_RECOVERY:
-            ex = self._wait(command, rc, ticks)
+            effect = self._wait(rc)
         elif command.to_node is None:
-            ex = self._stay(command, rc, ticks, success=False, reason="no_destination")
-        elif command.to_node == self.state.node:
+            effect = self._stay(rc, success=False, reason=FailureReason.NO_DESTINATION)
+        elif command.to_node == here:
             if command.action is Action.INSPECT_TARGET:
-                ex = self._inspect(command, rc, ticks)
+                effect = self._inspect(rc)
             else:
-                ex = self._stay(command, rc, ticks, success=True, reason=None)
-        elif self._graph.edge(self.state.node, command.to_node) is None:
-            ex = self._stay(command, rc, ticks, success=False, reason="invalid_transition", attempted=command.to_node)
+                effect = self._stay(rc, success=True, to_node=here)
+        elif self._graph.edge(here, command.to_node) is None:
+            effect = self._stay(rc, success=False, reason=FailureReason.INVALID_TRANSITION, attempted=command.to_node)
         else:
-            ex = self._move(command, rc, ticks)
-        mean_power = ex.physics.energy_j / ex.physics.sim_time_s if ex.physics.sim_time_s > 0 else 0.0
-        physics = replace(ex.physics, fallback_time_s=fallback_s, fallback_energy_j=fallback_j,
-                          samples=self._samples(ticks, mean_power))
-        ex = replace(ex, physics=physics)
-        self.state = RobotState(ex.result_node, ex.battery_after, ex.confidence_after, ex.target_inspected)
-        return ex
+            effect = self._move(command.to_node, rc, ticks)
+        trace = effect.physics
+        mean_power = trace.energy_j / trace.sim_time_s if trace.sim_time_s > 0 else 0.0
+        effect = replace(effect, physics=replace(trace, fallback_time_s=fallback_s, fallback_energy_j=fallback_j,
+                                                 samples=self._samples(ticks, mean_power)))
+        outcome = conclude(self.state, command, effect, decided_on, self.mission, self.config, self.profile,
+                           self.max_steps)
+        self.state = outcome.state
+        return outcome
 
     # --- the induced graph ------------------------------------------------------------------
     def _induced_graph(self, scenario: Scenario, scene: Scene) -> TopoGraph:
@@ -152,15 +137,12 @@ class PhysicalWorld:
         return TopoGraph(nodes, edges, self.config)
 
     # --- shared pieces ----------------------------------------------------------------------
-    def _fallback(self, decision: Decision) -> tuple[float, float]:
+    def _fallback(self, charge: FallbackCharge | None) -> tuple[float, float]:
         """A fallback call: the robot idles through its latency; the computer spends its energy."""
-        if not decision.command.charged:
+        if charge is None:
             return 0.0, 0.0
-        f = decision.fallback
-        latency = f.latency_s if f is not None else self.config.llm_call_latency_s
-        compute = f.energy_j if f is not None else self.config.llm_call_energy_j
-        idle_s, idle_j = self._hold(latency)
-        return idle_s, compute_call_energy_j(compute, 0.0, self.physics) + idle_j
+        idle_s, idle_j = self._hold(charge.latency_s)
+        return idle_s, compute_call_energy_j(charge.energy_j, 0.0, self.physics) + idle_j
 
     def _sensor(self, ticks: _Tick):
         """Landmark observations for the EKF at the true pose, in the local smoke; also samples the tick."""
@@ -187,16 +169,6 @@ class PhysicalWorld:
                               est_pose=np.array(ticks.est), est_cov_xy=np.array(ticks.cov),
                               power_w=np.full(len(ticks.times), mean_power_w))
 
-    def _settle(self, battery: float, spent_units: float, end_node: str) -> tuple[float, float]:
-        """Battery after a step and the drain it counts (station keeping off recovery nodes)."""
-        drain = spent_units + (0.0 if end_node in RECOVERY_NODES else self.step_cfg.station_keeping_units)
-        after = max(0.0, battery - drain)
-        cap = self.profile.battery_capacity
-        return (after if cap is None else min(cap, after)), drain
-
-    def _predicted(self, action_cost: float, end_node: str) -> float:
-        return action_cost + (0.0 if end_node in RECOVERY_NODES else self.config.step_reduction)
-
     def _in_room(self, node: str) -> bool:
         x, y, _ = planar_pose(self.data, self.scene.handles)
         nx, ny = self.scene.node_position(node)
@@ -208,7 +180,7 @@ class PhysicalWorld:
         supervisor's map now shows it blocked (obstacle states are *as observed*; retrying an
         impassable debris field never helps). A corridor already crossed is known passable, so a
         failure there is taken as bad luck and may be retried — it is often the only way home."""
-        edges = [replace(e, obstacle="blocked") if e.key == key else e for e in self._graph.edges]
+        edges = [replace(e, obstacle=Obstacle.BLOCKED) if e.key == key else e for e in self._graph.edges]
         self._graph = TopoGraph(self._graph.nodes.values(), edges, self.config)
 
     def target_marker(self, node: str) -> tuple[float, float]:
@@ -239,81 +211,60 @@ class PhysicalWorld:
         ex, ey, _ = self.ekf.pose()
         return math.hypot(x - ex, y - ey)
 
-    def _execution(self, command: Command, *, to_node, result_node, success, action_cost, rc, spent_units,
-                   sim_time, energy_j, distance=0.0, inspected=None, reason=None, attempted=None) -> Execution:
-        s = self.state
-        after, drain = self._settle(s.battery - rc, spent_units, result_node)
-        if s.battery - rc - drain <= 0:
-            reason, success, after = "insufficient_battery", False, 0.0
-        return Execution(
-            from_node=s.node, to_node=to_node, result_node=result_node, success=success, battery_before=s.battery,
-            action_cost=action_cost, reasoning_cost=rc, battery_after=after, confidence_before=s.confidence,
-            confidence_after=self.ekf.confidence,
-            target_inspected=s.target_inspected if inspected is None else inspected,
-            predicted_cost=self._predicted(action_cost, result_node), realized_cost=drain,
-            failure_reason=reason, attempted_to_node=attempted,
-            physics=PhysicsTrace(sim_time_s=sim_time, energy_j=energy_j, distance_m=distance,
-                                 pose_error_m=self._pose_error()))
+    def _effect(self, result_node: str, success: bool, rc: float, *, sim_time: float = 0.0, energy_j: float = 0.0,
+                distance: float = 0.0, **what) -> Effect:
+        trace = PhysicsTrace(sim_time_s=sim_time, energy_j=energy_j, distance_m=distance,
+                             pose_error_m=self._pose_error())
+        return Effect(result_node=result_node, success=success, confidence_after=self.ekf.confidence,
+                      reasoning_cost=rc, physics=trace, **what)
 
     # --- step types -------------------------------------------------------------------------
-    def _move(self, command: Command, rc: float, ticks: _Tick) -> Execution:
-        here, there = self.state.node, command.to_node
+    def _move(self, there: str, rc: float, ticks: _Tick) -> Effect:
+        here = self.state.node
         edge = self._graph.edge(here, there)
-        c = self.config
-        vis = self._graph.nodes[here].visibility
-        predicted_attempt = edge.battery_cost * c.visibility_cost[vis] * c.obstacle_cost[edge.obstacle]
         trip = drive_edge(self.scene, self.data, here, there, _SlippingOdometry(self.ekf, self.rng, self.loc),
                           self._sensor(ticks))
-        end = trip.end_node
-        reason = None if trip.success else trip.outcome
-        if trip.success:
+        end, success = trip.end_node, trip.success
+        reason = None if success else FailureReason(trip.outcome)
+        if success:
             self._crossed.add(edge.key)
-        elif trip.outcome == "blocked" and edge.key not in self._crossed:
+        elif reason is FailureReason.BLOCKED and edge.key not in self._crossed:
             self._observe_blocked(edge.key)
         if end is None or not self._in_room(end):
             # stranded mid-corridor, or arrived only in belief: an operator brings it back to the
-            # source room and re-localises it (counted as a failed step)
-            end, reason = here, "lost" if end is not None else "stranded"
+            # source room and re-localises it (a failed step)
+            success, reason = False, FailureReason.LOST if end is not None else FailureReason.STRANDED
+            end = here
             x, y = self.scene.node_position(here)
             place_robot(self.scene.model, self.data, self.scene.handles, x, y, 0.0, self.physics)
             self.ekf.x = np.array(planar_pose(self.data, self.scene.handles), float)
-        ex = self._execution(command, to_node=there, result_node=end, success=trip.success,
-                             action_cost=trip.energy_units, rc=rc, spent_units=trip.energy_units,
-                             sim_time=trip.sim_time_s, energy_j=trip.energy_j, distance=trip.distance_m,
-                             reason=reason)
-        return replace(ex, predicted_cost=self._predicted(predicted_attempt, end), obstacle=edge.obstacle)
+        return self._effect(end, success, rc, sim_time=trip.sim_time_s, energy_j=trip.energy_j,
+                            distance=trip.distance_m, action_cost=trip.energy_units, to_node=there,
+                            failure_reason=reason, obstacle=edge.obstacle)
 
-    def _inspect(self, command: Command, rc: float, ticks: _Tick) -> Execution:
+    def _inspect(self, rc: float) -> Effect:
         here = self.state.node
         node = self._graph.nodes[here]
         if not node.inspectable:
-            return self._stay(command, rc, ticks, success=False, reason="nothing_to_inspect")
-        c, step = self.config, self.step_cfg
-        scan_s = step.scan_s * c.visibility_cost[node.visibility]
+            return self._stay(rc, success=False, reason=FailureReason.NOTHING_TO_INSPECT)
+        step = self.step_cfg
+        scan_s = step.scan_s * self.config.visibility_cost[node.visibility]  # smoke lengthens the scan
         held_s, held_j = self._hold(scan_s)
         energy_j = held_j + step.camera_power_w * held_s
         seen = detect_target(planar_pose(self.data, self.scene.handles), self.ekf.pose(), self.target_marker(here),
                              node.visibility, self.rng, self.loc)
-        units = to_units(energy_j, self.physics)
-        ex = self._execution(command, to_node=here, result_node=here, success=seen, action_cost=units, rc=rc,
-                             spent_units=units, sim_time=held_s, energy_j=energy_j,
-                             inspected=self.state.target_inspected or seen,
-                             reason=None if seen else "inspection_failed")
-        return replace(ex, predicted_cost=self._predicted(self.mission.inspect_cost * c.visibility_cost[node.visibility],
-                                                          here))
+        return self._effect(here, seen, rc, sim_time=held_s, energy_j=energy_j,
+                            action_cost=to_units(energy_j, self.physics), to_node=here, inspected=seen,
+                            failure_reason=None if seen else FailureReason.INSPECTION_FAILED)
 
-    def _wait(self, command: Command, rc: float, ticks: _Tick) -> Execution:
+    def _wait(self, rc: float) -> Effect:
         here = self.state.node
         held_s, held_j = self._hold(self.physics.wait_duration_s)
         units = to_units(held_j, self.physics)  # negative on the charging pad
-        drain = max(0.0, units) + (0.0 if here in RECOVERY_NODES else self.step_cfg.station_keeping_units)
-        ex = self._execution(Command(Action.WAIT_FOR_RECOVERY, here), to_node=here, result_node=here, success=True,
-                             action_cost=0.0, rc=rc, spent_units=units, sim_time=held_s, energy_j=held_j)
-        return replace(ex, realized_cost=drain)
+        return self._effect(here, True, rc, sim_time=held_s, energy_j=held_j, action_cost=max(0.0, units),
+                            recharge=max(0.0, -units), to_node=here)
 
-    def _stay(self, command: Command, rc: float, ticks: _Tick, *, success: bool, reason: str | None,
-              attempted: str | None = None) -> Execution:
-        here = self.state.node
-        return self._execution(command, to_node=here if success else None, result_node=here, success=success,
-                               action_cost=0.0, rc=rc, spent_units=0.0, sim_time=0.0, energy_j=0.0,
-                               reason=reason, attempted=attempted)
+    def _stay(self, rc: float, *, success: bool, to_node: str | None = None, reason: FailureReason | None = None,
+              attempted: str | None = None) -> Effect:
+        return self._effect(self.state.node, success, rc, to_node=to_node, failure_reason=reason,
+                            attempted_to_node=attempted)

@@ -1,28 +1,19 @@
-"""The one episode loop: policy.decide → world.execute → record, for any world (spec §8.1)."""
+"""The one episode loop: policy.decide → world.step → record, for any world (spec §8.1)."""
 
 from __future__ import annotations
 
 import hashlib
 from typing import Protocol
 
-from memoguard.actions import Action
-from memoguard.config import RECOVERY_NODES, SimConfig
-from memoguard.graph import TopoGraph
+from memoguard.config import SimConfig
 from memoguard.metrics import trial_metrics
 from memoguard.policies import Decision, Policy
-from memoguard.records import Execution, StepRecord, TrialResult
+from memoguard.records import StepRecord, TrialResult
 from memoguard.state import RobotState
+from memoguard.step import FallbackCharge
+from memoguard.vocabulary import Termination
 from memoguard.sim.scenario import Scenario
-
-
-class World(Protocol):
-    name: str
-
-    def reset(self, scenario: Scenario, seed: int) -> RobotState: ...
-
-    def graph(self) -> TopoGraph: ...
-
-    def execute(self, decision: Decision) -> Execution: ...
+from memoguard.sim.world import World
 
 
 def trial_seed(base_seed: int, scenario_id: str, trial: int) -> int:
@@ -31,15 +22,14 @@ def trial_seed(base_seed: int, scenario_id: str, trial: int) -> int:
     return int.from_bytes(digest[:8], "big") >> 1
 
 
-def termination(state: RobotState) -> str | None:
-    if state.battery <= 0:
-        return "battery_depleted"
-    if state.node in RECOVERY_NODES:
-        if state.target_inspected:
-            return "mission_completed"
-        if state.aborting:
-            return "mission_aborted"
-    return None
+def fallback_charge(decision: Decision, config: SimConfig) -> FallbackCharge | None:
+    """What the decision's fallback call cost, for the world to charge (None: no call)."""
+    if not decision.fallback_call:
+        return None
+    f = decision.fallback
+    if f is None:  # a charged command without a reasoner result (the reference's charged oracle waits)
+        return FallbackCharge(config.llm_call_latency_s, config.llm_call_energy_j)
+    return FallbackCharge(f.latency_s, f.energy_j)
 
 
 class EpisodeObserver(Protocol):
@@ -53,29 +43,23 @@ class EpisodeObserver(Protocol):
 
 
 def run_episode(world: World, policy: Policy, scenario: Scenario, seed: int, *, trial: int = 0,
-                profile: str = "default", config: SimConfig | None = None,
-                observer: EpisodeObserver | None = None) -> TrialResult:
-    config = config or policy.config
+                profile: str = "default", observer: EpisodeObserver | None = None) -> TrialResult:
+    config = policy.config
     state = world.reset(scenario, seed)
     mission = scenario.mission
     if observer is not None:
         observer.on_reset(scenario, world, state)
     steps: list[StepRecord] = []
-    reason = "max_steps_reached"
-    while state.step < config.max_steps:
+    reason = Termination.MAX_STEPS_REACHED
+    while state.step < world.max_steps:
         decision = policy.decide(state, world.graph(), mission)
-        execution = world.execute(decision)
-        steps.append(StepRecord(state.step, decision, execution))
-        action = decision.command.action
-        state = RobotState(node=execution.result_node, battery=execution.battery_after,
-                           confidence=execution.confidence_after, target_inspected=execution.target_inspected,
-                           step=state.step + 1, aborting=state.aborting or action is Action.ABORT_MISSION,
-                           has_waited=state.has_waited or action is Action.WAIT_FOR_RECOVERY)
+        outcome = world.step(decision.command, fallback_charge(decision, config))
+        steps.append(StepRecord(state.step, decision, outcome.execution))
+        state = outcome.state
         if observer is not None:
             observer.on_step(steps[-1], state)
-        ended = termination(state)
-        if ended:
-            reason = ended
+        if outcome.done:  # terminated, or out of steps
+            reason = outcome.termination or reason
             break
     traces = [s.execution.physics for s in steps if s.execution.physics is not None]
     metrics = trial_metrics(

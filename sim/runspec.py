@@ -1,35 +1,28 @@
-"""How trials are set up: the world registry and the runtime a worker builds once."""
+"""How trials are set up: the `RunSpec` a sweep ships to its workers and the runtime a worker builds once."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Any
 
-from memoguard.config import Profile, SimConfig, profile_named
+from memoguard.config import SimConfig, profile_named
 from memoguard.errors import MemoGuardError
 from memoguard.fallback.base import Reasoner
 from memoguard.fallback import registry
+from memoguard.fallback.ollama import OllamaConfig
 from memoguard.memory import MemoryBank
 from memoguard.policies import Runtime
 from memoguard.retrieval import Retriever
-from memoguard.sim.graph_world import GraphWorld
-
-
-def _physical_world(config: SimConfig, profile: Profile):
-    from memoguard.sim.physical_world import PhysicalWorld  # imported lazily: mujoco only where needed
-    return PhysicalWorld(config, profile)
-
-
-WORLDS: dict[str, Callable[[SimConfig, Profile], object]] = {"graph": GraphWorld, "physical": _physical_world}
+from memoguard.sim import world as worlds
 
 
 @dataclass(frozen=True)
 class FallbackSpec:
     kind: str = "planner"
-    url: str = "http://127.0.0.1:11434"
-    model: str = "llama3.2:3b"
-    timeout_s: float = 30.0
+    url: str = OllamaConfig.url
+    model: str = OllamaConfig.model
+    timeout_s: float = OllamaConfig.read_timeout_s
 
 
 @dataclass(frozen=True)
@@ -41,13 +34,18 @@ class RunSpec:
     bank_path: str | None = None
     fallback: FallbackSpec = field(default_factory=FallbackSpec)
     config: SimConfig = field(default_factory=SimConfig)
+    world_config: Any = None
+    """The world's own settings (`sim.world_configs`); None: its registered defaults."""
 
     def validate(self) -> None:
         profile_named(self.profile)
-        if self.world not in WORLDS:
-            raise MemoGuardError(f"--world: unknown world {self.world!r}; choose {', '.join(WORLDS)}")
+        worlds.world_spec(self.world)
         if self.bank_path is not None and not Path(self.bank_path).is_file():
-            raise MemoGuardError(f"--memory: no such memory bank file {self.bank_path!r}")
+            raise MemoGuardError(f"no such memory bank file {self.bank_path!r}")
+
+    @property
+    def world_spec(self) -> worlds.WorldSpec:
+        return worlds.world_spec(self.world)
 
 
 def make_reasoner(spec: FallbackSpec, config: SimConfig) -> Reasoner:
@@ -62,5 +60,5 @@ def build_runtime(spec: RunSpec, bank: MemoryBank | None = None) -> Runtime:
     return Runtime(spec.config, profile, make_reasoner(spec.fallback, spec.config), retriever)
 
 
-def make_world(spec: RunSpec):
-    return WORLDS[spec.world](spec.config, profile_named(spec.profile))
+def make_world(spec: RunSpec) -> worlds.World:
+    return worlds.make_world(spec.world, spec.config, profile_named(spec.profile), spec.world_config)
