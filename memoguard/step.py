@@ -12,6 +12,7 @@ effect, never an accounting one. The cost formula itself is `SimConfig.edge_cost
 from __future__ import annotations
 
 from dataclasses import dataclass
+from enum import Enum
 
 from memoguard.actions import Action, Command
 from memoguard.config import RECOVERY_NODES, Profile, SimConfig
@@ -35,18 +36,47 @@ def affordable(battery: float, action_cost: float, reasoning_cost: float) -> boo
     return battery - (action_cost + reasoning_cost) > 0
 
 
+class StepKind(Enum):
+    """What a command asks of a world, decided the same way for every world (spec §8.2)."""
+
+    WAIT = "wait"
+    MOVE = "move"
+    INSPECT = "inspect"
+    STAY = "stay"
+    """Already at the command's destination: nothing to do."""
+    NO_DESTINATION = FailureReason.NO_DESTINATION
+    NOTHING_TO_INSPECT = FailureReason.NOTHING_TO_INSPECT
+    INVALID_TRANSITION = FailureReason.INVALID_TRANSITION
+
+    @property
+    def refused(self) -> FailureReason | None:
+        """The failure reason of a command no world can execute (None for executable ones)."""
+        return self.value if isinstance(self.value, FailureReason) else None
+
+
+def classify(command: Command, node: str, graph) -> StepKind:
+    there = command.to_node
+    if command.action is Action.WAIT_FOR_RECOVERY:
+        return StepKind.WAIT
+    if there is None:
+        return StepKind.NO_DESTINATION
+    if there == node:
+        if command.action is not Action.INSPECT_TARGET:
+            return StepKind.STAY
+        return StepKind.INSPECT if graph.nodes[node].inspectable else StepKind.NOTHING_TO_INSPECT
+    return StepKind.MOVE if graph.edge(node, there) is not None else StepKind.INVALID_TRANSITION
+
+
 def predicted_action_cost(graph, mission: Mission, node: str, command: Command, config: SimConfig) -> float:
     """What the induced graph predicts the command's action will cost (0 for steps that stay put)."""
-    there = command.to_node
-    if command.action is Action.WAIT_FOR_RECOVERY or there is None:
-        return 0.0
+    kind = classify(command, node, graph)
     here = graph.nodes[node]
-    if there == node:
-        if command.action is Action.INSPECT_TARGET and here.inspectable:
-            return config.inspection_cost(mission.inspect_cost, here.visibility)
-        return 0.0
-    edge = graph.edge(node, there)
-    return 0.0 if edge is None else config.edge_cost(edge.battery_cost, here.visibility, edge.obstacle)
+    if kind is StepKind.INSPECT:
+        return config.inspection_cost(mission.inspect_cost, here.visibility)
+    if kind is StepKind.MOVE:
+        edge = graph.edge(node, command.to_node)
+        return config.edge_cost(edge.battery_cost, here.visibility, edge.obstacle)
+    return 0.0
 
 
 # --- what a world reports, and what it means ------------------------------------------------------

@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import random
 
-from memoguard.actions import Action, Command
+from memoguard.actions import Command
 from memoguard.config import SAFE_WAYPOINT, Profile, SimConfig
 from memoguard.graph import TopoGraph
 from memoguard.state import Mission, RobotState
-from memoguard.step import Effect, FallbackCharge, StepOutcome, affordable, conclude
+from memoguard.step import Effect, FallbackCharge, StepKind, StepOutcome, affordable, classify, conclude
 from memoguard.vocabulary import FailureReason
 from memoguard.sim.scenario import Scenario
 
@@ -47,16 +47,15 @@ class GraphWorld:
     def step(self, command: Command, charge: FallbackCharge | None) -> StepOutcome:
         rc = self.config.reasoning_cost if charge is not None else 0.0
         here = self.state.node
-        if command.action is Action.WAIT_FOR_RECOVERY:
+        kind = classify(command, here, self._graph)
+        if kind is StepKind.WAIT:
             effect = self._wait(rc)
-        elif command.to_node is None:
-            effect = self._stay(rc, success=False, reason=FailureReason.NO_DESTINATION)
-        elif command.action is Action.INSPECT_TARGET and command.to_node == here:
+        elif kind is StepKind.INSPECT:
             effect = self._inspect(rc)
-        elif command.to_node == here:
-            effect = self._stay(rc, success=True, to_node=here)
-        else:
+        elif kind is StepKind.MOVE:
             effect = self._move(command.to_node, rc)
+        else:
+            effect = self._stay(rc, kind, command)
         if effect.result_node != here:
             self.bonus_node, self.bonus = None, 0.0
         outcome = conclude(self.state, command, effect, self._graph, self.mission, self.config, self.profile,
@@ -81,8 +80,6 @@ class GraphWorld:
     def _move(self, there: str, rc: float) -> Effect:
         here = self.state.node
         edge = self._graph.edge(here, there)
-        if edge is None:
-            return self._stay(rc, success=False, reason=FailureReason.INVALID_TRANSITION, attempted=there)
         c = self.config
         cost = c.edge_cost(edge.battery_cost, self._graph.nodes[here].visibility, edge.obstacle)
         if not affordable(self.state.battery, cost, rc):  # not attempted: no draw, no corridor met
@@ -97,11 +94,8 @@ class GraphWorld:
 
     def _inspect(self, rc: float) -> Effect:
         here = self.state.node
-        node = self._graph.nodes[here]
-        if not node.inspectable:
-            return self._stay(rc, success=False, reason=FailureReason.NOTHING_TO_INSPECT)
         c = self.config
-        cost = c.inspection_cost(self.mission.inspect_cost, node.visibility)
+        cost = c.inspection_cost(self.mission.inspect_cost, self._graph.nodes[here].visibility)
         if not affordable(self.state.battery, cost, rc):
             return self._effect(here, False, action_cost=cost, reasoning_cost=rc, to_node=here,
                                 success_probability=0.0)
@@ -119,7 +113,9 @@ class GraphWorld:
         recharge = self.config.recovery_amount if here == SAFE_WAYPOINT else 0.0
         return self._effect(here, True, recharge=recharge, reasoning_cost=rc, to_node=here)
 
-    def _stay(self, rc: float, *, success: bool, to_node: str | None = None, reason: FailureReason | None = None,
-              attempted: str | None = None) -> Effect:
-        return self._effect(self.state.node, success, reasoning_cost=rc, to_node=to_node, failure_reason=reason,
-                            attempted_to_node=attempted)
+    def _stay(self, rc: float, kind: StepKind, command: Command) -> Effect:
+        """Nothing to execute: already there, or a command no world can carry out (its reason)."""
+        refused = kind.refused
+        return self._effect(self.state.node, refused is None, reasoning_cost=rc,
+                            to_node=self.state.node if refused is None else None, failure_reason=refused,
+                            attempted_to_node=command.to_node if kind is StepKind.INVALID_TRANSITION else None)

@@ -16,12 +16,12 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from memoguard.actions import Action, Command
+from memoguard.actions import Command
 from memoguard.config import Profile, SimConfig
 from memoguard.graph import TopoGraph
 from memoguard.records import PhysicsSamples, PhysicsTrace
 from memoguard.state import RobotState
-from memoguard.step import Effect, FallbackCharge, StepOutcome, conclude
+from memoguard.step import Effect, FallbackCharge, StepKind, StepOutcome, classify, conclude
 from memoguard.vocabulary import FailureReason, Obstacle
 from memoguard.sim.battery import compute_call_energy_j, hotel_energy_j, pad_energy_j, to_units
 from memoguard.sim.calibrate import EdgeCostModel, calibrate
@@ -105,20 +105,15 @@ class PhysicalWorld:
         fallback_s, fallback_j = self._fallback(charge)
         rc = to_units(fallback_j, self.physics)
         ticks = _Tick()
-        here = self.state.node
-        if command.action is Action.WAIT_FOR_RECOVERY:
+        kind = classify(command, self.state.node, self._graph)
+        if kind is StepKind.WAIT:
             effect = self._wait(rc)
-        elif command.to_node is None:
-            effect = self._stay(rc, success=False, reason=FailureReason.NO_DESTINATION)
-        elif command.to_node == here:
-            if command.action is Action.INSPECT_TARGET:
-                effect = self._inspect(rc)
-            else:
-                effect = self._stay(rc, success=True, to_node=here)
-        elif self._graph.edge(here, command.to_node) is None:
-            effect = self._stay(rc, success=False, reason=FailureReason.INVALID_TRANSITION, attempted=command.to_node)
-        else:
+        elif kind is StepKind.INSPECT:
+            effect = self._inspect(rc)
+        elif kind is StepKind.MOVE:
             effect = self._move(command.to_node, rc, ticks)
+        else:
+            effect = self._stay(rc, kind, command)
         trace = effect.physics
         mean_power = trace.energy_j / trace.sim_time_s if trace.sim_time_s > 0 else 0.0
         effect = replace(effect, physics=replace(trace, fallback_time_s=fallback_s, fallback_energy_j=fallback_j,
@@ -245,8 +240,6 @@ class PhysicalWorld:
     def _inspect(self, rc: float) -> Effect:
         here = self.state.node
         node = self._graph.nodes[here]
-        if not node.inspectable:
-            return self._stay(rc, success=False, reason=FailureReason.NOTHING_TO_INSPECT)
         step = self.step_cfg
         scan_s = step.scan_s * self.config.visibility_cost[node.visibility]  # smoke lengthens the scan
         held_s, held_j = self._hold(scan_s)
@@ -264,7 +257,9 @@ class PhysicalWorld:
         return self._effect(here, True, rc, sim_time=held_s, energy_j=held_j, action_cost=max(0.0, units),
                             recharge=max(0.0, -units), to_node=here)
 
-    def _stay(self, rc: float, *, success: bool, to_node: str | None = None, reason: FailureReason | None = None,
-              attempted: str | None = None) -> Effect:
-        return self._effect(self.state.node, success, rc, to_node=to_node, failure_reason=reason,
-                            attempted_to_node=attempted)
+    def _stay(self, rc: float, kind: StepKind, command: Command) -> Effect:
+        """Nothing to drive: already there, or a command no world can carry out (its reason)."""
+        refused = kind.refused
+        return self._effect(self.state.node, refused is None, rc,
+                            to_node=self.state.node if refused is None else None, failure_reason=refused,
+                            attempted_to_node=command.to_node if kind is StepKind.INVALID_TRANSITION else None)
