@@ -23,7 +23,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from memoguard.sim.ekf import LocalizationEKF
 from memoguard.sim.sensing import sense_landmarks, wheel_odometry
-from memoguard.sim.sensing_config import DEFAULT_LOCALIZATION
+from memoguard.sim.sensing_config import LocalizationConfig
 
 STEPS_PER_TRAVERSAL = 1000
 STEPS_PER_TICK = 10
@@ -53,9 +53,9 @@ ROBOT_XML = """
 
 def workload(ticks: int, landmarks_per_tick: int, seed: int = 0):
     """(wheel deltas, detections) per tick along a beaconed corridor, exactly k detections a tick."""
-    high = replace(DEFAULT_LOCALIZATION.sensing["high"], landmark_detect_prob=1.0, outlier_prob=0.0)
-    config = replace(DEFAULT_LOCALIZATION, max_landmarks_per_tick=landmarks_per_tick,
-                     sensing=MappingProxyType({**DEFAULT_LOCALIZATION.sensing, "high": high}))
+    high = replace(LocalizationConfig().sensing["high"], landmark_detect_prob=1.0, outlier_prob=0.0)
+    config = replace(LocalizationConfig(), max_landmarks_per_tick=landmarks_per_tick,
+                     sensing=MappingProxyType({**LocalizationConfig().sensing, "high": high}))
     beacons = np.array([(x, side) for x in np.arange(0.0, ticks * TICK_DISTANCE + 10.0, 2.5) for side in (-0.8, 0.8)])
     rng = np.random.default_rng(seed)
     wheel = TICK_DISTANCE / config.wheel_radius
@@ -81,7 +81,7 @@ def time_subclass(work) -> tuple[float, float]:
 
 def time_stock(work) -> float:
     """µs per tick for filterpy's stock EKF doing the same model: F, Q, then predict_update on stacked z."""
-    cfg = DEFAULT_LOCALIZATION
+    cfg = LocalizationConfig()
     k = len(work[0][1])
     ekf = ExtendedKalmanFilter(dim_x=3, dim_z=2 * k)
     ekf.P = np.diag([0.07 ** 2, 0.07 ** 2, 0.03 ** 2])

@@ -12,10 +12,12 @@ from types import MappingProxyType
 from typing import Mapping
 
 from memoguard.errors import MemoGuardError
+from memoguard.registry import Registry
+from memoguard.vocabulary import ConfidenceLevel, Obstacle, Visibility
 
-VISIBILITIES = ("high", "low", "near_zero")
-OBSTACLES = ("none", "partial_blockage", "blocked")
-CONFIDENCE_LEVELS = ("high", "medium", "low")
+VISIBILITIES: tuple[Visibility, ...] = tuple(Visibility)
+OBSTACLES: tuple[Obstacle, ...] = tuple(Obstacle)
+CONFIDENCE_LEVELS: tuple[ConfidenceLevel, ...] = tuple(ConfidenceLevel)
 RECOVERY_NODES = ("Base", "Safe_WP")
 BASE_NODE = "Base"
 SAFE_WAYPOINT = "Safe_WP"
@@ -23,6 +25,14 @@ SAFE_WAYPOINT = "Safe_WP"
 
 def _frozen(d: dict) -> Mapping:
     return MappingProxyType(dict(d))
+
+
+def confidence_level(ranges: tuple[tuple[ConfidenceLevel, float, float], ...], confidence: float) -> ConfidenceLevel:
+    """The band of `ranges` holding `confidence` (checked in order, bounds inclusive, first hit wins)."""
+    for level, lo, hi in ranges:
+        if lo <= confidence <= hi:
+            return level
+    raise MemoGuardError(f"localization_confidence {confidence!r} is outside [0, 1]")
 
 
 @dataclass(frozen=True)
@@ -34,21 +44,22 @@ class SimConfig:
     recovery_amount: float = 5.0
     step_reduction: float = 1.0
     visibility_success: Mapping[str, float] = field(
-        default_factory=lambda: _frozen({"high": 1.0, "low": 0.85, "near_zero": 0.65}))
+        default_factory=lambda: _frozen({Visibility.HIGH: 1.0, Visibility.LOW: 0.85, Visibility.NEAR_ZERO: 0.65}))
     visibility_recovery_amount: float = 0.05
     visibility_cost: Mapping[str, float] = field(
-        default_factory=lambda: _frozen({"high": 1.0, "low": 1.1, "near_zero": 1.2}))
+        default_factory=lambda: _frozen({Visibility.HIGH: 1.0, Visibility.LOW: 1.1, Visibility.NEAR_ZERO: 1.2}))
     obstacle_success: Mapping[str, float] = field(
-        default_factory=lambda: _frozen({"none": 1.0, "partial_blockage": 0.80, "blocked": 0.0}))
+        default_factory=lambda: _frozen({Obstacle.NONE: 1.0, Obstacle.PARTIAL: 0.80, Obstacle.BLOCKED: 0.0}))
     obstacle_cost: Mapping[str, float] = field(
-        default_factory=lambda: _frozen({"none": 1.0, "partial_blockage": 1.2, "blocked": 1.0}))
+        default_factory=lambda: _frozen({Obstacle.NONE: 1.0, Obstacle.PARTIAL: 1.2, Obstacle.BLOCKED: 1.0}))
     # Checked in this order, both bounds inclusive, first hit wins (0.85 is high, 0.6 is medium).
-    confidence_ranges: tuple[tuple[str, float, float], ...] = (
-        ("high", 0.85, 1.0), ("medium", 0.6, 0.85), ("low", 0.0, 0.6))
+    confidence_ranges: tuple[tuple[ConfidenceLevel, float, float], ...] = (
+        (ConfidenceLevel.HIGH, 0.85, 1.0), (ConfidenceLevel.MEDIUM, 0.6, 0.85), (ConfidenceLevel.LOW, 0.0, 0.6))
     confidence_change: Mapping[str, float] = field(
-        default_factory=lambda: _frozen({"high": 0.05, "low": -0.02, "near_zero": -0.08}))
+        default_factory=lambda: _frozen({Visibility.HIGH: 0.05, Visibility.LOW: -0.02, Visibility.NEAR_ZERO: -0.08}))
     localization_success: Mapping[str, float] = field(
-        default_factory=lambda: _frozen({"high": 1.0, "medium": 0.85, "low": 0.7}))
+        default_factory=lambda: _frozen(
+            {ConfidenceLevel.HIGH: 1.0, ConfidenceLevel.MEDIUM: 0.85, ConfidenceLevel.LOW: 0.7}))
     reasoning_cost: float = 1.0
     retrieval_max_samples: int = 2000
     retrieval_sample_seed: int = 42
@@ -78,11 +89,8 @@ class SimConfig:
     filter_min_success: float = 0.05
     filter_max_success: float = 0.95
 
-    def confidence_level(self, confidence: float) -> str:
-        for level, lo, hi in self.confidence_ranges:
-            if lo <= confidence <= hi:
-                return level
-        raise MemoGuardError(f"localization_confidence {confidence!r} is outside [0, 1]")
+    def confidence_level(self, confidence: float) -> ConfidenceLevel:
+        return confidence_level(self.confidence_ranges, confidence)
 
     def localization_factor(self, confidence: float) -> float:
         return self.localization_success[self.confidence_level(confidence)]
@@ -118,11 +126,15 @@ DEFAULT = replace(
     keep_invalid_transition=True, hash_order_recovery_ties=False, retrieval_sample=None,
     wait_contract=True, guard_round_trip=True)
 
-PROFILES: Mapping[str, Profile] = _frozen({p.name: p for p in (PAPER, DEFAULT)})
+PROFILES: Registry[Profile] = Registry("profile")
+"""Behaviour profiles by name; plug-ins register under the entry-point group `memoguard.profiles`."""
+for _profile in (PAPER, DEFAULT):
+    PROFILES.register(_profile.name, _profile)
+
+
+def register_profile(profile: Profile) -> Profile:
+    return PROFILES.register(profile.name, profile)
 
 
 def profile_named(name: str) -> Profile:
-    try:
-        return PROFILES[name]
-    except KeyError:
-        raise MemoGuardError(f"unknown profile {name!r}; choose one of {', '.join(PROFILES)}") from None
+    return PROFILES.get(name)

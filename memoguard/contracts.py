@@ -25,6 +25,7 @@ from memoguard.navigation import Navigator
 from memoguard.pathrisk import PathRiskProfile, path_risk_profile, profile_similarity
 from memoguard.retrieval import Retrieved
 from memoguard.state import Mission, RobotState
+from memoguard.vocabulary import Obstacle
 
 TOPOLOGY, OUTCOME, RESOURCE = "topology", "outcome_reliability", "resource_trajectory"
 
@@ -93,7 +94,7 @@ class ContractChecker:
         if (m.action not in (Action.INSPECT_TARGET, Action.WAIT_FOR_RECOVERY)
                 and m.to_node is not None and m.to_node != state.node):
             edge = graph.edge(state.node, m.to_node)
-            if edge is None or edge.obstacle == "blocked":
+            if edge is None or edge.obstacle == Obstacle.BLOCKED:
                 return verdict(0.0, "blocked_to_node", to_node=m.to_node)
         sim = profile_similarity(self.current_profile(graph, state.node, mission), m.contract, self.config)
         return verdict(sim.score, "path_risk_similarity", outbound=sim.outbound, return_=sim.return_)

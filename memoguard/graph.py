@@ -17,12 +17,14 @@ import networkx as nx
 
 from memoguard.config import OBSTACLES, RECOVERY_NODES, VISIBILITIES, SimConfig
 from memoguard.errors import MemoGuardError
+from memoguard.vocabulary import ConfidenceLevel
 
 
 @dataclass(frozen=True)
 class Node:
     id: str
     visibility: str
+    """A `Visibility` value."""
     has_alt_viewpoint: bool = False
     has_target: bool = False
     position: tuple[float, float] | None = None
@@ -39,6 +41,7 @@ class Edge:
     b: str
     battery_cost: float
     obstacle: str
+    """An `Obstacle` value."""
 
     @property
     def key(self) -> frozenset[str]:
@@ -74,8 +77,8 @@ UNREACHABLE = Plan(path=(), expected_cost=math.inf, steps=math.inf)
 class TopoGraph:
     """Immutable topological map with cached plans (plans depend on confidence only via its level)."""
 
-    def __init__(self, nodes: Iterable[Node], edges: Iterable[Edge], config: SimConfig | None = None):
-        self.config = config or SimConfig()
+    def __init__(self, nodes: Iterable[Node], edges: Iterable[Edge], config: SimConfig):
+        self.config = config
         self.nodes: dict[str, Node] = {}
         for node in nodes:
             if node.id in self.nodes:
@@ -122,7 +125,7 @@ class TopoGraph:
         return TopoGraph(self.nodes.values(), edges, self.config)
 
     # --- expected-cost planner -------------------------------------------------------------
-    def arc_cost(self, u: str, edge: Edge, level: str) -> float:
+    def arc_cost(self, u: str, edge: Edge, level: ConfidenceLevel) -> float:
         """Expected battery cost of crossing `edge` from `u` (inf when it cannot succeed)."""
         c = self.config
         vis = self.nodes[u].visibility
@@ -131,7 +134,7 @@ class TopoGraph:
             return math.inf
         return edge.battery_cost * c.visibility_cost[vis] * c.obstacle_cost[edge.obstacle] / p
 
-    def inspection_expected_cost(self, node: str, inspect_cost: float, level: str) -> float:
+    def inspection_expected_cost(self, node: str, inspect_cost: float, level: ConfidenceLevel) -> float:
         c = self.config
         vis = self.nodes[node].visibility
         p = c.visibility_success[vis] * c.localization_success[level]

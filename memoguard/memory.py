@@ -24,6 +24,7 @@ from memoguard.atomic import write_json_atomic
 from memoguard.config import CONFIDENCE_LEVELS, OBSTACLES, VISIBILITIES
 from memoguard.errors import MemoGuardError
 from memoguard.pathrisk import PathRiskProfile
+from memoguard.vocabulary import Obstacle, Visibility
 
 BANK_FORMAT = "memoguard.memory_bank"
 BANK_VERSION = 1
@@ -44,7 +45,7 @@ class RetrievalKey:
     node: str
     visibility: str
     obstacle: str
-    """Obstacle of the remembered hop's edge ("none" for waits, inspections, and no-edge steps)."""
+    """Obstacle of the remembered hop's edge (`Obstacle.NONE` for waits, inspections, and no-edge steps)."""
     edge_cost: float | None
     confidence_level: str
     battery_low: int
@@ -148,8 +149,8 @@ def memory_from_json(raw: Any, where: str) -> EpisodicMemory:
     edge_cost = feats.get("edge_cost")
     key = RetrievalKey(
         node=str(_field(feats, "node", w)),
-        visibility=_choice(feats.get("visibility", "high"), VISIBILITIES, f"{w}.visibility"),
-        obstacle=_choice(feats.get("obstacle", "none"), OBSTACLES, f"{w}.obstacle"),
+        visibility=_choice(feats.get("visibility", Visibility.HIGH), VISIBILITIES, f"{w}.visibility"),
+        obstacle=_choice(feats.get("obstacle", Obstacle.NONE), OBSTACLES, f"{w}.obstacle"),
         edge_cost=None if edge_cost is None else _cost(edge_cost, f"{w}.edge_cost"),
         confidence_level=_choice(_field(feats, "localization_confidence_level", w), CONFIDENCE_LEVELS,
                                  f"{w}.localization_confidence_level"),

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from memoguard.config import SimConfig
 from memoguard.graph import TopoGraph
 from memoguard.state import Mission
+from memoguard.vocabulary import Obstacle, Visibility
 
 Risk = tuple[int, int, int, int]  # (low-visibility nodes, near-zero nodes, partial edges, blocked edges)
 
@@ -61,13 +62,13 @@ def nearest_recovery_by_hops(graph: TopoGraph, start: str) -> str | None:
 
 def _risk(graph: TopoGraph, path: tuple[str, ...]) -> tuple[Risk, float]:
     vis = [graph.nodes[n].visibility for n in path]
-    low, near_zero, partial, blocked, cost = vis.count("low"), vis.count("near_zero"), 0, 0, 0.0
+    low, near_zero, partial, blocked, cost = vis.count(Visibility.LOW), vis.count(Visibility.NEAR_ZERO), 0, 0, 0.0
     for u, v in zip(path, path[1:]):
         edge = graph.edge(u, v)
         if edge is None:
             continue
-        partial += edge.obstacle == "partial_blockage"
-        blocked += edge.obstacle == "blocked"
+        partial += edge.obstacle == Obstacle.PARTIAL
+        blocked += edge.obstacle == Obstacle.BLOCKED
         cost += edge.battery_cost
     return (low, near_zero, partial, blocked), cost
 
@@ -101,8 +102,8 @@ class PathRiskSimilarity:
 
 
 def profile_similarity(current: PathRiskProfile, remembered: PathRiskProfile,
-                       config: SimConfig | None = None) -> PathRiskSimilarity:
-    c = config or SimConfig()
+                       config: SimConfig) -> PathRiskSimilarity:
+    c = config
 
     def segment(a: Risk, b: Risk, x: float, y: float) -> float:
         return c.segment_risk_weight * _risk_similarity(a, b) + c.segment_cost_weight * _cost_similarity(x, y)

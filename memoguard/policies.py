@@ -8,8 +8,6 @@ share the reference's wrapper: below the emergency floor, or once aborting, walk
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
-
 from memoguard.actions import Action, Command, allowed_actions
 from memoguard.config import Profile, SimConfig
 from memoguard.contracts import ContractChecker, ContractVerdict
@@ -18,8 +16,10 @@ from memoguard.fallback.base import FallbackRequest, FallbackResult, Reasoner
 from memoguard.graph import TopoGraph
 from memoguard.memory import EpisodicMemory
 from memoguard.navigation import Navigator
+from memoguard.registry import Registry
 from memoguard.retrieval import Retrieved, Retriever
 from memoguard.state import Mission, RobotState
+from memoguard.vocabulary import DecisionSource
 
 
 @dataclass(frozen=True)
@@ -56,7 +56,7 @@ class Policy:
         self.runtime = runtime
         self.config, self.profile = runtime.config, runtime.profile
         if self.uses_memory and runtime.retriever is None:
-            raise MemoGuardError(f"policy {self.name} needs a memory bank (--memory BANK)")
+            raise MemoGuardError(f"policy {self.name} needs a memory bank (retrieval over remembered episodes)")
 
     def navigator(self, graph: TopoGraph, mission: Mission) -> Navigator:
         return Navigator(graph, mission, hash_order_ties=self.profile.hash_order_recovery_ties)
@@ -64,7 +64,7 @@ class Policy:
     def decide(self, state: RobotState, graph: TopoGraph, mission: Mission) -> Decision:
         nav = self.navigator(graph, mission)
         if state.battery < self.config.emergency_floor or state.aborting:
-            return Decision(nav.abort(state), self.name, "forced_abort")
+            return Decision(nav.abort(state), self.name, DecisionSource.FORCED_ABORT)
         return self._decide(state, graph, mission, nav)
 
     def _decide(self, state: RobotState, graph: TopoGraph, mission: Mission, nav: Navigator) -> Decision:
@@ -77,7 +77,7 @@ class Policy:
         request = FallbackRequest(state, graph, mission, nav, True, retrieved[0] if retrieved else None, verdict)
         result = self.runtime.reasoner.decide(request)
         command = Command(result.command.action, result.command.to_node, charged=True)
-        return Decision(command, self.name, "fallback", retrieved, verdict, result)
+        return Decision(command, self.name, DecisionSource.FALLBACK, retrieved, verdict, result)
 
     def allowed(self, state: RobotState) -> frozenset[Action]:
         allowed = allowed_actions(state.target_inspected)
@@ -120,7 +120,7 @@ class Oracle(Policy):
         result = self.runtime.reasoner.decide(FallbackRequest(state, graph, mission, nav, False))
         charged = self.profile.charge_oracle_waits and result.command.action is Action.WAIT_FOR_RECOVERY
         command = Command(result.command.action, result.command.to_node, charged=charged)
-        return Decision(command, self.name, "heuristic", fallback=result)
+        return Decision(command, self.name, DecisionSource.HEURISTIC, fallback=result)
 
 
 class InspectAlternateViewpoint(Policy):
@@ -128,8 +128,8 @@ class InspectAlternateViewpoint(Policy):
 
     def _decide(self, state, graph, mission, nav):
         if state.target_inspected:
-            return Decision(nav.abort(state), self.name, "planner")
-        return Decision(nav.inspect_alternate_viewpoint(state), self.name, "planner")
+            return Decision(nav.abort(state), self.name, DecisionSource.PLANNER)
+        return Decision(nav.inspect_alternate_viewpoint(state), self.name, DecisionSource.PLANNER)
 
 
 class FollowPlanner(Policy):
@@ -139,8 +139,8 @@ class FollowPlanner(Policy):
 
     def _decide(self, state, graph, mission, nav):
         if state.target_inspected:
-            return Decision(nav.abort(state), self.name, "planner")
-        return Decision(nav.follow_planner(state), self.name, "planner")
+            return Decision(nav.abort(state), self.name, DecisionSource.PLANNER)
+        return Decision(nav.follow_planner(state), self.name, DecisionSource.PLANNER)
 
 
 class _MemoryPolicy(Policy):
@@ -148,7 +148,7 @@ class _MemoryPolicy(Policy):
 
     def _decide(self, state, graph, mission, nav):
         if self.should_inspect_here(state, graph):
-            return Decision(nav.inspect_here(state), self.name, "inspection")
+            return Decision(nav.inspect_here(state), self.name, DecisionSource.INSPECTION)
         return self._reuse(state, graph, mission, nav)
 
     def _reuse(self, state, graph, mission, nav) -> Decision:
@@ -157,7 +157,7 @@ class _MemoryPolicy(Policy):
     def planner_default(self, state: RobotState, nav: Navigator, retrieved=()) -> Decision:
         """Top-1's uncounted planner fallback when nothing is retrieved."""
         command = nav.abort(state) if state.target_inspected else nav.follow_planner(state)
-        return Decision(command, self.name, "planner", retrieved)
+        return Decision(command, self.name, DecisionSource.PLANNER, retrieved)
 
 
 class Top1Reuse(_MemoryPolicy):
@@ -167,7 +167,7 @@ class Top1Reuse(_MemoryPolicy):
         found = self.retrieve(state, graph, mission)
         if not found:
             return self.planner_default(state, nav)
-        return Decision(self.replay(found[0].memory, state, nav), self.name, "memory", found)
+        return Decision(self.replay(found[0].memory, state, nav), self.name, DecisionSource.MEMORY, found)
 
 
 class ThresholdReuse(_MemoryPolicy):
@@ -177,7 +177,7 @@ class ThresholdReuse(_MemoryPolicy):
         found = self.retrieve(state, graph, mission)
         if not found or found[0].score < self.config.threshold_reuse_min_score:
             return self.reason(state, graph, mission, nav, found)
-        return Decision(self.replay(found[0].memory, state, nav), self.name, "memory", found)
+        return Decision(self.replay(found[0].memory, state, nav), self.name, DecisionSource.MEMORY, found)
 
 
 class TopkCountReuse(_MemoryPolicy):
@@ -190,7 +190,7 @@ class TopkCountReuse(_MemoryPolicy):
         if not found:
             return self.planner_default(state, nav)
         best = max(found, key=lambda r: r.memory.outcome.trials)  # max keeps the better-ranked on ties
-        return Decision(self.replay(best.memory, state, nav), self.name, "memory", found)
+        return Decision(self.replay(best.memory, state, nav), self.name, DecisionSource.MEMORY, found)
 
 
 class MemoGuard(_MemoryPolicy):
@@ -214,16 +214,42 @@ class MemoGuard(_MemoryPolicy):
                                                         r.memory.outcome.successes), reverse=True)[:c.guard_top_k])
         verdict = self.checker.validate(ranked, state, graph, mission, nav)
         if verdict.accepted:
-            return Decision(self.replay(ranked[0].memory, state, nav), self.name, "memory", ranked, verdict)
+            return Decision(self.replay(ranked[0].memory, state, nav), self.name, DecisionSource.MEMORY, ranked, verdict)
         return self.reason(state, graph, mission, nav, ranked, verdict)
 
 
-POLICIES: dict[str, Callable[[Runtime], Policy]] = {
-    cls.name: cls for cls in (Top1Reuse, ThresholdReuse, TopkCountReuse, AlwaysReasoning, MemoGuard,
-                              Oracle, InspectAlternateViewpoint, FollowPlanner)
-}
+POLICIES: Registry[type[Policy]] = Registry("policy")
+"""Policy classes by name; plug-ins register under the entry-point group `memoguard.policies`."""
+
+
+def register_policy(cls: type[Policy]) -> type[Policy]:
+    """Class decorator: register a `Policy` subclass under its `name` (its `uses_memory` gets the bank check)."""
+    if not cls.name:
+        raise MemoGuardError(f"policy class {cls.__qualname__} has no name")
+    return POLICIES.register(cls.name, cls)
+
+
+for _cls in (Top1Reuse, ThresholdReuse, TopkCountReuse, AlwaysReasoning, MemoGuard, Oracle,
+             InspectAlternateViewpoint, FollowPlanner):
+    register_policy(_cls)
+
 PAPER_POLICIES = ("top1_reuse", "threshold_reuse", "always_reasoning", "memo_guard")
-MEMORY_POLICIES = frozenset(n for n, cls in POLICIES.items() if getattr(cls, "uses_memory", False))
+
+
+def uses_memory(name: str) -> bool:
+    """Whether the registered policy `name` retrieves memories (and so needs a bank)."""
+    return bool(getattr(POLICIES.get(name), "uses_memory", False))
+
+
+def memory_policies() -> frozenset[str]:
+    """Names of the registered policies that need a memory bank, plug-ins included, as of now."""
+    return frozenset(name for name in POLICIES if uses_memory(name))
+
+
+def __getattr__(name: str):
+    if name == "MEMORY_POLICIES":  # computed on access, so a policy registered later is included
+        return memory_policies()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def policy_names(spec: str) -> tuple[str, ...]:
@@ -237,11 +263,9 @@ def policy_names(spec: str) -> tuple[str, ...]:
             if name not in names:
                 names.append(name)
     if not names:
-        raise MemoGuardError("--policies: no policy given")
+        raise MemoGuardError("policy list: no policy given")
     return tuple(names)
 
 
 def make_policy(name: str, runtime: Runtime) -> Policy:
-    if name not in POLICIES:
-        raise MemoGuardError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)}")
-    return POLICIES[name](runtime)
+    return POLICIES.get(name)(runtime)

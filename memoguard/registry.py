@@ -50,6 +50,9 @@ class Registry(Generic[T]):
         except KeyError:
             raise MemoGuardError(f"unknown {self.kind} {name!r}; choose from {', '.join(self)}") from None
 
+    __getitem__ = get
+    """`registry[name]` is `registry.get(name)`: the same one-line error for an unknown name."""
+
     def __contains__(self, name: object) -> bool:
         self._load_plugins()
         return name in self._entries
@@ -65,3 +68,7 @@ class Registry(Generic[T]):
     def items(self) -> list[tuple[str, T]]:
         self._load_plugins()
         return list(self._entries.items())
+
+    def values(self) -> list[T]:
+        self._load_plugins()
+        return list(self._entries.values())

@@ -21,10 +21,11 @@ from memoguard.config import SimConfig
 from memoguard.graph import TopoGraph
 from memoguard.memory import EpisodicMemory, MemoryBank, battery_range
 from memoguard.state import Mission, RobotState
+from memoguard.vocabulary import ConfidenceLevel, Obstacle, Visibility
 
-VISIBILITY_RANK = {"near_zero": 0, "low": 1, "high": 2}
-OBSTACLE_RANK = {"none": 0, "partial_blockage": 1, "blocked": 2}
-CONFIDENCE_RANK = {"low": 0, "medium": 1, "high": 2}
+VISIBILITY_RANK = {Visibility.NEAR_ZERO: 0, Visibility.LOW: 1, Visibility.HIGH: 2}
+OBSTACLE_RANK = {Obstacle.NONE: 0, Obstacle.PARTIAL: 1, Obstacle.BLOCKED: 2}
+CONFIDENCE_RANK = {ConfidenceLevel.LOW: 0, ConfidenceLevel.MEDIUM: 1, ConfidenceLevel.HIGH: 2}
 ACTION_CODE = {a: i for i, a in enumerate(ALL_ACTIONS)}
 
 
@@ -77,8 +78,8 @@ def _rank_similarity(a: np.ndarray, b: float) -> np.ndarray:
 class Retriever:
     """Ranks the eligible memories of a bank for a state; shared read-only across trials."""
 
-    def __init__(self, bank: MemoryBank, config: SimConfig | None = None, sample: int | None = None):
-        self.config = c = config or SimConfig()
+    def __init__(self, bank: MemoryBank, config: SimConfig, sample: int | None = None):
+        self.config = c = config
         memories = bank.memories
         if sample is not None and len(memories) > sample:
             memories = tuple(random.Random(c.retrieval_sample_seed).sample(list(memories), sample))
@@ -129,7 +130,7 @@ class Retriever:
         return result
 
     def _scores(self, graph: TopoGraph, group_key: tuple[str, str], group: _Group,
-                battery: float, level: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                battery: float, level: ConfidenceLevel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         lo, hi = battery_range(battery)
         key = (group_key, lo, level)
         per_graph = self._score_cache.setdefault(graph, {})
@@ -165,7 +166,7 @@ class Retriever:
         return list(cached)
 
     def _rank(self, state: RobotState, graph: TopoGraph, mission: Mission, allowed: frozenset[Action], k: int,
-              min_score: float | None, level: str) -> list[Retrieved]:
+              min_score: float | None, level: ConfidenceLevel) -> list[Retrieved]:
         group_key = (mission.target, state.node)
         group = self._groups.get(group_key)
         if group is None or k <= 0:

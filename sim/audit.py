@@ -12,6 +12,7 @@ import statistics
 from typing import Iterable
 
 from memoguard.config import SimConfig
+from memoguard.vocabulary import DecisionSource, Obstacle
 
 
 def _pct_errors(steps: list[dict]) -> list[float]:
@@ -32,20 +33,20 @@ def _summary(steps: list[dict]) -> dict:
             "p90_abs_cost_error_pct": _quantile(errors, 0.9)}
 
 
-def audit(rows: Iterable[dict], config: SimConfig | None = None) -> dict:
+def audit(rows: Iterable[dict], config: SimConfig) -> dict:
     """`audit.json`: cost fidelity over all steps and by obstacle state, and MemoGuard's false accepts."""
-    floor = (config or SimConfig()).safe_floor
+    floor = config.safe_floor
     steps, accepted, false_accepts = [], 0, 0
     for row in rows:
         for s in row.get("steps", ()):
             if s["action_cost"] > 0:
                 steps.append(s)
-            if row["policy"] == "memo_guard" and s["decision"]["source"] == "memory":
+            if row["policy"] == "memo_guard" and s["decision"]["source"] == DecisionSource.MEMORY:
                 accepted += 1
                 false_accepts += s["battery_after"] < floor
     by_obstacle: dict[str, list[dict]] = {}
     for s in steps:
-        by_obstacle.setdefault(s.get("obstacle") or "none", []).append(s)
+        by_obstacle.setdefault(s.get("obstacle") or Obstacle.NONE, []).append(s)
     return {**_summary(steps), "accepted_reuses": accepted, "false_accepts": false_accepts,
             "false_accept_rate": false_accepts / accepted if accepted else 0.0,
             "by_obstacle": {k: _summary(v) for k, v in sorted(by_obstacle.items())}}

@@ -28,10 +28,11 @@ from memoguard.errors import MemoGuardError
 from memoguard.graph import Edge, Node
 from memoguard.sim.drive import drive_edge, start_sim
 from memoguard.sim.layout import LAYOUTS, Layout
-from memoguard.sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
+from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
 from memoguard.sim.robot import place_robot
 from memoguard.sim.scenario import Scenario, write_json_atomic
 from memoguard.sim.scene import Scene, build_scene
+from memoguard.vocabulary import Obstacle, Visibility
 
 CAL_COSTS = (1.0, 3.0, 5.0, 7.0)
 """Spans the graph costs the scenario families use (1-7)."""
@@ -42,7 +43,8 @@ RAW_STEPS = 10000
 _SOURCES = ("drive.py", "battery.py", "scene.py", "robot.py", "physics_config.py", "layout.py", "calibrate.py")
 
 
-def uniform_scenario(layout: Layout, battery_cost: float, obstacle: str, visibility: str = "high") -> Scenario:
+def uniform_scenario(layout: Layout, battery_cost: float, obstacle: str,
+                     visibility: str = Visibility.HIGH) -> Scenario:
     """A scenario of `layout`'s family in which every edge has the same cost and obstacle state."""
     nodes = tuple(Node(n, visibility) for n in layout.positions)
     edges = tuple(Edge(c.a, c.b, battery_cost, obstacle) for c in layout.corridors)
@@ -54,8 +56,9 @@ def uniform_scenario(layout: Layout, battery_cost: float, obstacle: str, visibil
 
 
 def model_hash(trials: int, seed: int, families: tuple[str, ...], costs: tuple[float, ...],
-               cfg: PhysicsConfig = DEFAULT_PHYSICS) -> str:
+               cfg: PhysicsConfig | None = None) -> str:
     """Hash of everything a table depends on: scenes, constants, the driving code, the plan."""
+    cfg = physics_or_default(cfg)
     h = hashlib.sha256()
     h.update(json.dumps({"trials": trials, "seed": seed, "families": families, "costs": costs,
                          "jitter": START_JITTER, "mujoco": mujoco.__version__, "cfg": repr(cfg)}).encode())
@@ -125,7 +128,7 @@ def _run(trials: int, seed: int, cfg: PhysicsConfig, families: tuple[str, ...],
 
 
 def _summary(rows: list[dict[str, Any]], physics_rate_ratio: float) -> dict[str, float]:
-    clear = [r for r in rows if r["obstacle"] == "none"]
+    clear = [r for r in rows if r["obstacle"] == Obstacle.NONE]
     errors = [abs(r["energy_units"] - r["battery_cost"]) / r["battery_cost"] * 100.0 for r in clear]
     # like for like: partially blocked corridors crossed successfully vs the same crossing when clear
     clear_by_key = {}
@@ -133,10 +136,10 @@ def _summary(rows: list[dict[str, Any]], physics_rate_ratio: float) -> dict[str,
         clear_by_key.setdefault((r["family"], r["direction"], r["battery_cost"]), []).append(r["energy_units"])
     partial, matched = 0.0, 0.0
     for r in rows:
-        if r["obstacle"] == "partial_blockage" and r["outcome"] == "success":
+        if r["obstacle"] == Obstacle.PARTIAL and r["outcome"] == "success":
             partial += r["energy_units"]
             matched += statistics.fmean(clear_by_key[(r["family"], r["direction"], r["battery_cost"])])
-    blocked = [r for r in rows if r["obstacle"] == "blocked"]
+    blocked = [r for r in rows if r["obstacle"] == Obstacle.BLOCKED]
     return {
         "median_abs_error_pct_clear": round(statistics.median(errors), 3),
         "partial_over_clear_energy_ratio": round(partial / matched, 4) if matched else math.nan,
@@ -145,7 +148,7 @@ def _summary(rows: list[dict[str, Any]], physics_rate_ratio: float) -> dict[str,
     }
 
 
-def calibrate(trials: int, seed: int, *, cfg: PhysicsConfig = DEFAULT_PHYSICS, cache_dir: Path | None = None,
+def calibrate(trials: int, seed: int, *, cfg: PhysicsConfig | None = None, cache_dir: Path | None = None,
               families: tuple[str, ...] | None = None, costs: tuple[float, ...] = CAL_COSTS) -> dict[str, Any]:
     """The calibration table {"edges": [...], "summary": {...}} (see the module docstring).
 
@@ -153,6 +156,7 @@ def calibrate(trials: int, seed: int, *, cfg: PhysicsConfig = DEFAULT_PHYSICS, c
     `<cache_dir>/<model_hash>.json` (default `default_cache_dir()`): a repeated call with the same
     models, code and plan returns the stored table, physics_rate_ratio included.
     """
+    cfg = physics_or_default(cfg)
     if trials < 1:
         raise MemoGuardError(f"--trials: {trials} must be >= 1")
     families = tuple(sorted(LAYOUTS)) if families is None else tuple(families)
@@ -185,7 +189,7 @@ class EdgeCostModel:
     visibility_factor: Mapping[str, float]
 
     @classmethod
-    def from_table(cls, table: Mapping[str, Any], config: SimConfig | None = None) -> "EdgeCostModel":
+    def from_table(cls, table: Mapping[str, Any], config: SimConfig) -> "EdgeCostModel":
         lines, success = {}, {}
         for obstacle in OBSTACLES:
             rows = [r for r in table["edges"] if r["obstacle"] == obstacle]
@@ -196,13 +200,13 @@ class EdgeCostModel:
             slope, intercept = np.polyfit(x, y, 1) if len(set(x.tolist())) > 1 else (float(y.mean() / x.mean()), 0.0)
             lines[obstacle] = (float(intercept), float(slope))
             success[obstacle] = sum(r["outcome"] == "success" for r in rows) / len(rows)
-        return cls(lines=lines, success=success, visibility_factor=dict((config or SimConfig()).visibility_cost))
+        return cls(lines=lines, success=success, visibility_factor=dict(config.visibility_cost))
 
-    def predict_units(self, battery_cost: float, obstacle: str, visibility: str = "high") -> float:
+    def predict_units(self, battery_cost: float, obstacle: str, visibility: str = Visibility.HIGH) -> float:
         try:
             intercept, slope = self.lines[obstacle]
         except KeyError:
-            raise MemoGuardError(f"calibration table has no {obstacle!r} edges") from None
+            raise MemoGuardError(f"calibration table has no '{obstacle}' edges") from None
         return (intercept + slope * battery_cost) * self.visibility_factor[visibility]
 
     def success_probability(self, obstacle: str) -> float:

@@ -16,12 +16,10 @@ from typing import Iterable
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from memoguard.config import SimConfig
+from memoguard.config import confidence_level
+from memoguard.vocabulary import ConfidenceLevel
 from memoguard.sim.sensing import Observation, Pose, wrap_angle
-from memoguard.sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
-
-_LEVELS = SimConfig()
-
+from memoguard.sim.sensing_config import LocalizationConfig, localization_or_default
 
 class ConfidenceMap:
     """Position uncertainty → confidence, and back.
@@ -33,8 +31,8 @@ class ConfidenceMap:
     """
 
     def __init__(self, config: LocalizationConfig):
-        high = next(lo for level, lo, _ in _LEVELS.confidence_ranges if level == "high")
-        medium = next(lo for level, lo, _ in _LEVELS.confidence_ranges if level == "medium")
+        high = next(lo for level, lo, _ in config.confidence_ranges if level == ConfidenceLevel.HIGH)
+        medium = next(lo for level, lo, _ in config.confidence_ranges if level == ConfidenceLevel.MEDIUM)
         odds_high, odds_medium = (1.0 - high) / high, (1.0 - medium) / medium
         self.exponent = math.log(odds_high / odds_medium) / math.log(config.sigma_at_high / config.sigma_at_medium)
         self.sigma_half = config.sigma_at_high / odds_high ** (1.0 / self.exponent)
@@ -79,7 +77,8 @@ class LocalizationEKF(ExtendedKalmanFilter):
          T, while σ and the true error grow by dead reckoning.
     """
 
-    def __init__(self, pose: Pose, confidence: float, config: LocalizationConfig = DEFAULT_LOCALIZATION):
+    def __init__(self, pose: Pose, confidence: float, config: LocalizationConfig | None = None):
+        config = localization_or_default(config)
         super().__init__(dim_x=3, dim_z=2)
         self.config = config
         self.confidence_map = ConfidenceMap(config)
@@ -248,8 +247,8 @@ class LocalizationEKF(ExtendedKalmanFilter):
     def confidence(self) -> float:
         return self._confidence
 
-    def confidence_level(self) -> str:
-        return _LEVELS.confidence_level(self._confidence)
+    def confidence_level(self) -> ConfidenceLevel:
+        return confidence_level(self.config.confidence_ranges, self._confidence)
 
     def nees(self, true_pose: Pose) -> float:
         """Normalized estimation error squared eᵀP⁻¹e (heading error wrapped); χ²(3) if consistent."""

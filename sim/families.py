@@ -1,7 +1,8 @@
 """The three corridor families: their topologies and the scenario/trap distributions (spec §3, §5, §7).
 
 A registry (as dm_control keeps its suites): property tests and the physical layouts iterate over
-`FAMILIES`, so a new family is one entry here plus its layout in models/maps/.
+`FAMILIES`, so a new family is one `register_family` call plus its layout in models/maps/ (plug-ins:
+the entry-point group `memoguard.families`).
 """
 
 from __future__ import annotations
@@ -9,6 +10,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Mapping
+
+from memoguard.errors import MemoGuardError
+from memoguard.registry import Registry
+from memoguard.vocabulary import Obstacle, Visibility
 
 _C = "Corridor_"
 
@@ -40,7 +45,7 @@ class FamilySpec:
     alt_viewpoint_candidates: tuple[str, ...] = ("Alt_Viewpoint",)
     inspect_costs: tuple[float, ...] = (2.0,)
     fixed_visibility: Mapping[str, str] = field(
-        default_factory=lambda: MappingProxyType({"Base": "high", "Hallway": "high", "Safe_WP": "high"}))
+        default_factory=lambda: MappingProxyType({"Base": Visibility.HIGH, "Hallway": Visibility.HIGH, "Safe_WP": Visibility.HIGH}))
     reduce_battery_amount: float = 15.0
     reduce_battery_minimum: float = 50.0
 
@@ -49,8 +54,8 @@ def _corridors(letters: str) -> tuple[str, ...]:
     return tuple(_C + x for x in letters)
 
 
-_OBSTACLE_LABELS = ("none", "partial_blockage", "blocked")
-_VIS_LABELS = ("high", "low", "near_zero")
+_OBSTACLE_LABELS = (Obstacle.NONE, Obstacle.PARTIAL, Obstacle.BLOCKED)
+_VIS_LABELS = (Visibility.HIGH, Visibility.LOW, Visibility.NEAR_ZERO)
 _LEVEL_LABELS = ("low", "medium", "high")
 
 LINEAR = FamilySpec(
@@ -92,13 +97,21 @@ LONG_RETURN = FamilySpec(
     cost_levels=MappingProxyType({"low": (1, 2), "medium": (3, 4), "high": (5,)}),
     block_edge_candidates=((_C + "E", "Alt_Viewpoint"), (_C + "E", _C + "F")), block_edge_count=1)
 
-FAMILIES: Mapping[str, FamilySpec] = MappingProxyType(
-    {f.map_class: f for f in (LINEAR, ALTERNATE, LONG_RETURN)})
+FAMILIES: Registry[FamilySpec] = Registry("family", group="memoguard.families")
+"""Map families by `map_class`; plug-ins register under the entry-point group `memoguard.families`."""
+
+
+def register_family(spec: FamilySpec) -> FamilySpec:
+    return FAMILIES.register(spec.map_class, spec)
+
+
+for _family in (LINEAR, ALTERNATE, LONG_RETURN):
+    register_family(_family)
 
 
 def family_of(map_class: str) -> FamilySpec:
-    from memoguard.errors import MemoGuardError
+    """The family a scenario's `map_class` names; an unknown one fails naming the field."""
     try:
-        return FAMILIES[map_class]
-    except KeyError:
-        raise MemoGuardError(f"map_class: unknown family {map_class!r}; known: {', '.join(FAMILIES)}") from None
+        return FAMILIES.get(map_class)
+    except MemoGuardError as err:
+        raise MemoGuardError(f"map_class: {err}") from None

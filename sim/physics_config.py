@@ -240,4 +240,10 @@ class PhysicsConfig:
         return 0.5 * (floor_n + extra_force_n) * self.wheel_radius_m
 
 
-DEFAULT_PHYSICS = PhysicsConfig()
+def physics_or_default(cfg: PhysicsConfig | None) -> PhysicsConfig:
+    """`cfg`, or the default constants (the dataclass's field defaults) built now.
+
+    The one place a default `PhysicsConfig` is made for a caller that passed none; nothing holds a
+    default instance from import time, so a world's physics always comes from its own config.
+    """
+    return PhysicsConfig() if cfg is None else cfg

@@ -16,7 +16,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from memoguard.sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
+from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
 
 ROBOT_XML = resources.files("memoguard.models") / "robot.xml"  # package data, also in a wheel
 ROBOT = "robot"
@@ -24,8 +24,9 @@ WHEELS = ("left", "right")
 _X_TO_Y = [math.cos(math.pi / 4), math.sin(math.pi / 4), 0.0, 0.0]  # cylinder axis z -> y
 
 
-def build_robot_spec(cfg: PhysicsConfig = DEFAULT_PHYSICS) -> mujoco.MjSpec:
+def build_robot_spec(cfg: PhysicsConfig | None = None) -> mujoco.MjSpec:
     """A spec holding simulation options and the robot, to which scenes add their world."""
+    cfg = physics_or_default(cfg)
     spec = mujoco.MjSpec()
     spec.modelname = "memoguard_robot"
     spec.option.timestep = cfg.timestep_s
@@ -77,8 +78,9 @@ def build_robot_spec(cfg: PhysicsConfig = DEFAULT_PHYSICS) -> mujoco.MjSpec:
     return spec
 
 
-def write_robot_xml(path: Path = ROBOT_XML, cfg: PhysicsConfig = DEFAULT_PHYSICS) -> None:
+def write_robot_xml(path: Path = ROBOT_XML, cfg: PhysicsConfig | None = None) -> None:
     """Regenerate the viewer asset from the code (run after changing the robot's constants)."""
+    cfg = physics_or_default(cfg)
     path.write_text(build_robot_spec(cfg).to_xml())
 
 
@@ -105,7 +107,8 @@ class RobotHandles:
     """Beam directions (cos, sin) in the robot's planar frame."""
 
     @classmethod
-    def resolve(cls, model: mujoco.MjModel, cfg: PhysicsConfig = DEFAULT_PHYSICS) -> "RobotHandles":
+    def resolve(cls, model: mujoco.MjModel, cfg: PhysicsConfig | None = None) -> "RobotHandles":
+        cfg = physics_or_default(cfg)
         def sensor(name: str) -> int:
             return int(model.sensor_adr[model.sensor(name).id])
 
@@ -130,8 +133,9 @@ def planar_pose(data: mujoco.MjData, h: RobotHandles) -> tuple[float, float, flo
 
 
 def place_robot(model: mujoco.MjModel, data: mujoco.MjData, h: RobotHandles, x: float, y: float, yaw: float,
-                cfg: PhysicsConfig = DEFAULT_PHYSICS) -> None:
+                cfg: PhysicsConfig | None = None) -> None:
     """Put the robot at rest at (x, y) facing `yaw`, wheels on the floor, and recompute derived state."""
+    cfg = physics_or_default(cfg)
     a = h.qpos_adr
     data.qpos[a:a + 3] = (x, y, cfg.wheel_radius_m)
     data.qpos[a + 3:a + 7] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))

@@ -48,7 +48,7 @@ class Scenario:
     source_path: str | None = field(default=None, compare=False)
 
     # --- views the runtime uses ------------------------------------------------------------
-    def graph(self, config: SimConfig | None = None) -> TopoGraph:
+    def graph(self, config: SimConfig) -> TopoGraph:
         return TopoGraph(self.nodes, self.edges, config)
 
     @property

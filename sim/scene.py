@@ -22,11 +22,13 @@ import numpy as np
 
 from memoguard.errors import MemoGuardError
 from memoguard.sim.layout import Corridor, Layout, layout_for
-from memoguard.sim.physics_config import DEFAULT_PHYSICS, PhysicsConfig
+from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
 from memoguard.sim.robot import RobotHandles, build_robot_spec
 from memoguard.sim.scenario import Scenario
+from memoguard.vocabulary import Obstacle, Visibility
 
-VISIBILITY_RGBA = {"high": [0.2, 0.75, 0.3, 1.0], "low": [0.9, 0.75, 0.2, 1.0], "near_zero": [0.85, 0.25, 0.2, 1.0]}
+VISIBILITY_RGBA = {Visibility.HIGH: [0.2, 0.75, 0.3, 1.0], Visibility.LOW: [0.9, 0.75, 0.2, 1.0],
+                   Visibility.NEAR_ZERO: [0.85, 0.25, 0.2, 1.0]}
 PAD_RGBA = [0.2, 0.4, 0.95, 1.0]
 WALL_RGBA = [0.62, 0.62, 0.66, 1.0]
 DEBRIS_RGBA = [0.55, 0.35, 0.2, 1.0]
@@ -229,8 +231,9 @@ def _terrain_rgba(force_n: float, cfg: PhysicsConfig) -> list[float]:
 
 
 def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
-                cfg: PhysicsConfig = DEFAULT_PHYSICS) -> Scene:
+                cfg: PhysicsConfig | None = None) -> Scene:
     """Compile the scene of `scenario`; `rng` (default seed 0) places the debris."""
+    cfg = physics_or_default(cfg)
     rng = rng if rng is not None else np.random.default_rng(0)
     layout = layout_for(scenario.map_class)
     _check_topology(scenario, layout)
@@ -263,13 +266,13 @@ def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
         force = cfg.terrain_force_n(edge.battery_cost, c.length_m, layout.terrain_length_m(c))
         name = f"{c.a}--{c.b}"
         aprons: list[tuple[float, float]] = []
-        if edge.obstacle == "partial_blockage":
+        if edge.obstacle == Obstacle.PARTIAL:
             for k, (box, s_k, hl) in enumerate(_debris(c, layout, cfg, rng)):
                 b.box(f"debris/{name}/{k}", box.center, box.half_size, cfg.debris_height_m, DEBRIS_RGBA, box.yaw)
                 obstacles.append(box)
                 aprons.append((max(half, s_k - hl - cfg.rubble_apron_m),
                                min(c.length_m - half, s_k + hl + cfg.rubble_apron_m)))
-        elif edge.obstacle == "blocked":
+        elif edge.obstacle == Obstacle.BLOCKED:
             box = _barrier(c, cfg)
             b.box(f"barrier/{name}", box.center, box.half_size, cfg.wall_height_m, BARRIER_RGBA, box.yaw)
             obstacles.append(box)
@@ -301,9 +304,10 @@ def scene_seed(scenario: Scenario) -> int:
 
 
 def export_scene_xml(scenario: Scenario, path: str | os.PathLike, seed: int | None = None,
-                     cfg: PhysicsConfig = DEFAULT_PHYSICS) -> Path:
+                     cfg: PhysicsConfig | None = None) -> Path:
     """Write the MJCF that `scenario` becomes (debris placed as the physical world places it, unless
     `seed` says otherwise); returns the path written."""
+    cfg = physics_or_default(cfg)
     path = Path(path)
     xml = build_scene(scenario, np.random.default_rng(scene_seed(scenario) if seed is None else seed), cfg).to_xml()
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -16,7 +16,7 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 
 from memoguard.config import VISIBILITIES
-from memoguard.sim.sensing_config import DEFAULT_LOCALIZATION, LocalizationConfig
+from memoguard.sim.sensing_config import LocalizationConfig, localization_or_default
 
 Pose = tuple[float, float, float]
 
@@ -47,7 +47,8 @@ class VisibilityField:
     """
 
     def __init__(self, positions: Mapping[str, tuple[float, float]], visibility: Mapping[str, str],
-                 edges: Iterable[tuple[str, str]], config: LocalizationConfig = DEFAULT_LOCALIZATION):
+                 edges: Iterable[tuple[str, str]], config: LocalizationConfig | None = None):
+        config = localization_or_default(config)
         ids = list(positions)
         self._xy = np.array([positions[n] for n in ids], float).reshape(-1, 2)
         self._rank = np.array([VISIBILITIES.index(visibility[n]) for n in ids])
@@ -78,13 +79,14 @@ class VisibilityField:
 
 
 def wheel_odometry(d_left_rad: float, d_right_rad: float, rng: np.random.Generator,
-                   config: LocalizationConfig = DEFAULT_LOCALIZATION) -> tuple[float, float]:
+                   config: LocalizationConfig | None = None) -> tuple[float, float]:
     """Encoder angle deltas that differ from the true wheel motion by the configured slip.
 
     The EKF's process noise assumes the odometry's distance and heading errors are random walks
     (variance per metre and per radian). A world whose physics slips less than that feeds the true
     wheel angles through here, so the filter meets the error it was tuned for.
     """
+    config = localization_or_default(config)
     r, b = config.wheel_radius, config.track_width
     d = 0.5 * r * (d_left_rad + d_right_rad)
     dth = r * (d_right_rad - d_left_rad) / b
@@ -97,13 +99,14 @@ def wheel_odometry(d_left_rad: float, d_right_rad: float, rng: np.random.Generat
 
 
 def sense_landmarks(true_pose: Pose, landmarks: np.ndarray, visibility: str, rng: np.random.Generator,
-                    config: LocalizationConfig = DEFAULT_LOCALIZATION) -> list[Observation]:
+                    config: LocalizationConfig | None = None) -> list[Observation]:
     """The beacon detections of one control tick, seen from where the robot truly is.
 
     `landmarks` is an (n, 2) array of beacon positions. Each in-range beacon is detected with the
     visibility's odds; only the nearest `max_landmarks_per_tick` detections are reported, their
     range and bearing with Gaussian noise and, rarely, a reflection's extra range.
     """
+    config = localization_or_default(config)
     prof = config.sensing[visibility]
     x, y, theta = true_pose
     dx = landmarks[:, 0] - x
@@ -130,7 +133,7 @@ def sense_landmarks(true_pose: Pose, landmarks: np.ndarray, visibility: str, rng
 
 
 def target_detection_probability(true_pose: Pose, estimated_pose: Pose, marker: Sequence[float],
-                                 visibility: str, config: LocalizationConfig = DEFAULT_LOCALIZATION) -> float:
+                                 visibility: str, config: LocalizationConfig | None = None) -> float:
     """Chance that the inspection camera recognises the marker this attempt.
 
     The robot points its camera where its *estimate* says the marker is; whether the marker is in
@@ -138,6 +141,7 @@ def target_detection_probability(true_pose: Pose, estimated_pose: Pose, marker: 
     1 / (1 + gap / pose_gap_scale), gap being the position error: a robot that thinks it stands
     elsewhere frames the marker at the wrong standoff and focus.
     """
+    config = localization_or_default(config)
     prof = config.sensing[visibility]
     tx, ty, tth = true_pose
     ex, ey, eth = estimated_pose
@@ -153,7 +157,8 @@ def target_detection_probability(true_pose: Pose, estimated_pose: Pose, marker: 
 
 
 def detect_target(true_pose: Pose, estimated_pose: Pose, marker: Sequence[float], visibility: str,
-                  rng: np.random.Generator, config: LocalizationConfig = DEFAULT_LOCALIZATION) -> bool:
+                  rng: np.random.Generator, config: LocalizationConfig | None = None) -> bool:
     """One inspection attempt: one uniform draw against `target_detection_probability`."""
+    config = localization_or_default(config)
     return bool(rng.random() < target_detection_probability(true_pose, estimated_pose, marker, visibility,
                                                            config))

@@ -2,7 +2,7 @@
 
 The EKF (`sim/ekf.py`) and the sensor models (`sim/sensing.py`) read only `LocalizationConfig`; a
 world that needs other numbers (its robot's wheel radius, a different sensor) passes
-`dataclasses.replace(DEFAULT_LOCALIZATION, ...)`. Sensing probabilities are *per control tick*:
+`dataclasses.replace(LocalizationConfig(), ...)`. Sensing probabilities are *per control tick*:
 the tables assume the controller senses once per tick at ~50 Hz.
 """
 
@@ -14,6 +14,7 @@ from types import MappingProxyType
 from typing import Mapping
 
 from memoguard.config import VISIBILITIES, SimConfig
+from memoguard.vocabulary import ConfidenceLevel, Visibility
 
 
 @dataclass(frozen=True)
@@ -42,7 +43,21 @@ def _table(rows: dict[str, SensingProfile]) -> Mapping[str, SensingProfile]:
     return MappingProxyType(dict(rows))
 
 
-_GRAPH = SimConfig()
+
+def _default_sensing() -> Mapping[str, SensingProfile]:
+    """The sensing table; inspection odds are the graph world's visibility factors (`SimConfig`)."""
+    graph = SimConfig().visibility_success
+    return _table({
+        Visibility.HIGH: SensingProfile(
+            landmark_detect_prob=0.9, landmark_max_range=8.0, range_sigma=0.03, bearing_sigma=0.02,
+            outlier_prob=0.01, target_detect_prob=graph[Visibility.HIGH], target_max_range=5.0),
+        Visibility.LOW: SensingProfile(
+            landmark_detect_prob=0.025, landmark_max_range=3.0, range_sigma=0.15, bearing_sigma=0.08,
+            outlier_prob=0.03, target_detect_prob=graph[Visibility.LOW], target_max_range=3.0),
+        Visibility.NEAR_ZERO: SensingProfile(
+            landmark_detect_prob=0.01, landmark_max_range=0.8, range_sigma=0.30, bearing_sigma=0.25,
+            outlier_prob=0.05, target_detect_prob=graph[Visibility.NEAR_ZERO], target_max_range=1.5),
+    })
 
 
 @dataclass(frozen=True)
@@ -92,20 +107,7 @@ class LocalizationConfig:
     # nearly touches (none: they sit ~0.95 m off the centre line), leaving dead reckoning.
     # Inspection odds equal the graph world's visibility factor, so a well-localized physical
     # inspection has the graph's odds and pose error is the only extra physical loss.
-    sensing: Mapping[str, SensingProfile] = field(default_factory=lambda: _table({
-        "high": SensingProfile(
-            landmark_detect_prob=0.9, landmark_max_range=8.0, range_sigma=0.03, bearing_sigma=0.02,
-            outlier_prob=0.01, target_detect_prob=_GRAPH.visibility_success["high"],
-            target_max_range=5.0),
-        "low": SensingProfile(
-            landmark_detect_prob=0.025, landmark_max_range=3.0, range_sigma=0.15, bearing_sigma=0.08,
-            outlier_prob=0.03, target_detect_prob=_GRAPH.visibility_success["low"],
-            target_max_range=3.0),
-        "near_zero": SensingProfile(
-            landmark_detect_prob=0.01, landmark_max_range=0.8, range_sigma=0.30, bearing_sigma=0.25,
-            outlier_prob=0.05, target_detect_prob=_GRAPH.visibility_success["near_zero"],
-            target_max_range=1.5),
-    }))
+    sensing: Mapping[str, SensingProfile] = field(default_factory=_default_sensing)
     outlier_range_min: float = 1.0
     outlier_range_max: float = 3.0
     """Metres added to an outlier's range: a reflection's path is longer than the direct one."""
@@ -122,6 +124,9 @@ class LocalizationConfig:
     1 m makes a medium-confidence gap (~0.2 m) cost ≈ 15 % like the graph world's 0.85 factor."""
 
     # --- confidence mapping (see `sim/ekf.py` for the reasons) ------------------------------------
+    confidence_ranges: tuple[tuple[ConfidenceLevel, float, float], ...] = field(
+        default_factory=lambda: SimConfig().confidence_ranges)
+    """The paper's confidence bands (`SimConfig.confidence_ranges`) the mapping is anchored to."""
     sigma_at_high: float = 0.10
     """√λmax(P_xy) at the high/medium boundary: a 10 cm (1σ) fix still drives a 1.5 m corridor."""
     sigma_at_medium: float = 0.25
@@ -148,4 +153,10 @@ class LocalizationConfig:
         return -2.0 * math.log(1.0 - self.gate_probability)
 
 
-DEFAULT_LOCALIZATION = LocalizationConfig()
+def localization_or_default(config: LocalizationConfig | None) -> LocalizationConfig:
+    """`config`, or the default constants (the dataclass's field defaults) built now.
+
+    The one place a default `LocalizationConfig` is made for a caller that passed none; nothing holds
+    a default instance from import time.
+    """
+    return LocalizationConfig() if config is None else config

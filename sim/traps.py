@@ -8,6 +8,7 @@ from dataclasses import replace
 
 from memoguard.errors import MemoGuardError
 from memoguard.sim.families import family_of
+from memoguard.vocabulary import Obstacle
 from memoguard.sim.scenario import TRAP_TYPES, Scenario, TrapInfo
 
 
@@ -25,11 +26,11 @@ def block_edges(s: Scenario, rng: random.Random) -> Scenario:
     """Block `count` of the family's candidate corridors (chosen with rng.sample in edge order)."""
     family = family_of(s.map_class)
     wanted = {frozenset(pair) for pair in family.block_edge_candidates}
-    eligible = [i for i, e in enumerate(s.edges) if e.key in wanted and e.obstacle != "blocked"]
+    eligible = [i for i, e in enumerate(s.edges) if e.key in wanted and e.obstacle != Obstacle.BLOCKED]
     if len(eligible) < family.block_edge_count:
         raise MemoGuardError(f"{s.id}: only {len(eligible)} blockable edges, need {family.block_edge_count}")
     chosen = set(rng.sample(eligible, family.block_edge_count))
-    edges = tuple(replace(e, obstacle="blocked") if i in chosen else e for i, e in enumerate(s.edges))
+    edges = tuple(replace(e, obstacle=Obstacle.BLOCKED) if i in chosen else e for i, e in enumerate(s.edges))
     return _mark(s, "block_edges", edges=edges)
 
 

@@ -49,32 +49,62 @@ def _add_common(p: argparse.ArgumentParser, world: bool = True) -> None:
     p.add_argument("--profile", default="default", help="behaviour profile: default (fixed) or paper (reference)")
     if world:
         p.add_argument("--world", default="graph", help="graph (default) or physical")
+        p.add_argument("--world-config", default=None, metavar="FILE",
+                       help="TOML (or .json) settings of the world, over its defaults: for the physical world "
+                            "tables [physics], [localization], [step] of sim/world_configs.py")
 
 
 def _add_fallback(p: argparse.ArgumentParser) -> None:
+    from memoguard.fallback.ollama import OllamaConfig  # the one definition of the Ollama defaults
     p.add_argument("--fallback", default="planner", help="fallback reasoner: planner (default) or ollama")
-    p.add_argument("--ollama-url", default="http://127.0.0.1:11434")
-    p.add_argument("--ollama-model", default="llama3.2:3b")
-    p.add_argument("--fallback-timeout", type=_seconds, default=30.0, help="LLM read timeout in seconds")
+    p.add_argument("--ollama-url", default=OllamaConfig.url, help="default %(default)s")
+    p.add_argument("--ollama-model", default=OllamaConfig.model, help="default %(default)s")
+    p.add_argument("--fallback-timeout", type=_seconds, default=OllamaConfig.read_timeout_s,
+                   help="LLM read timeout in seconds; must cover a cold model load (default %(default)s)")
+
+
+_OLLAMA_FLAGS = {"url": "--ollama-url", "model": "--ollama-model", "read_timeout_s": "--fallback-timeout"}
+
+
+def _flagged(flag: str, parse: Callable[[], object]):
+    """`parse()`, its core error prefixed with the command-line flag that supplied the value."""
+    try:
+        return parse()
+    except MemoGuardError as err:
+        raise MemoGuardError(f"{flag}: {err}") from None
+
+
+def _policies(flag: str, text: str) -> tuple[str, ...]:
+    return _flagged(flag, lambda: policy_names(text))
 
 
 def _run_spec(args: argparse.Namespace, bank: str | None = None):
     from memoguard.sim.worlds import FallbackSpec, RunSpec
-    spec = RunSpec(profile=args.profile, world=getattr(args, "world", "graph"), bank_path=bank,
+    from memoguard.config import profile_named
+    from memoguard.sim.world import load_world_config, world_spec
+    world = getattr(args, "world", "graph")
+    _flagged("--profile", lambda: profile_named(args.profile))
+    _flagged("--world", lambda: world_spec(world))
+    path = getattr(args, "world_config", None)
+    world_config = _flagged("--world-config", lambda: load_world_config(world, path)) if path else None
+    spec = RunSpec(profile=args.profile, world=world, bank_path=bank, world_config=world_config,
                    fallback=FallbackSpec(args.fallback, args.ollama_url, args.ollama_model, args.fallback_timeout)
                    if hasattr(args, "fallback") else FallbackSpec())
-    spec.validate()
+    _flagged("--memory", spec.validate)
+    from memoguard.fallback.registry import REASONERS
+    _flagged("--fallback", lambda: REASONERS.get(spec.fallback.kind))
     if spec.fallback.kind == "ollama":
-        from memoguard.fallback.ollama import check_server
-        check_server(spec.fallback.url, min(spec.fallback.timeout_s, 5.0), spec.fallback.model)
-    elif spec.fallback.kind != "planner":
-        raise MemoGuardError(f"--fallback: unknown reasoner {spec.fallback.kind!r}; choose planner or ollama")
+        from memoguard.fallback.ollama import OllamaConfig, check_server
+        f = spec.fallback
+        for name, value in (("url", f.url), ("model", f.model), ("read_timeout_s", f.timeout_s)):
+            _flagged(_OLLAMA_FLAGS[name], lambda: OllamaConfig(**{name: value}))
+        check_server(f.url, min(f.timeout_s, 5.0), f.model)
     return spec
 
 
 def _needs_bank(policies: Sequence[str], bank: str | None) -> None:
-    from memoguard.policies import MEMORY_POLICIES
-    missing = [p for p in policies if p in MEMORY_POLICIES]
+    from memoguard.policies import uses_memory
+    missing = [p for p in policies if uses_memory(p)]  # registered plug-ins included
     if missing and bank is None:
         raise MemoGuardError(f"policy {', '.join(missing)} needs a memory bank: pass --memory BANK "
                              "(build one with `memoguard memory build`)")
@@ -100,10 +130,10 @@ def cmd_scenarios_traps(args: argparse.Namespace) -> None:
 def cmd_memory_build(args: argparse.Namespace) -> None:
     from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank
     from memoguard.sim.scenario import load_scenarios
-    policies = policy_names(args.policy) if args.policy else NOMINAL_BANK_POLICIES
+    policies = _policies("--policy", args.policy) if args.policy else NOMINAL_BANK_POLICIES
     _needs_bank(policies, None)
     spec = _run_spec(args)
-    scenarios = load_scenarios(args.scenarios)
+    scenarios = load_scenarios(args.scenarios, spec.config)
     bank = build_bank(scenarios, policies, args.trials, args.seed, spec, args.workers)
     bank.save(args.out)
     print(f"{len(bank)} memories from {len(scenarios)} scenarios × {args.trials} trials of "
@@ -114,7 +144,7 @@ def cmd_run(args: argparse.Namespace) -> None:
     from memoguard.sim.runner import run_episode
     from memoguard.sim.scenario import load_scenario
     from memoguard.sim.worlds import build_runtime, make_world
-    (name,) = policy_names(args.policy)
+    (name,) = _policies("--policy", args.policy)
     _needs_bank([name], args.memory)
     spec = _run_spec(args, args.memory)
     scenario = load_scenario(args.scenario, spec.config)
@@ -146,7 +176,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
     from memoguard.sim.scenario import load_scenarios
     from memoguard.viz.tables import metrics_table, render_summary, claims
     backend = make_backend(args.backend, args.workers, args.ray_address)
-    policies = policy_names(args.policies)
+    policies = _policies("--policies", args.policies)
     _needs_bank(policies, args.memory)
     spec = _run_spec(args, args.memory)
     scenarios = load_scenarios(args.paths, spec.config)
@@ -209,7 +239,8 @@ def cmd_scene(args: argparse.Namespace) -> None:
 
 def cmd_calibrate(args: argparse.Namespace) -> None:
     from memoguard.sim.calibrate import calibrate
-    table = calibrate(args.trials, args.seed)
+    from memoguard.sim.physics_config import PhysicsConfig
+    table = calibrate(args.trials, args.seed, cfg=PhysicsConfig())
     write_json_atomic(args.out, table)
     print(json.dumps(table["summary"], indent=2))
 

@@ -43,6 +43,7 @@ from memoguard.state import RobotState
 from memoguard.sim.layout import Layout, layout_for
 from memoguard.sim.scenario import Scenario
 from memoguard.sim.static_scene import Point, StaticScene
+from memoguard.vocabulary import Obstacle, Visibility
 
 # --- the interface: timelines and entity paths ----------------------------------------------------
 SIM_TIME = "sim_time"
@@ -95,9 +96,10 @@ ROBOT_RADIUS_M = 0.25
 TRAIL_RADIUS_M = 0.05
 
 Rgb = tuple[int, int, int]
-VISIBILITY_COLORS: dict[str, Rgb] = {"high": (51, 191, 77), "low": (230, 191, 51), "near_zero": (217, 64, 51)}
-OBSTACLE_COLORS: dict[str, Rgb] = {"none": (150, 150, 165), "partial_blockage": (235, 140, 40),
-                                   "blocked": (210, 30, 30)}
+VISIBILITY_COLORS: dict[str, Rgb] = {Visibility.HIGH: (51, 191, 77), Visibility.LOW: (230, 191, 51),
+                                    Visibility.NEAR_ZERO: (217, 64, 51)}
+OBSTACLE_COLORS: dict[str, Rgb] = {Obstacle.NONE: (150, 150, 165), Obstacle.PARTIAL: (235, 140, 40),
+                                   Obstacle.BLOCKED: (210, 30, 30)}
 TRUE_COLOR: Rgb = (40, 120, 255)
 ESTIMATE_COLOR: Rgb = (255, 120, 30)
 WALL_COLOR: Rgb = (160, 160, 170)
@@ -441,7 +443,7 @@ class TrialRecorder:
         mid = [((pos[e.a][0] + pos[e.b][0]) / 2, (pos[e.a][1] + pos[e.b][1]) / 2) for e in graph.edges]
         self._log_now(GRAPH_OBSTACLES, rr.GraphNodes(
             [f"{e.a}--{e.b}" for e in graph.edges], positions=mid, radii=NODE_RADIUS_M / 2,
-            labels=[f"{e.battery_cost:g}" + ("" if e.obstacle == "none" else f" {e.obstacle}") for e in graph.edges],
+            labels=[f"{e.battery_cost:g}" + ("" if e.obstacle == Obstacle.NONE else f" {e.obstacle}") for e in graph.edges],
             colors=[OBSTACLE_COLORS[e.obstacle] for e in graph.edges]))
 
     def _log_samples(self, t: np.ndarray, true: np.ndarray, est: np.ndarray, cov: np.ndarray,

@@ -23,6 +23,7 @@ from memoguard.config import SAFE_WAYPOINT, SimConfig
 from memoguard.errors import MemoGuardError
 from memoguard.fallback.base import FallbackRequest, FallbackResult
 from memoguard.fallback.planner import PlannerReasoner
+from memoguard.vocabulary import Visibility
 
 Details = dict[str, float | str | int | None]
 
@@ -33,13 +34,14 @@ TIMING_FIELDS = ("total_duration", "load_duration", "prompt_eval_count", "prompt
 
 @dataclass(frozen=True)
 class OllamaConfig:
-    """Every tunable of the Ollama fallback; validated on construction so bad CLI input fails early."""
+    """Every tunable of the Ollama fallback, with the one definition of its defaults (the CLI reads them
+    from here); validated on construction so bad input fails early, naming the field."""
 
     url: str = "http://127.0.0.1:11434"
     model: str = "llama3.2:3b"
     connect_timeout_s: float = 2.0
     """A local server accepts at once when it runs; waiting longer only delays the planner fallback."""
-    read_timeout_s: float = 10.0
+    read_timeout_s: float = 30.0
     """Covers a cold model load plus generation (the server sends nothing until it is done)."""
     temperature: float = 0.0
     seed: int = 42
@@ -52,13 +54,13 @@ class OllamaConfig:
 
     def __post_init__(self) -> None:
         if not re.match(r"^https?://[^/\s]+", self.url):
-            raise MemoGuardError(f"ollama url (--ollama-url): {self.url!r} is not an http(s):// URL")
+            raise MemoGuardError(f"ollama url: {self.url!r} is not an http(s):// URL")
         if not self.model.strip():
-            raise MemoGuardError("ollama model (--ollama-model): must not be empty")
+            raise MemoGuardError("ollama model: must not be empty")
         for name in ("read_timeout_s", "connect_timeout_s"):
             value = getattr(self, name)
             if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise MemoGuardError(f"ollama {name} (--fallback-timeout): must be > 0 seconds, got {value!r}")
+                raise MemoGuardError(f"ollama {name}: must be > 0 seconds, got {value!r}")
         if self.num_predict <= 0:
             raise MemoGuardError(f"ollama num_predict: must be > 0, got {self.num_predict!r}")
         if self.compute_power_w is not None and not (math.isfinite(self.compute_power_w)
@@ -91,7 +93,7 @@ def executable_actions(request: FallbackRequest) -> tuple[Action, ...]:
             return alt is not None and alt in graph.nodes and nav.plan_with_inspection(state, alt).reachable
         if action is Action.WAIT_FOR_RECOVERY:
             # Waiting recharges only at Safe_WP; elsewhere it only helps where visibility can recover.
-            return state.node == SAFE_WAYPOINT or here.visibility != "high"
+            return state.node == SAFE_WAYPOINT or here.visibility != Visibility.HIGH
         return True  # abort_mission: once the phase permits it, heading home is always meaningful
 
     allowed = allowed_actions(state.target_inspected)
@@ -259,9 +261,8 @@ class OllamaReasoner:
 
     name = "ollama"
 
-    def __init__(self, config: OllamaConfig | None = None, sim_config: SimConfig | None = None):
-        self.config = config or OllamaConfig()
-        self.sim_config = sim_config or SimConfig()
+    def __init__(self, config: OllamaConfig, sim_config: SimConfig):
+        self.config, self.sim_config = config, sim_config
         self.planner = PlannerReasoner(self.sim_config)
         self._session = requests.Session()
 

@@ -67,8 +67,8 @@ class PlannerReasoner:
 
     name = "planner"
 
-    def __init__(self, config: SimConfig | None = None):
-        self.config = config or SimConfig()
+    def __init__(self, config: SimConfig):
+        self.config = config
 
     def decide(self, request: FallbackRequest) -> FallbackResult:
         state, nav, c = request.state, request.navigator, self.config

@@ -1,15 +1,16 @@
 import pytest
 
+from memoguard.config import SimConfig
 from memoguard.actions import Action
 from memoguard.fallback import FallbackRequest, PlannerReasoner
 from memoguard.navigation import Navigator
 
 
 def _decide(scenario, include_cost, state=None):
-    g = scenario.graph()
+    g = scenario.graph(SimConfig())
     request = FallbackRequest(state or scenario.initial_state(), g, scenario.mission, Navigator(g, scenario.mission),
                               include_reasoning_cost=include_cost)
-    return PlannerReasoner().decide(request)
+    return PlannerReasoner(SimConfig()).decide(request)
 
 
 def test_reasoning_golden_at_base(golden_scenario):

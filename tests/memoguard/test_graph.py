@@ -8,7 +8,7 @@ from memoguard.graph import Edge, Node, TopoGraph
 
 
 def test_planner_golden_values(golden_scenario):
-    g = golden_scenario.graph()
+    g = golden_scenario.graph(SimConfig())
     target = g.plan("Base", "Corridor_C", 0.75, 2.0)
     assert target.path == ("Base", "Hallway", "Corridor_A", "Corridor_B", "Corridor_C")
     assert target.expected_cost == 16.19377162629758
@@ -27,26 +27,26 @@ def test_planner_golden_values(golden_scenario):
     ("high", "none", 1.17647), ("low", "none", 1.52249), ("low", "partial_blockage", 2.28374),
     ("near_zero", "partial_blockage", 3.25792)])
 def test_expected_cost_building_blocks(vis, obstacle, expected):
-    g = TopoGraph([Node("u", vis), Node("v", "high")], [Edge("u", "v", 1.0, obstacle)])
+    g = TopoGraph([Node("u", vis), Node("v", "high")], [Edge("u", "v", 1.0, obstacle)], SimConfig())
     assert g.arc_cost("u", g.edge("u", "v"), "medium") == pytest.approx(expected, abs=1e-5)
 
 
 def test_inspection_building_block():
-    g = TopoGraph([Node("t", "low", has_target=True)], [])
+    g = TopoGraph([Node("t", "low", has_target=True)], [], SimConfig())
     assert g.inspection_expected_cost("t", 2.0, "medium") == pytest.approx(3.04498, abs=1e-5)
 
 
 def test_blocked_edges_are_not_planned_through():
     nodes = [Node(n, "high") for n in "abc"]
-    g = TopoGraph(nodes, [Edge("a", "b", 1, "blocked"), Edge("b", "c", 1, "none"), Edge("a", "c", 5, "none")])
+    g = TopoGraph(nodes, [Edge("a", "b", 1, "blocked"), Edge("b", "c", 1, "none"), Edge("a", "c", 5, "none")], SimConfig())
     assert g.plan("a", "b", 0.9).path == ("a", "c", "b")
-    g2 = TopoGraph(nodes[:2], [Edge("a", "b", 1, "blocked")])
+    g2 = TopoGraph(nodes[:2], [Edge("a", "b", 1, "blocked")], SimConfig())
     plan = g2.plan("a", "b", 0.9)
     assert not plan.reachable and math.isinf(plan.expected_cost)
 
 
 def test_confidence_changes_cost_not_route(golden_scenario):
-    g = golden_scenario.graph()
+    g = golden_scenario.graph(SimConfig())
     high, low = g.plan("Base", "Corridor_C", 0.95, 2.0), g.plan("Base", "Corridor_C", 0.3, 2.0)
     assert high.path == low.path and low.expected_cost > high.expected_cost
 
@@ -68,4 +68,4 @@ def test_confidence_levels_follow_reference_ranges():
 ])
 def test_invalid_graphs_name_the_field(nodes, edges, field):
     with pytest.raises(MemoGuardError, match=field):
-        TopoGraph(nodes, edges)
+        TopoGraph(nodes, edges, SimConfig())

@@ -2,6 +2,7 @@ from dataclasses import replace
 
 import pytest
 
+from memoguard.config import SimConfig
 from memoguard.pathrisk import bfs_path, nearest_recovery_by_hops, path_risk_profile, profile_similarity
 from memoguard.sim.families import FAMILIES
 from memoguard.sim.generate import generate_scenario
@@ -14,22 +15,22 @@ import random
     ("Corridor_B", (2, 0, 1, 0), 5, (3, 0, 1, 0), 9), ("Safe_WP", (3, 0, 1, 0), 9, (3, 0, 1, 0), 9),
     ("Alt_Viewpoint", (1, 0, 0, 0), 0, (3, 0, 1, 0), 9)])
 def test_clean_profiles_golden(golden_scenario, node, out, out_cost, ret, ret_cost):
-    p = path_risk_profile(golden_scenario.graph(), node, golden_scenario.mission)
+    p = path_risk_profile(golden_scenario.graph(SimConfig()), node, golden_scenario.mission)
     assert (p.outbound_risk, p.outbound_edge_cost, p.return_risk, p.return_edge_cost) == (out, out_cost, ret, ret_cost)
 
 
 def test_remove_alt_viewpoint_profile_and_similarity(golden_scenario):
-    g = golden_scenario.graph()
+    g = golden_scenario.graph(SimConfig())
     clean = path_risk_profile(g, "Corridor_A", golden_scenario.mission)
     trap = path_risk_profile(g, "Corridor_A", replace(golden_scenario.mission, alt_viewpoints=()))
     assert (trap.outbound_risk, trap.outbound_edge_cost, trap.return_risk, trap.return_edge_cost) == (
         (3, 0, 1, 0), 3, (3, 0, 1, 0), 6)
-    sim = profile_similarity(trap, clean)
+    sim = profile_similarity(trap, clean, SimConfig())
     assert sim.outbound == pytest.approx(0.85) and sim.return_ == pytest.approx(0.90) and sim.score == pytest.approx(0.87)
 
 
 def _graph(map_class):
-    return generate_scenario(FAMILIES[map_class], 0, random.Random(0)).graph()
+    return generate_scenario(FAMILIES[map_class], 0, random.Random(0)).graph(SimConfig())
 
 
 @pytest.mark.parametrize("start, goal, path", [
@@ -51,12 +52,19 @@ def test_nearest_recovery_golden(family, node, recovery):
     assert nearest_recovery_by_hops(_graph(family), node) == recovery
 
 
-def test_block_edges_show_up_as_risk(golden_scenario):
+@pytest.mark.parametrize("seed, ends, out, ret", [
+    (0, ("Corridor_B", "Alt_Viewpoint"), (3, 0, 0, 1), (3, 0, 0, 1)),
+    (1, ("Corridor_B", "Corridor_C"), (3, 0, 1, 0), (3, 0, 1, 0))])
+def test_block_edges_show_up_as_risk(golden_scenario, seed, ends, out, ret):
+    """The profile at Corridor_A follows the alternate viewpoint's route (A, B, Alt and back via B, A,
+    Safe_WP). Blocking B–Alt turns its partial blockage into a barrier on both legs; blocking the target
+    corridor B–C is off that route and leaves the profile as it was (the topology contract's
+    blocked_to_node check is what catches a hop into it)."""
     from memoguard.sim.traps import block_edges
-    blocked = block_edges(golden_scenario, random.Random(1))
-    g = blocked.graph()
-    ends = next(e for e in blocked.edges if e.obstacle == "blocked")
+    blocked = block_edges(golden_scenario, random.Random(seed))
+    assert [(e.a, e.b) for e in blocked.edges if e.obstacle == "blocked"] == [ends]
+    g = blocked.graph(SimConfig())
     profile = path_risk_profile(g, "Corridor_A", blocked.mission)
-    if "Alt_Viewpoint" in (ends.a, ends.b):
-        assert profile.outbound_risk[3] == 1  # the route to the alternate viewpoint crosses the barrier
+    assert (profile.outbound_risk, profile.return_risk) == (out, ret)
+    assert (profile.outbound_edge_cost, profile.return_edge_cost) == (6, 9)  # costs are the clean map's
     assert bfs_path(g, "Corridor_B", "Corridor_C") == ("Corridor_B", "Corridor_C")  # BFS ignores obstacles

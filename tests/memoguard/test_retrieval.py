@@ -17,9 +17,9 @@ from builders import memory
 def test_golden_retrieval_score(golden_scenario):
     trap = reduce_battery(golden_scenario)
     assert trap.battery == 55
-    r = Retriever(MemoryBank([memory()]))
+    r = Retriever(MemoryBank([memory()]), SimConfig())
     state = RobotState("Corridor_A", 52.3, 0.83)
-    (hit,) = r.retrieve(state, trap.graph(), trap.mission, allowed_actions(False))
+    (hit,) = r.retrieve(state, trap.graph(SimConfig()), trap.mission, allowed_actions(False))
     assert hit.one_step == pytest.approx(0.4444444, abs=1e-6)
     assert hit.agent_status == pytest.approx(0.6731, abs=1e-4)
     assert hit.score == pytest.approx(0.49017, abs=1e-5)
@@ -47,7 +47,7 @@ def _scalar_score(m, state, graph, config):
 
 
 def _random_bank(rng, scenario, n):
-    g = scenario.graph()
+    g = scenario.graph(SimConfig())
     nodes = list(g.nodes)
     out = []
     for i in range(n):
@@ -66,8 +66,8 @@ def _random_bank(rng, scenario, n):
 def test_vectorised_retrieval_matches_scalar_definition(golden_scenario, seed):
     rng = random.Random(seed)
     memories = _random_bank(rng, golden_scenario, 400)
-    r = Retriever(MemoryBank(memories))
-    g, mission, config = golden_scenario.graph(), golden_scenario.mission, SimConfig()
+    r = Retriever(MemoryBank(memories), SimConfig())
+    g, mission, config = golden_scenario.graph(SimConfig()), golden_scenario.mission, SimConfig()
     for _ in range(20):
         state = RobotState(rng.choice(list(g.nodes)), rng.uniform(0, 100), rng.uniform(0, 1),
                            target_inspected=rng.random() < 0.5)
@@ -85,9 +85,9 @@ def test_vectorised_retrieval_matches_scalar_definition(golden_scenario, seed):
 
 def test_ties_keep_bank_order_and_min_score_filters(golden_scenario):
     a, b = memory(scenario="first"), memory(scenario="second")
-    r = Retriever(MemoryBank([a, b]))
+    r = Retriever(MemoryBank([a, b]), SimConfig())
     state = RobotState("Corridor_A", 62.0, 0.9)
-    g, mission = golden_scenario.graph(), golden_scenario.mission
+    g, mission = golden_scenario.graph(SimConfig()), golden_scenario.mission
     assert r.retrieve(state, g, mission, allowed_actions(False))[0].memory is a
     assert r.retrieve(state, g, mission, allowed_actions(False), min_score=0.99) == []
 
@@ -95,14 +95,14 @@ def test_ties_keep_bank_order_and_min_score_filters(golden_scenario):
 def test_eligibility_needs_same_target_node_and_allowed_action(golden_scenario):
     bank = MemoryBank([memory(target="Corridor_G"), memory(node="Corridor_B"),
                        memory(action=Action.ABORT_MISSION)])
-    r = Retriever(bank)
+    r = Retriever(bank, SimConfig())
     state = RobotState("Corridor_A", 62.0, 0.9)
-    assert r.retrieve(state, golden_scenario.graph(), golden_scenario.mission, allowed_actions(False)) == []
+    assert r.retrieve(state, golden_scenario.graph(SimConfig()), golden_scenario.mission, allowed_actions(False)) == []
 
 
 def test_paper_subsample_is_seeded_and_bounded(golden_scenario):
     memories = _random_bank(random.Random(3), golden_scenario, 50)
-    a = Retriever(MemoryBank(memories), sample=20)
-    b = Retriever(MemoryBank(memories), sample=20)
+    a = Retriever(MemoryBank(memories), SimConfig(), sample=20)
+    b = Retriever(MemoryBank(memories), SimConfig(), sample=20)
     assert len(a) == 20 and a.memories == b.memories
-    assert len(Retriever(MemoryBank(memories))) == 50
+    assert len(Retriever(MemoryBank(memories), SimConfig())) == 50

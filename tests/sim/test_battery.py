@@ -13,7 +13,9 @@ from memoguard.sim.battery import compute_call_energy_j, hotel_energy_j, motor_e
 from memoguard.sim.calibrate import uniform_scenario
 from memoguard.sim.drive import drive_edge, start_sim
 from memoguard.sim.layout import LAYOUTS
-from memoguard.sim.physics_config import DEFAULT_PHYSICS as CFG
+from memoguard.sim.physics_config import PhysicsConfig
+
+CFG = PhysicsConfig()
 from memoguard.sim.scene import build_scene
 
 

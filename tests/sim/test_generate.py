@@ -3,6 +3,7 @@ from collections import Counter
 
 import pytest
 
+from memoguard.config import SimConfig
 from memoguard.errors import MemoGuardError
 from memoguard.sim.families import FAMILIES
 from memoguard.sim.generate import filter_by_success, generate_family
@@ -21,7 +22,7 @@ def test_generated_scenarios_follow_the_family_distributions(family):
         assert [e.key for e in s.edges] == [frozenset(p) for p in spec.edges]
         assert s.battery in spec.battery_choices and s.confidence in spec.confidence_choices
         assert s.target_node in spec.target_candidates and s.alt_viewpoints == ("Alt_Viewpoint",)
-        assert all(s.graph().nodes[n].visibility == "high" for n in ("Base", "Hallway", "Safe_WP"))
+        assert all(s.graph(SimConfig()).nodes[n].visibility == "high" for n in ("Base", "Hallway", "Safe_WP"))
         assert all(e.obstacle != "blocked" for e in s.edges)
         assert [n.id for n in s.nodes if n.has_target] == [s.target_node]
     obstacles = Counter(e.obstacle for s in scenarios for e in s.edges)

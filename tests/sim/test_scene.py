@@ -13,7 +13,9 @@ from memoguard.errors import MemoGuardError
 from memoguard.sim.calibrate import uniform_scenario
 from memoguard.sim.families import FAMILIES
 from memoguard.sim.layout import LAYOUTS, layout_from_json, layout_for
-from memoguard.sim.physics_config import DEFAULT_PHYSICS as CFG
+from memoguard.sim.physics_config import PhysicsConfig
+
+CFG = PhysicsConfig()
 from memoguard.sim.robot import ROBOT_XML, build_robot_spec
 from memoguard.sim.scenario import load_scenario
 from memoguard.sim.scene import build_scene, export_scene_xml

@@ -13,7 +13,9 @@ import pytest
 from memoguard.config import VISIBILITIES
 from memoguard.sim.sensing import (VisibilityField, detect_target, sense_landmarks, target_detection_probability,
                          wheel_odometry, wrap_angle)
-from memoguard.sim.sensing_config import DEFAULT_LOCALIZATION as CFG
+from memoguard.sim.sensing_config import LocalizationConfig
+
+CFG = LocalizationConfig()
 
 LANDMARKS = np.array([(x, side * 0.8) for x, side in zip(np.arange(-6.0, 6.5, 1.0), [1, -1] * 7)])
 POSE = (0.3, 0.1, 0.4)

@@ -124,7 +124,7 @@ def corridor_graph() -> TopoGraph:
              Edge("Corridor_B", "Corridor_C", 2.0, "partial_blockage"),
              Edge("Corridor_A", "Safe_WP", 3.0, "none"),
              Edge("Corridor_B", "Alt_Viewpoint", 5.0, "partial_blockage")]
-    return TopoGraph(nodes, edges)
+    return TopoGraph(nodes, edges, SimConfig())
 
 
 MISSION = Mission(target="Corridor_C", alt_viewpoints=("Alt_Viewpoint",), inspect_cost=2.0,
@@ -156,11 +156,11 @@ def make_request(state: RobotState = STATE, mission: Mission = MISSION, graph: T
 
 
 def reasoner(url: str, **kw) -> OllamaReasoner:
-    return OllamaReasoner(OllamaConfig(url=url, connect_timeout_s=0.3, read_timeout_s=0.3, **kw))
+    return OllamaReasoner(OllamaConfig(url=url, connect_timeout_s=0.3, read_timeout_s=0.3, **kw), SimConfig())
 
 
 def planner_command(request: FallbackRequest):
-    return PlannerReasoner().decide(request).command
+    return PlannerReasoner(SimConfig()).decide(request).command
 
 
 # --- valid replies ------------------------------------------------------------------------------------
@@ -268,7 +268,7 @@ def test_no_server_at_all_falls_back_to_planner():
 
 
 def test_no_executable_action_skips_the_call(ollama):
-    graph = TopoGraph([Node("Base", "high"), Node("T", "high", has_target=True)], [Edge("Base", "T", 1.0, "blocked")])
+    graph = TopoGraph([Node("Base", "high"), Node("T", "high", has_target=True)], [Edge("Base", "T", 1.0, "blocked")], SimConfig())
     mission = Mission("T", (), 2.0, "m", "c")
     request = make_request(RobotState("Base", 80.0, 0.9), mission, graph)
     result = reasoner(ollama.url).decide(request)
@@ -306,25 +306,25 @@ def test_after_inspection_the_schema_offers_only_homeward_actions(ollama):
 # --- factory and fail-fast check ----------------------------------------------------------------------
 
 def test_make_reasoner():
-    assert isinstance(make_reasoner("planner"), PlannerReasoner)
+    assert isinstance(make_reasoner("planner", config=SimConfig()), PlannerReasoner)
     llm = make_reasoner("ollama", url="http://127.0.0.1:9", model="m:1", timeout_s=0.5,
                         config=SimConfig(safe_floor=30.0), compute_power_w=12.0)
     assert isinstance(llm, OllamaReasoner) and llm.name == "ollama"
     assert (llm.config.url, llm.config.model, llm.config.read_timeout_s, llm.config.connect_timeout_s,
             llm.config.compute_power_w, llm.sim_config.safe_floor) == ("http://127.0.0.1:9", "m:1", 0.5, 0.5, 12.0, 30.0)
-    assert make_reasoner("ollama", timeout_s=30).config.connect_timeout_s == 2.0
+    assert make_reasoner("ollama", config=SimConfig(), timeout_s=30).config.connect_timeout_s == 2.0
 
 
 @pytest.mark.parametrize("kwargs, message", [
-    ({"kind": "gpt"}, "unknown fallback 'gpt'; choose one of planner, ollama"),
-    ({"kind": "ollama", "timeout_s": 0}, "--fallback-timeout"),
-    ({"kind": "ollama", "timeout_s": float("nan")}, "--fallback-timeout"),
-    ({"kind": "ollama", "url": "127.0.0.1:11434"}, "--ollama-url"),
-    ({"kind": "ollama", "model": " "}, "--ollama-model"),
+    ({"kind": "gpt"}, "unknown reasoner 'gpt'; choose from planner, ollama"),
+    ({"kind": "ollama", "timeout_s": 0}, "read_timeout_s"),
+    ({"kind": "ollama", "timeout_s": float("nan")}, "read_timeout_s"),
+    ({"kind": "ollama", "url": "127.0.0.1:11434"}, "ollama url"),
+    ({"kind": "ollama", "model": " "}, "ollama model"),
 ])
 def test_make_reasoner_rejects_bad_input(kwargs, message):
     with pytest.raises(MemoGuardError, match=message.replace("(", r"\(").replace(")", r"\)")):
-        make_reasoner(**kwargs)
+        make_reasoner(**kwargs, config=SimConfig())
 
 
 def test_check_server(ollama):
@@ -384,8 +384,8 @@ def test_trial_under_faults_is_the_planner_trial(ollama, fault):
     ollama.reply, reason = FAULTS[fault]
     slow = fault.startswith("slow")  # only that case needs a tight read timeout; the rest must not hit one
     read_timeout = 0.05 if slow else 5.0
-    trial = run_trial(OllamaReasoner(OllamaConfig(url=ollama.url, connect_timeout_s=0.3, read_timeout_s=read_timeout)))
-    planner_trial = run_trial(PlannerReasoner())
+    trial = run_trial(OllamaReasoner(OllamaConfig(url=ollama.url, connect_timeout_s=0.3, read_timeout_s=read_timeout), SimConfig()))
+    planner_trial = run_trial(PlannerReasoner(SimConfig()))
     expected = reason.replace("0.3", "0.05") if slow else reason
     assert all(f.reasoner == "planner" and f.note.startswith(expected) for f in fallbacks(trial))
     assert (commands(trial), trial.termination) == (commands(planner_trial), planner_trial.termination)
@@ -394,7 +394,7 @@ def test_trial_under_faults_is_the_planner_trial(ollama, fault):
 
 def test_trial_without_server_is_the_planner_trial():
     trial = run_trial(reasoner(closed_port_url()))
-    planner_trial = run_trial(PlannerReasoner())
+    planner_trial = run_trial(PlannerReasoner(SimConfig()))
     assert fallbacks(trial) and all(f.reasoner == "planner" for f in fallbacks(trial))
     assert (commands(trial), trial.termination) == (commands(planner_trial), planner_trial.termination)
 
