@@ -79,7 +79,7 @@ def _policies(flag: str, text: str) -> tuple[str, ...]:
 
 
 def _run_spec(args: argparse.Namespace, bank: str | None = None):
-    from memoguard.sim.worlds import FallbackSpec, RunSpec
+    from memoguard.sim.runspec import FallbackSpec, RunSpec
     from memoguard.config import profile_named
     from memoguard.sim.world import load_world_config, world_spec
     world = getattr(args, "world", "graph")
@@ -143,7 +143,7 @@ def cmd_memory_build(args: argparse.Namespace) -> None:
 def cmd_run(args: argparse.Namespace) -> None:
     from memoguard.sim.runner import run_episode
     from memoguard.sim.scenario import load_scenario
-    from memoguard.sim.worlds import build_runtime, make_world
+    from memoguard.sim.runspec import build_runtime, make_world
     (name,) = _policies("--policy", args.policy)
     _needs_bank([name], args.memory)
     spec = _run_spec(args, args.memory)
@@ -199,7 +199,7 @@ def cmd_demo(args: argparse.Namespace) -> None:
     """Generate scenarios, build a bank, evaluate the four paper policies, print the table."""
     from memoguard.sim.evaluate import evaluate
     from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, generate_set, write_generated_set
-    from memoguard.sim.worlds import RunSpec
+    from memoguard.sim.runspec import RunSpec
     from memoguard.viz.tables import claims, metrics_table, render_summary
     out = Path(args.out)
     started = time.monotonic()
