@@ -29,7 +29,7 @@ from memoguard.sim.evaluate import evaluate  # noqa: E402
 from memoguard.sim.families import FAMILIES  # noqa: E402
 from memoguard.sim.generate import generate_family  # noqa: E402
 from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
-from memoguard.sim.worlds import RunSpec  # noqa: E402
+from memoguard.sim.runspec import RunSpec  # noqa: E402
 
 
 def loadavg() -> str:

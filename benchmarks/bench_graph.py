@@ -27,7 +27,7 @@ from memoguard.state import RobotState  # noqa: E402
 from memoguard.sim.graph_world import GraphWorld  # noqa: E402
 from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
 from memoguard.sim.runner import run_episode, trial_seed  # noqa: E402
-from memoguard.sim.worlds import RunSpec, build_runtime  # noqa: E402
+from memoguard.sim.runspec import RunSpec, build_runtime  # noqa: E402
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "filtered_scenarios"
 

@@ -22,7 +22,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from memoguard.actions import Action, Command  # noqa: E402
 from memoguard.config import DEFAULT, SimConfig  # noqa: E402
-from memoguard.policies import Decision  # noqa: E402
 from memoguard.sim.families import FAMILIES  # noqa: E402
 from memoguard.sim.generate import generate_family  # noqa: E402
 from memoguard.sim.physical_world import PhysicalWorld  # noqa: E402
@@ -69,7 +68,7 @@ def run(world: PhysicalWorld, visibility: str, trials: int) -> dict:
             if world.state.node != route[route.index(there) - 1]:
                 break
             t = time.perf_counter()
-            ex = world.execute(Decision(Command(Action.FOLLOW_PLANNER, there), "bench", "bench"))
+            ex = world.step(Command(Action.FOLLOW_PLANNER, there), None).execution
             wall_s += time.perf_counter() - t
             moves += 1
             ok += ex.success
@@ -78,7 +77,7 @@ def run(world: PhysicalWorld, visibility: str, trials: int) -> dict:
         ekf_s += timed.seconds
         if world.state.node == "Corridor_C":
             inspections += 1
-            seen += world.execute(Decision(Command(Action.INSPECT_TARGET, "Corridor_C"), "bench", "bench")).success
+            seen += world.step(Command(Action.INSPECT_TARGET, "Corridor_C"), None).execution.success
     return {"traversal_success": ok / moves, "confidence_change_per_edge": statistics.mean(deltas),
             "pose_error_rmse_m": statistics.mean(e * e for e in errors) ** 0.5,
             "inspection_success": seen / inspections if inspections else float("nan"),

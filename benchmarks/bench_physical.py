@@ -22,7 +22,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from memoguard.policies import PAPER_POLICIES, make_policy  # noqa: E402
 from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
 from memoguard.sim.runner import run_episode, trial_seed  # noqa: E402
-from memoguard.sim.worlds import RunSpec, build_runtime, make_world  # noqa: E402
+from memoguard.sim.runspec import RunSpec, build_runtime, make_world  # noqa: E402
 
 
 def trap_set(per_group: int, traps_dir: str | None):

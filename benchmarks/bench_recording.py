@@ -33,7 +33,7 @@ from memoguard.sim.generate import generate_family  # noqa: E402
 from memoguard.sim.graph_world import GraphWorld  # noqa: E402
 from memoguard.sim.layout import layout_for  # noqa: E402
 from memoguard.sim.runner import run_episode  # noqa: E402
-from memoguard.sim.worlds import RunSpec, build_runtime  # noqa: E402
+from memoguard.sim.runspec import RunSpec, build_runtime  # noqa: E402
 from memoguard.viz.recording import TrialRecorder  # noqa: E402
 from memoguard.records import PhysicsSamples  # noqa: E402
 from memoguard.sim.static_scene import StaticScene  # noqa: E402
@@ -65,12 +65,14 @@ class StandInPhysicalWorld(GraphWorld):
     def static_scene(self) -> StaticScene:
         return StaticScene(landmarks=tuple(layout_for("Linear_Corridor").beacons))
 
-    def execute(self, decision):
-        ex = super().execute(decision)
+    def step(self, command, charge):
+        outcome = super().step(command, charge)
+        ex = outcome.execution
         a, b = np.array(self.positions[ex.from_node]), np.array(self.positions[ex.result_node])
         pose = np.column_stack([a + (b - a) * self.frac, np.zeros(len(self.t))])
         samples = PhysicsSamples(self.t, pose, pose + 0.05, self.cov, self.power)
-        return replace(ex, physics=_TraceWithSamples(self.step_s, 50.0, 5.0, 0.05, samples=samples))
+        return replace(outcome, execution=replace(ex, physics=_TraceWithSamples(self.step_s, 50.0, 5.0, 0.05,
+                                                                               samples=samples)))
 
 
 def trials(world_factory, scenarios, runtime, out: Path | None) -> tuple[float, int]:

@@ -95,6 +95,15 @@ class SimConfig:
     def localization_factor(self, confidence: float) -> float:
         return self.localization_success[self.confidence_level(confidence)]
 
+    # The one cost formula of the graph model (spec §8.3/§8.4): worlds, planner and contracts use it.
+    def edge_cost(self, battery_cost: float, visibility: str, obstacle: str) -> float:
+        """Battery units of one attempt to cross a corridor, leaving a node of `visibility`."""
+        return battery_cost * self.visibility_cost[visibility] * self.obstacle_cost[obstacle]
+
+    def inspection_cost(self, inspect_cost: float, visibility: str) -> float:
+        """Battery units of one inspection attempt at a node of `visibility`."""
+        return inspect_cost * self.visibility_cost[visibility]
+
 
 @dataclass(frozen=True)
 class Profile:

@@ -132,13 +132,13 @@ class TopoGraph:
         p = c.visibility_success[vis] * c.obstacle_success[edge.obstacle] * c.localization_success[level]
         if p <= 0:
             return math.inf
-        return edge.battery_cost * c.visibility_cost[vis] * c.obstacle_cost[edge.obstacle] / p
+        return c.edge_cost(edge.battery_cost, vis, edge.obstacle) / p
 
     def inspection_expected_cost(self, node: str, inspect_cost: float, level: ConfidenceLevel) -> float:
         c = self.config
         vis = self.nodes[node].visibility
         p = c.visibility_success[vis] * c.localization_success[level]
-        return math.inf if p <= 0 else inspect_cost * c.visibility_cost[vis] / p
+        return math.inf if p <= 0 else c.inspection_cost(inspect_cost, vis) / p
 
     def _arcs_for(self, level: str) -> dict[str, list[tuple[str, float]]]:
         arcs = self._arcs.get(level)

@@ -34,7 +34,7 @@ from memoguard.policies import make_policy
 from memoguard.records import TrialResult
 from memoguard.sim.runner import run_episode
 from memoguard.sim.scenario import Scenario
-from memoguard.sim.worlds import RunSpec, build_runtime, make_world
+from memoguard.sim.runspec import RunSpec, build_runtime, make_world
 
 RAY_INSTALL_HINT = "pip install 'memoguard[ray]'"
 DEFAULT_RETRIES = 2

@@ -19,7 +19,7 @@ from memoguard.sim.families import FAMILIES, family_of
 from memoguard.sim.generate import filter_by_success, generate_family, write_scenarios
 from memoguard.sim.scenario import Scenario
 from memoguard.sim.traps import trap_variants
-from memoguard.sim.worlds import RunSpec
+from memoguard.sim.runspec import RunSpec
 
 NOMINAL_BANK_POLICIES = ("inspect_alternate_viewpoint", "follow_planner")
 """Default bank recipe: the robot's nominal, planner-flown missions (see README, 'The memory bank')."""
