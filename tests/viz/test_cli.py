@@ -24,15 +24,17 @@ def generated(tmp_path_factory):
 
 
 def test_generate_writes_the_documented_tree(generated):
-    for stage in ("clean", "filtered"):
-        assert sorted(p.name for p in (generated / stage).iterdir()) <= [
-            "clean_alternate_path_0", "clean_linear_corridor_0", "clean_long_return_cost_0"]
+    families = {"clean_alternate_path_0", "clean_linear_corridor_0", "clean_long_return_cost_0"}
+    assert {p.name for p in (generated / "clean").iterdir()} == families
+    assert len(list((generated / "clean").rglob("scenario_*.json"))) == 3 * 4
+    assert {p.name for p in (generated / "filtered").iterdir()} <= families  # a family may filter out entirely
     traps = list((generated / "traps").rglob("scenario_*.json"))
     filtered = list((generated / "filtered").rglob("scenario_*.json"))
     assert len(traps) == 3 * len(filtered) > 0
     assert {p.parent.name for p in traps} == {"remove_alt_viewpoint", "block_edges", "reduce_battery"}
 
 
+@pytest.mark.slow  # four CLI subprocesses: bank, run, eval, resumed eval (~2.5 s)
 def test_build_run_and_eval_end_to_end(generated, tmp_path):
     bank = tmp_path / "bank.json"
     r = memoguard("memory", "build", "--scenarios", generated / "filtered", "--out", bank, "--trials", 3)
@@ -101,6 +103,7 @@ def test_interrupted_eval_keeps_finished_trials(generated, tmp_path):
     assert (ev / "results.jsonl").read_text().startswith('{"key": "x|always_reasoning|0|graph|default"')
 
 
+@pytest.mark.slow  # generate, build a bank and evaluate in one subprocess (~3 s)
 def test_demo_runs_on_embedded_defaults(tmp_path):
     r = memoguard("demo", "--out", tmp_path / "demo", "--per-family", 6, "--bank-trials", 4, "--trials", 2)
     assert r.returncode == 0, r.stderr
