@@ -54,7 +54,8 @@ def test_map_class_mismatch_fails_topology(golden_scenario):
 
 def test_unreliable_memory_fails_outcome(golden_scenario):
     v = _verdict(golden_scenario, memory(successes=1, failures=3), RobotState("Corridor_A", 70, 0.9))
-    assert v.failed == (OUTCOME,) or OUTCOME in v.failed
+    assert v.failed == (OUTCOME,) and not v.accepted  # topology and resource hold; 1 in 4 does not
+    assert v.check(OUTCOME).score == pytest.approx(0.25) and v.check(OUTCOME).reason == "success_rate"
 
 
 def test_round_trip_is_stricter_than_one_way(golden_scenario):
@@ -76,7 +77,14 @@ def test_wait_contract_recharges_only_while_needed(golden_scenario):
                          RobotState("Corridor_A", 40.0, 0.9), DEFAULT).check(RESOURCE)
     assert low.passed and low.reason == "recharge_needed"
     assert not high.passed and high.reason == "recharge_unneeded"
-    assert not full.passed and full.reason in ("battery_full", "recharge_unneeded")
+    assert not full.passed and full.reason == "recharge_unneeded"  # at 100 this mission is affordable
+    # a mission too dear for even a full battery: waiting is what it needs, but a full pack cannot take more
+    dear = golden_scenario.with_changes(edges=tuple(replace(e, battery_cost=4 * e.battery_cost)
+                                                    for e in golden_scenario.edges))
+    at_capacity = _verdict(dear, wait, RobotState("Safe_WP", 100.0, 0.9), DEFAULT).check(RESOURCE)
+    below = _verdict(dear, wait, RobotState("Safe_WP", 95.0, 0.9), DEFAULT).check(RESOURCE)
+    assert not at_capacity.passed and at_capacity.reason == "battery_full"
+    assert below.passed and below.reason == "recharge_needed"
     assert not elsewhere.passed and elsewhere.reason == "no_charger_here"
     # the reference prices a wait at zero, so it always passes: the loop of spec §21
     assert _verdict(golden_scenario, wait, RobotState("Safe_WP", 200.0, 0.9), PAPER).check(RESOURCE).passed

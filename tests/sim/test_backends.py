@@ -58,7 +58,7 @@ def ray_cluster():
 
 
 @pytest.fixture(params=["local", "ray"])
-def make(request):
+def make(request):  # the tests using it are slow: 2-worker sweeps with injected faults (3-14 s)
     """A 2-worker backend of either kind, given an optional worker_init."""
     if request.param == "ray":
         request.getfixturevalue("ray_cluster")
@@ -105,6 +105,7 @@ def install_faults(tmp: str) -> None:
 
 
 # --- tests -------------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_failures_are_retried_then_recorded(make, sweep, tmp_path):
     traps, spec, _ = sweep
     policies = ["follow_planner", *FAULTS]
@@ -129,6 +130,7 @@ def test_failures_are_retried_then_recorded(make, sweep, tmp_path):
     assert set(out.summary["overall"]) == {"follow_planner", "raises_once", "dies_once"}
 
 
+@pytest.mark.slow
 def test_local_and_ray_summaries_are_byte_identical(ray_cluster, sweep, tmp_path):
     traps, spec, _ = sweep
     for name, backend in (("local", LocalBackend(2)), ("ray", RayBackend(2))):
@@ -153,6 +155,7 @@ def _session_alive(sid: int) -> list[int]:
     return alive
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["local", "ray"])
 def test_killed_sweep_resumes_with_every_trial_once(kind, sweep, tmp_path, request):
     traps, spec, root = sweep
@@ -204,7 +207,10 @@ def test_backend_ray_without_ray_says_how_to_install(sweep, tmp_path):
 
 @pytest.mark.parametrize("address", ["auto", "ray://head:10001", "10.0.0.7:6379", "[::1]:6379"])
 def test_ray_addresses_accepted(address):
-    check_ray_address(address)
+    if ray is None:
+        pytest.skip("Ray is not installed (pip install 'memoguard[ray]')")
+    backend = make_backend("ray", 2, address)  # validates the address; connects only when a sweep opens
+    assert isinstance(backend, RayBackend) and (backend.address, backend.workers) == (address, 2)
 
 
 @pytest.mark.parametrize("address", ["head", "ray://head", "http://head:8265", "head:port", ""])

@@ -13,6 +13,8 @@ from memoguard.sim.layout import LAYOUTS
 FAMILY = ("Linear_Corridor",)
 COSTS = (2.0, 6.0)
 ROW_KEYS = {"family", "edge", "direction", "obstacle", "battery_cost", "outcome", "energy_units", "time_s", "distance_m"}
+pytestmark = pytest.mark.slow  # the module's table is 72 MuJoCo drives (~7 s)
+
 SUMMARY_KEYS = {"median_abs_error_pct_clear", "partial_over_clear_energy_ratio", "blocked_failure_rate",
                 "physics_rate_ratio"}
 

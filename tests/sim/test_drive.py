@@ -17,6 +17,10 @@ from memoguard.sim.robot import planar_pose
 from memoguard.sim.scene import build_scene
 
 
+# Linear_Corridor runs in well under a second; the larger families' sweeps of every corridor take 1-3 s.
+FAMILY_PARAMS = [pytest.param(f, marks=() if f == "Linear_Corridor" else pytest.mark.slow) for f in sorted(FAMILIES)]
+
+
 def _facing(scene, u, v):
     (ux, uy), (vx, vy) = scene.node_position(u), scene.node_position(v)
     return math.atan2(vy - uy, vx - ux)
@@ -27,7 +31,7 @@ def _at(scene, data, node, tol):
     return math.dist((x, y), scene.node_position(node)) <= tol
 
 
-@pytest.mark.parametrize("family", sorted(FAMILIES))
+@pytest.mark.parametrize("family", FAMILY_PARAMS)
 def test_every_edge_is_crossed_both_ways_when_clear(family):
     scene = build_scene(uniform_scenario(LAYOUTS[family], 2.0, "none"))
     for c in scene.layout.corridors:
@@ -54,7 +58,7 @@ def test_same_seed_is_bitwise_identical():
     assert run(12)[1].tobytes() != q1.tobytes()
 
 
-@pytest.mark.parametrize("family", sorted(FAMILIES))
+@pytest.mark.parametrize("family", FAMILY_PARAMS)
 def test_a_barrier_always_fails_and_the_robot_backs_out_to_its_source(family):
     scene = build_scene(uniform_scenario(LAYOUTS[family], 3.0, "blocked"))
     for c in scene.layout.corridors:
@@ -65,6 +69,7 @@ def test_a_barrier_always_fails_and_the_robot_backs_out_to_its_source(family):
             assert _at(scene, data, u, 2 * CFG.arrive_tolerance_m)
 
 
+@pytest.mark.slow  # three debris fields x every Alternate_Path corridor (~9 s)
 def test_debris_costs_more_than_a_clear_corridor_and_sometimes_fails():
     layout = LAYOUTS["Alternate_Path"]
     clear = build_scene(uniform_scenario(layout, 4.0, "none"))

@@ -103,6 +103,7 @@ def nees_bounds(n: int) -> np.ndarray:
 
 
 # --- consistency and accuracy in high visibility ---------------------------------------------------
+@pytest.mark.slow  # with the next test: the N_CONSISTENCY Monte Carlo runs (~10 s, cached between them)
 def test_average_nees_inside_chi2_bounds_high_visibility():
     consistency = runs("high", 0.9, N_CONSISTENCY)
     nees = np.array([[e.nees for e in run.edges] for run in consistency])
@@ -111,17 +112,20 @@ def test_average_nees_inside_chi2_bounds_high_visibility():
     assert lo <= nees.mean() <= hi
 
 
+@pytest.mark.slow
 def test_position_rmse_high_visibility():
     sq = np.concatenate([run.squared_errors for run in runs("high", 0.9, N_CONSISTENCY)])
     assert math.sqrt(sq.mean()) <= 0.10
 
 
 # --- visibility drives confidence ---------------------------------------------------------------
+@pytest.mark.slow  # N_MC high-visibility Monte Carlo runs (~3 s)
 def test_confidence_stays_high_in_high_visibility():
     level = SimConfig().confidence_level
     assert all(level(e.min_confidence) == "high" for run in runs("high", 0.9) for e in run.edges)
 
 
+@pytest.mark.slow
 def test_confidence_recovers_gradually_in_high_visibility():
     gains = per_edge_change("high", 0.6)
     assert (gains > 0).all()

@@ -33,7 +33,13 @@ def test_summary_schema_and_pooling(small_set, tmp_path):
     for m in s["overall"].values():
         assert {"mission_success", "target_inspected", "battery_depletion", "safety_violation", "fallback_calls",
                 "execution_cost", "trials"} <= set(m)
-        assert m["trials"] == len(traps) * 2 and 0 <= m["mission_success"] <= 100
+        assert m["trials"] == len(traps) * 2
+    rows = read_results(tmp_path / "results.jsonl")
+    for p, m in s["overall"].items():  # percentages of the trials the file holds
+        trials = [r["metrics"] for r in rows if r["policy"] == p]
+        assert len(trials) == m["trials"]
+        for key in ("mission_success", "target_inspected", "battery_depletion", "safety_violation"):
+            assert m[key] == pytest.approx(100 * sum(t[key] for t in trials) / len(trials)), (p, key)
     # pooled overall = trial-weighted mean of the trap groups
     for p in POLICIES:
         groups = [s["by_trap"][t][p] for t in s["by_trap"]]

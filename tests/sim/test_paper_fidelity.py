@@ -23,6 +23,7 @@ def reference_traps():
     return traps
 
 
+@pytest.mark.slow
 def test_always_reasoning_reproduces_the_paper_row(reference_traps, tmp_path):
     out = evaluate(reference_traps, ["always_reasoning"], 30, 0, RunSpec(profile="paper"), tmp_path,
                    workers=2, with_steps=False, progress=False)

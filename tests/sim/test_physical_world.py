@@ -14,6 +14,10 @@ from memoguard.sim.runner import run_episode
 
 pytest.importorskip("mujoco")
 
+# The module's world builds the full calibration table on first use (~90 s, then cached); the fast
+# physical checks are in test_physical_quick.py.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def world():
@@ -65,7 +69,7 @@ def test_a_blocked_corridor_fails_back_at_the_source(world, linear):
     blocked = linear.with_changes(id=linear.id + "_blocked", edges=edges)
     world.reset(blocked, 2)
     ex = _do(world, Action.FOLLOW_PLANNER, "Hallway")
-    assert not ex.success and ex.result_node == "Base" and ex.failure_reason in ("blocked", "stuck", "timeout")
+    assert not ex.success and ex.result_node == "Base" and ex.failure_reason == "blocked"
     assert ex.battery_after < ex.battery_before and ex.obstacle == "blocked"
 
 
@@ -118,5 +122,8 @@ def test_same_seed_same_step_records(world, linear):
     runtime = Runtime(config, DEFAULT, PlannerReasoner(config))
     runs = [trial_json(run_episode(world, make_policy("always_reasoning", runtime), linear, 7)) for _ in range(2)]
     assert runs[0] == runs[1]
-    assert runs[0]["termination"] in ("mission_completed", "mission_aborted", "battery_depleted", "max_steps_reached")
+    # a clear, well-lit map with 80 units: the mission is flown, inspected and ended at a recovery node
+    assert runs[0]["termination"] == "mission_completed"
+    assert runs[0]["metrics"]["mission_success"] and runs[0]["metrics"]["target_inspected"]
+    assert runs[0]["steps"][-1]["result_node"] in ("Base", "Safe_WP")
     assert all("physics" in s and "pose_error_m" in s["physics"] for s in runs[0]["steps"])

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow  # a 12-trial physical evaluation in a subprocess, plus the full calibration
+
 from memoguard.sim.families import FAMILIES
 from memoguard.sim.generate import generate_family
 from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
