@@ -48,7 +48,7 @@ class Run:
 def simulate(seed: int, visibility: str, confidence0: float) -> Run:
     """Drive ROUTE towards each node as the *estimate* sees it; the truth moves exactly as commanded."""
     rng = np.random.default_rng(seed)
-    ekf = LocalizationEKF((*ROUTE[0], 0.0), confidence0)
+    ekf = LocalizationEKF((*ROUTE[0], 0.0), confidence0, CFG)  # one config object for the ~3000 ticks of a run
     start = np.array((*ROUTE[0], 0.0)) + rng.standard_normal(3) * np.sqrt(np.diag(ekf.P))
     true = tuple(start.tolist())
     r, b = CFG.wheel_radius, CFG.track_width
@@ -69,8 +69,8 @@ def simulate(seed: int, visibility: str, confidence0: float) -> Run:
             d, dth = v * DT, w * DT
             mid = true[2] + 0.5 * dth
             true = (true[0] + d * math.cos(mid), true[1] + d * math.sin(mid), wrap_angle(true[2] + dth))
-            ekf.predict(*wheel_odometry((d - 0.5 * b * dth) / r, (d + 0.5 * b * dth) / r, rng))
-            ekf.update(sense_landmarks(true, LANDMARKS, visibility, rng))
+            ekf.predict(*wheel_odometry((d - 0.5 * b * dth) / r, (d + 0.5 * b * dth) / r, rng, CFG))
+            ekf.update(sense_landmarks(true, LANDMARKS, visibility, rng, CFG))
             low = min(low, ekf.confidence)
             pose = ekf.pose()
             sq.append((pose[0] - true[0]) ** 2 + (pose[1] - true[1]) ** 2)
