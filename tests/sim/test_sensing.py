@@ -34,7 +34,7 @@ def test_wheel_odometry_error_matches_the_slip_model():
     rng = np.random.default_rng(0)
     r, b = CFG.wheel_radius, CFG.track_width
     straight = 1.0 / r  # each wheel turns by 1 m of travel
-    samples = np.array([wheel_odometry(straight, straight, rng) for _ in range(20000)])
+    samples = np.array([wheel_odometry(straight, straight, rng, CFG) for _ in range(20000)])
     d = 0.5 * r * samples.sum(axis=1)
     dth = r * (samples[:, 1] - samples[:, 0]) / b
     assert d.mean() == pytest.approx(1.0, abs=3 * math.sqrt(CFG.slip_dist_per_m / len(d)))
@@ -45,7 +45,7 @@ def test_wheel_odometry_error_matches_the_slip_model():
 
 def _detections(visibility: str, ticks: int = 4000, seed: int = 1):
     rng = np.random.default_rng(seed)
-    return [sense_landmarks(POSE, LANDMARKS, visibility, rng) for _ in range(ticks)]
+    return [sense_landmarks(POSE, LANDMARKS, visibility, rng, CFG) for _ in range(ticks)]
 
 
 def test_landmark_sensing_respects_range_count_and_worsens_with_smoke():
@@ -113,7 +113,7 @@ def inspection_rate(visibility: str, sigma: float, trials: int = 4000, seed: int
     hits = 0
     for _ in range(trials):
         ex, ey, eth = rng.normal(0.0, (sigma, sigma, sigma / 2.0))
-        hits += detect_target(truth, (ex, ey, eth), MARKER, visibility, rng)
+        hits += detect_target(truth, (ex, ey, eth), MARKER, visibility, rng, CFG)
     return hits / trials
 
 
