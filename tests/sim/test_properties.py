@@ -90,7 +90,9 @@ def test_default_memoguard_never_loops_on_remembered_waits(family_sets):
     """With a bank full of waits (always-reasoning rollouts) the paper profile can loop; default cannot."""
     clean = [s for c, _ in family_sets.values() for s in c]
     spec = RunSpec(profile="default")
-    runtime = build_runtime(spec, build_bank(clean, ["always_reasoning"], 6, 0, spec, progress=False))
+    bank = build_bank(clean, ["always_reasoning"], 6, 0, spec, progress=False)
+    assert any(m.action is Action.WAIT_FOR_RECOVERY for m in bank), "the premise: remembered waits to loop on"
+    runtime = build_runtime(spec, bank)
     for _, traps in family_sets.values():
         for _, result in _trials(runtime, traps, "memo_guard", seeds=range(3)):
             reused_waits = [s for s in result.steps if s.decision.source == "memory"
