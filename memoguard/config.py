@@ -77,6 +77,30 @@ class SimConfig:
     guard_top_k: int = 1
     reasoning_margin_factor: float = 1.5
     required_battery_cap: float = 100.0
+    # MemoGuard+ (memoguard/guard_plus.py); not paper constants. The contracts' thresholds are MemoGuard's.
+    plus_top_k: int = 5
+    """Candidates validated per decision. Measured on the reference traps (README, MemoGuard+): k = 1 → 3
+    changes most, k > 5 adds no accepted reuse, and each candidate costs one contract check."""
+    plus_min_score: float = 0.8
+    """Retrieval floor: MemoGuard's, so that any difference comes from validation, not from looser retrieval."""
+    plus_prior_successes: float = 1.0
+    plus_prior_failures: float = 1.0
+    """Beta(1, 1) prior of the reliability estimate: a memory without evidence counts as a coin flip."""
+    plus_demote_min_failures: int = 3
+    """A memory is demoted after at least this many failed reuses ..."""
+    plus_demote_max_rate: float = 0.5
+    """... while fewer than this share of its reuses succeeded: a memory whose reuse always fails is
+    demoted after exactly `plus_demote_min_failures` reuses, one that works half the time never."""
+    plus_repair: bool = True
+    """Re-route a candidate that fails only on its hop (resource, or a blocked remembered corridor)."""
+    plus_retain_recharge: bool = True
+    """Keep the fallback's recharge decision (wait at the charger / retreat to it) as an episode memory,
+    re-validated every step by the recharge-purpose contract, instead of asking the fallback again."""
+    plus_guard_threshold: float | None = None
+    """Calibrated acceptance threshold on the ranking score (`memoguard memory calibrate-guard`); None:
+    no guard beyond the contracts; +inf: no threshold met α, so always reason."""
+    plus_guard_delta: float = 0.1
+    """Learn-then-Test: the false-accept bound holds with probability ≥ 1 − δ over the calibration set."""
     # Path-risk similarity weights (outbound vs return; risk vs cost inside a segment).
     path_outbound_weight: float = 0.6
     path_return_weight: float = 0.4

@@ -38,6 +38,13 @@ class CheckResult:
     passed: bool
     reason: str
     details: dict[str, float | str | None] = field(default_factory=dict)
+    margin: float | None = None
+    """How far on the passing side of the threshold (negative: how far short); None means
+    score − threshold. The recharge-purpose contract passes *below* its threshold and says so here."""
+
+    @property
+    def signed_margin(self) -> float:
+        return self.score - self.threshold if self.margin is None else self.margin
 
 
 @dataclass(frozen=True)
@@ -186,6 +193,10 @@ class ContractChecker:
                 best = min(best, there.expected_cost + nav.nearest_recovery(goal, conf)[1].expected_cost)
         return best
 
+    def recharge(self, intent, state: RobotState, graph: TopoGraph, nav: Navigator) -> CheckResult:
+        """The recharge-purpose contract for any (action, to_node) intent, e.g. a kept fallback decision."""
+        return self._recharge_contract(intent, state, graph, nav)
+
     def _recharge_contract(self, m: EpisodicMemory, state: RobotState, graph: TopoGraph,
                            nav: Navigator) -> CheckResult:
         """A remembered wait, or a retreat to the charger before inspecting, serves one purpose:
@@ -197,7 +208,8 @@ class ContractChecker:
         details: dict[str, float | str | None] = {"mission_cost": need, "battery": state.battery}
 
         def verdict(passed: bool, reason: str, cost: float = 0.0) -> CheckResult:
-            return CheckResult(RESOURCE, margin, threshold, passed, reason, {"expected_cost": cost, **details})
+            return CheckResult(RESOURCE, margin, threshold, passed, reason, {"expected_cost": cost, **details},
+                               threshold - margin)
 
         capacity = self.profile.battery_capacity
         if not math.isfinite(need):

@@ -4,15 +4,16 @@
 * x retrieval key: where and in what condition the action was taken;
 * a the action and its remembered one-hop destination;
 * κ execution contract: the path-risk profile of the situation it was valid in;
-* ρ outcome: how often missions that took it succeeded.
+* ρ outcome: how often missions that took it succeeded;
+* reuse record: what happened when it was reused (learned from execution, `memoguard memory update`).
 
-The bank file is versioned JSON written atomically; it is validated on load. The reference's list
-format (spec §14.1) loads too.
+The bank file is versioned JSON written atomically; it is validated on load. Version 2 adds the
+reuse records and the bank's provenance (how it was built, then every update); version 1 files and
+the reference's list format (spec §14.1) load too.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import dataclass, replace
@@ -23,11 +24,13 @@ from memoguard.actions import Action
 from memoguard.atomic import write_json_atomic
 from memoguard.config import CONFIDENCE_LEVELS, OBSTACLES, VISIBILITIES
 from memoguard.errors import MemoGuardError
+from memoguard.jsonfile import read_json
 from memoguard.pathrisk import PathRiskProfile
 from memoguard.vocabulary import Obstacle, Visibility
 
 BANK_FORMAT = "memoguard.memory_bank"
-BANK_VERSION = 1
+BANK_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
 
 @dataclass(frozen=True)
@@ -72,6 +75,26 @@ class Outcome:
 
 
 @dataclass(frozen=True)
+class ReuseRecord:
+    """Outcomes of the missions in which this memory was reused (learned after the bank was built)."""
+
+    reuses: int = 0
+    successes: int = 0
+    violations: int = 0
+    """Reuses in missions that ended below the safe floor."""
+    margin_sum: float = 0.0
+    """Sum over reuses of the final battery minus the safe floor (the margin kept)."""
+
+    @property
+    def failures(self) -> int:
+        return self.reuses - self.successes
+
+    def add(self, success: bool, violation: bool, margin: float) -> "ReuseRecord":
+        return ReuseRecord(self.reuses + 1, self.successes + success, self.violations + violation,
+                           self.margin_sum + margin)
+
+
+@dataclass(frozen=True)
 class EpisodicMemory:
     intent: Intent
     key: RetrievalKey
@@ -81,6 +104,14 @@ class EpisodicMemory:
     """Whether the remembered step was itself a fallback decision."""
     contract: PathRiskProfile
     outcome: Outcome
+    reuse: ReuseRecord = ReuseRecord()
+
+    @property
+    def id(self) -> str:
+        """Stable identity: the extraction key (spec §14.2), which is unique in an extracted bank."""
+        k = self.key
+        return (f"{self.intent.scenario_id}|{k.node}|{k.visibility}|{k.obstacle}|{k.confidence_level}|"
+                f"{k.battery_low}-{k.battery_high}|{self.action.value}")
 
     def with_outcome(self, success: bool) -> "EpisodicMemory":
         o = self.outcome
@@ -89,8 +120,11 @@ class EpisodicMemory:
 
 # --- serialisation -------------------------------------------------------------------------------
 def memory_to_json(m: EpisodicMemory) -> dict[str, Any]:
-    """The reference record layout (so other tools read our banks), plus nothing else."""
+    """The reference record layout (so other tools read our banks), plus the reuse record once there is one."""
     k, i, p = m.key, m.intent, m.contract
+    extra = {} if m.reuse.reuses == 0 else {"reuse_statistics": {
+        "reuses": m.reuse.reuses, "successes": m.reuse.successes, "violations": m.reuse.violations,
+        "margin_sum": m.reuse.margin_sum}}
     return {
         "retrieval_features": {"node": k.node, "visibility": k.visibility, "obstacle": k.obstacle,
                                "edge_cost": k.edge_cost, "localization_confidence_level": k.confidence_level,
@@ -107,6 +141,7 @@ def memory_to_json(m: EpisodicMemory) -> dict[str, Any]:
         "map_class": i.map_class,
         "path_risk_profile": {"outbound_risk": list(p.outbound_risk), "return_risk": list(p.return_risk),
                               "outbound_edge_cost": p.outbound_edge_cost, "return_edge_cost": p.return_edge_cost},
+        **extra,
     }
 
 
@@ -123,7 +158,8 @@ def _choice(value: Any, options: Sequence[str], where: str) -> str:
 
 
 def _int(value: Any, where: str) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != int(value) or value < 0:
+    if (isinstance(value, bool) or not isinstance(value, (int, float)) or (isinstance(value, float) and not math.isfinite(value))
+            or value != int(value) or value < 0):
         raise MemoGuardError(f"{where}: expected a non-negative integer, got {value!r}")
     return int(value)
 
@@ -165,7 +201,7 @@ def memory_from_json(raw: Any, where: str) -> EpisodicMemory:
         raise MemoGuardError(f"{where}.path_risk_profile: missing")
     pw = f"{where}.path_risk_profile"
     target = _field(meta, "target_node", f"{where}.scenario_metadata")
-    return EpisodicMemory(
+    return EpisodicMemory(reuse=_reuse(raw.get("reuse_statistics"), f"{where}.reuse_statistics"),
         intent=Intent(scenario_id=str(_field(raw, "scenario_id", where)), target=str(target),
                       alt_viewpoints=tuple(meta.get("alt_viewpoints", [])),
                       inspect_cost=float(meta.get("inspect_target_cost", 2.0)),
@@ -181,13 +217,28 @@ def memory_from_json(raw: Any, where: str) -> EpisodicMemory:
                              f"{where}.outcome_statistics.failure_count")))
 
 
+def _reuse(raw: Any, where: str) -> ReuseRecord:
+    if raw is None:
+        return ReuseRecord()
+    r = ReuseRecord(_int(_field(raw, "reuses", where), f"{where}.reuses"),
+                    _int(_field(raw, "successes", where), f"{where}.successes"),
+                    _int(_field(raw, "violations", where), f"{where}.violations"),
+                    float(_field(raw, "margin_sum", where)))
+    if r.successes > r.reuses or r.violations > r.reuses:
+        raise MemoGuardError(f"{where}: more successes or violations than reuses")
+    return r
+
+
 class MemoryBank:
     """An ordered, immutable collection of memories; order matters for retrieval ties."""
 
-    def __init__(self, memories: Iterable[EpisodicMemory], recipe: dict[str, Any] | None = None):
+    def __init__(self, memories: Iterable[EpisodicMemory], recipe: dict[str, Any] | None = None,
+                 provenance: Sequence[dict[str, Any]] = ()):
         self.memories: tuple[EpisodicMemory, ...] = tuple(memories)
         self.recipe = dict(recipe or {})
         """How the bank was built (policy, trials, seed, profile, world), stored in the file."""
+        self.provenance: tuple[dict[str, Any], ...] = tuple(provenance)
+        """Every change since it was built, oldest first (e.g. outcome updates: from which results)."""
 
     def __len__(self) -> int:
         return len(self.memories)
@@ -197,7 +248,7 @@ class MemoryBank:
 
     def to_json(self) -> dict[str, Any]:
         return {"format": BANK_FORMAT, "version": BANK_VERSION, "recipe": self.recipe,
-                "memories": [memory_to_json(m) for m in self.memories]}
+                "provenance": list(self.provenance), "memories": [memory_to_json(m) for m in self.memories]}
 
     def save(self, path: str | os.PathLike) -> None:
         write_json_atomic(path, self.to_json(), indent=None)
@@ -205,12 +256,7 @@ class MemoryBank:
     @classmethod
     def load(cls, path: str | os.PathLike) -> "MemoryBank":
         path = Path(path)
-        try:
-            data = json.loads(path.read_text())
-        except OSError as err:
-            raise MemoGuardError(f"{path}: cannot read memory bank ({err.strerror})") from None
-        except json.JSONDecodeError as err:
-            raise MemoGuardError(f"{path}: malformed JSON at line {err.lineno} column {err.colno}: {err.msg}") from None
+        data = read_json(path, "memory bank")
         try:
             return cls.from_json(data)
         except MemoGuardError as err:
@@ -223,12 +269,16 @@ class MemoryBank:
         elif isinstance(data, dict):
             if data.get("format") != BANK_FORMAT:
                 raise MemoGuardError(f"format: expected {BANK_FORMAT!r}, got {data.get('format')!r}")
-            if data.get("version") != BANK_VERSION:
+            if data.get("version") not in READABLE_VERSIONS:
                 raise MemoGuardError(f"version: unsupported bank version {data.get('version')!r} "
-                                     f"(this build reads {BANK_VERSION})")
+                                     f"(this build reads {', '.join(map(str, READABLE_VERSIONS))})")
             records, recipe = _field(data, "memories", "bank"), data.get("recipe", {})
+            provenance = data.get("provenance", [])
             if not isinstance(records, list):
                 raise MemoGuardError("memories: expected a list")
+            if not isinstance(provenance, list):
+                raise MemoGuardError("provenance: expected a list")
         else:
             raise MemoGuardError("expected a memory bank object or a list of memory records")
-        return cls((memory_from_json(r, f"memories[{i}]") for i, r in enumerate(records)), recipe)
+        return cls((memory_from_json(r, f"memories[{i}]") for i, r in enumerate(records)), recipe,
+                   provenance if isinstance(data, dict) else ())

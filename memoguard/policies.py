@@ -8,18 +8,23 @@ share the reference's wrapper: below the emergency floor, or once aborting, walk
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
 from memoguard.actions import Action, Command, allowed_actions
 from memoguard.config import Profile, SimConfig
 from memoguard.contracts import ContractChecker, ContractVerdict
-from memoguard.errors import MemoGuardError
+from memoguard.errors import MemoGuardError, bounded
 from memoguard.fallback.base import FallbackRequest, FallbackResult, Reasoner
 from memoguard.graph import TopoGraph
-from memoguard.memory import EpisodicMemory
+from memoguard.memory import EpisodicMemory, ReuseRecord
 from memoguard.navigation import Navigator
 from memoguard.registry import Registry
 from memoguard.retrieval import Retrieved, Retriever
 from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import DecisionSource
+
+if TYPE_CHECKING:
+    from memoguard.guard_plus import Explanation
 
 
 @dataclass(frozen=True)
@@ -31,11 +36,22 @@ class Decision:
     retrieved: tuple[Retrieved, ...] = ()
     verdict: ContractVerdict | None = None
     fallback: FallbackResult | None = None
+    chosen: int = 0
+    """Index in `retrieved` of the memory a memory-sourced decision reused."""
+    explanation: "Explanation | None" = None
+    """MemoGuard+: every candidate validated, with its margins and rank, and why the chosen one won."""
 
     @property
     def fallback_call(self) -> bool:
         """Counted as a paper 'fallback call' (a charged reasoning step)."""
         return self.command.charged
+
+    @property
+    def reused(self) -> EpisodicMemory | None:
+        """The bank memory this decision reused (None unless the source is memory)."""
+        if self.source != DecisionSource.MEMORY or not self.retrieved:
+            return None
+        return self.retrieved[self.chosen].memory
 
 
 @dataclass(frozen=True)
@@ -46,6 +62,8 @@ class Runtime:
     profile: Profile
     reasoner: Reasoner
     retriever: Retriever | None = None
+    ledger: "dict[str, ReuseRecord] | None" = None
+    """Reuse records learned during this sweep (online learning), over the bank's own; None: the bank's."""
 
 
 class Policy:
@@ -189,8 +207,9 @@ class TopkCountReuse(_MemoryPolicy):
         found = self.retrieve(state, graph, mission, k=self.config.topk_count_k)
         if not found:
             return self.planner_default(state, nav)
-        best = max(found, key=lambda r: r.memory.outcome.trials)  # max keeps the better-ranked on ties
-        return Decision(self.replay(best.memory, state, nav), self.name, DecisionSource.MEMORY, found)
+        best = max(range(len(found)), key=lambda i: found[i].memory.outcome.trials)  # first max on ties
+        return Decision(self.replay(found[best].memory, state, nav), self.name, DecisionSource.MEMORY, found,
+                        chosen=best)
 
 
 class MemoGuard(_MemoryPolicy):
@@ -259,7 +278,7 @@ def policy_names(spec: str) -> tuple[str, ...]:
         expanded = PAPER_POLICIES if part == "paper" else (part,)
         for name in expanded:
             if name not in POLICIES:
-                raise MemoGuardError(f"unknown policy {name!r}; choose from {', '.join(POLICIES)} or 'paper'")
+                raise MemoGuardError(f"unknown policy {name!r}; choose from {bounded(POLICIES)} or 'paper'")
             if name not in names:
                 names.append(name)
     if not names:
@@ -269,3 +288,6 @@ def policy_names(spec: str) -> tuple[str, ...]:
 
 def make_policy(name: str, runtime: Runtime) -> Policy:
     return POLICIES.get(name)(runtime)
+
+
+from memoguard import guard_plus  # noqa: E402,F401  (registers memo_guard_plus; it builds on this module)

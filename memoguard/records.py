@@ -157,7 +157,7 @@ def _num(x: float | None) -> float | str | None:
 
 def retrieved_json(r: Retrieved) -> dict[str, Any]:
     m = r.memory
-    return {"scenario_id": m.intent.scenario_id, "node": m.key.node, "action": m.action.value,
+    return {"memory_id": m.id, "scenario_id": m.intent.scenario_id, "node": m.key.node, "action": m.action.value,
             "to_node": m.to_node, "score": r.score, "one_step": r.one_step, "agent_status": r.agent_status,
             "battery_range": [m.key.battery_low, m.key.battery_high],
             "success_count": m.outcome.successes, "failure_count": m.outcome.failures}
@@ -166,7 +166,7 @@ def retrieved_json(r: Retrieved) -> dict[str, Any]:
 def verdict_json(v: ContractVerdict) -> dict[str, Any]:
     return {"accepted": v.accepted, "failed": list(v.failed),
             "checks": [{"name": c.name, "score": _num(c.score), "threshold": c.threshold, "passed": c.passed,
-                        "reason": c.reason, **{k: _num(val) if isinstance(val, float) else val
+                        "margin": _num(c.signed_margin), "reason": c.reason, **{k: _num(val) if isinstance(val, float) else val
                                                for k, val in c.details.items()}}
                        for c in v.checks]}
 
@@ -175,6 +175,8 @@ def decision_json(d: Decision) -> dict[str, Any]:
     out: dict[str, Any] = {"source": d.source, "fallback_call": d.fallback_call}
     if d.retrieved:
         out["retrieved"] = retrieved_json(d.retrieved[0])
+    if d.explanation is not None:
+        out["explanation"] = d.explanation.to_json()
     if d.verdict is not None:
         out["verdict"] = verdict_json(d.verdict)
     if d.fallback is not None:
@@ -213,7 +215,8 @@ def trial_json(t: TrialResult, with_steps: bool = True) -> dict[str, Any]:
     out: dict[str, Any] = {
         "key": t.key, "scenario_id": t.scenario_id, "family": t.family, "trap": t.trap, "policy": t.policy,
         "world": t.world, "profile": t.profile, "trial": t.trial, "seed": t.seed, "termination": t.termination,
-        "final_state": asdict(t.final_state), "metrics": asdict(t.metrics), "error": t.error}
+        "final_state": asdict(t.final_state), "metrics": asdict(t.metrics), "error": t.error,
+        "reused_memories": [m.id for s in t.steps if (m := s.decision.reused) is not None]}
     if with_steps:
         out["steps"] = [step_json(s) for s in t.steps]
     return out

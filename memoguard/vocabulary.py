@@ -43,6 +43,8 @@ class DecisionSource(StrEnum):
     INSPECTION = "inspection"
     FORCED_ABORT = "forced_abort"
     HEURISTIC = "heuristic"
+    RETAINED = "retained"
+    """MemoGuard+: a recharge decision of an earlier fallback call, still valid under its contract."""
 
 
 class FailureReason(StrEnum):
