@@ -11,7 +11,7 @@ from __future__ import annotations
 from importlib.metadata import entry_points
 from typing import Callable, Generic, Iterator, TypeVar
 
-from memoguard.errors import MemoGuardError
+from memoguard.errors import MemoGuardError, bounded
 
 T = TypeVar("T")
 
@@ -23,11 +23,12 @@ class Registry(Generic[T]):
         self._entries: dict[str, T] = {}
         self._plugins_loaded = False
 
-    def register(self, name: str, entry: T | None = None) -> Callable[[T], T] | T:
-        """`register(name, entry)`, or `@register(name)` above a class or function."""
+    def register(self, name: str, entry: T | None = None, *, replace: bool = False) -> Callable[[T], T] | T:
+        """`register(name, entry)`, or `@register(name)` above a class or function. A second entry under
+        the same name is refused unless `replace` (a worker re-installing its plug-ins for a new job)."""
         if entry is None:
-            return lambda e: self.register(name, e)
-        if name in self._entries and self._entries[name] is not entry:
+            return lambda e: self.register(name, e, replace=replace)
+        if not replace and name in self._entries and self._entries[name] is not entry:
             raise MemoGuardError(f"{self.kind} {name!r} is registered twice")
         self._entries[name] = entry
         return entry
@@ -48,7 +49,7 @@ class Registry(Generic[T]):
         try:
             return self._entries[name]
         except KeyError:
-            raise MemoGuardError(f"unknown {self.kind} {name!r}; choose from {', '.join(self)}") from None
+            raise MemoGuardError(f"unknown {self.kind} {name!r}; choose from {bounded(self)}") from None
 
     __getitem__ = get
     """`registry[name]` is `registry.get(name)`: the same one-line error for an unknown name."""

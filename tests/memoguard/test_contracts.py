@@ -15,7 +15,7 @@ from builders import memory
 
 
 def _verdict(scenario, m, state, profile=PAPER):
-    g = scenario.graph()
+    g = scenario.graph(SimConfig())
     checker = ContractChecker(SimConfig(), profile)
     return checker.validate([Retrieved(m, 0.9, 0.9, 0.9)], state, g, scenario.mission, Navigator(g, scenario.mission))
 

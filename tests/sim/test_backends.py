@@ -18,7 +18,7 @@ from memoguard.policies import FollowPlanner
 from memoguard.sim.backends import LocalBackend, RayBackend, check_ray_address, make_backend
 from memoguard.sim.evaluate import evaluate, read_results, summarise
 from memoguard.sim.scenario import load_scenarios
-from memoguard.sim.worlds import RunSpec
+from memoguard.sim.runspec import RunSpec
 
 try:
     import ray
@@ -100,8 +100,8 @@ FAULTS = {"raises_always": (_raise, False), "raises_once": (_raise, True),
 
 def install_faults(tmp: str) -> None:
     for name, (fault, once) in FAULTS.items():
-        policy_registry.POLICIES[name] = partial(_Faulty, name=name, fault=fault,
-                                                 marker=Path(tmp, name) if once else None)
+        policy_registry.POLICIES.register(name, partial(_Faulty, name=name, fault=fault,
+                                                        marker=Path(tmp, name) if once else None), replace=True)
 
 
 # --- tests -------------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ import json
 
 import pytest
 
+from memoguard.config import SimConfig
 from memoguard.errors import MemoGuardError
 from memoguard.sim.calibrate import EdgeCostModel, calibrate, model_hash
 from memoguard.sim.layout import LAYOUTS
@@ -62,7 +63,7 @@ def test_the_table_is_cached_by_model_hash(table, cache):
 
 
 def test_predictions_from_the_table(table):
-    model = EdgeCostModel.from_table(table)
+    model = EdgeCostModel.from_table(table, SimConfig())
     for cost in COSTS:
         assert model.predict_units(cost, "none") == pytest.approx(cost, rel=0.15)
         assert model.predict_units(cost, "partial_blockage") > model.predict_units(cost, "none")
@@ -71,8 +72,8 @@ def test_predictions_from_the_table(table):
     assert model.success_probability("blocked") == 0.0
     assert 0.0 < model.success_probability("partial_blockage") <= 1.0
     with pytest.raises(MemoGuardError, match="no 'blocked' edges"):
-        EdgeCostModel.from_table({"edges": [r for r in table["edges"] if r["obstacle"] != "blocked"]}
-                                 ).predict_units(1.0, "blocked")
+        EdgeCostModel.from_table({"edges": [r for r in table["edges"] if r["obstacle"] != "blocked"]},
+                                 SimConfig()).predict_units(1.0, "blocked")
 
 
 def test_bad_requests_are_clear_errors(cache):

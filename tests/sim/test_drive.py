@@ -12,7 +12,9 @@ from memoguard.sim.calibrate import uniform_scenario
 from memoguard.sim.drive import OUTCOMES, drive_edge, start_sim, wait_at_node
 from memoguard.sim.families import FAMILIES
 from memoguard.sim.layout import LAYOUTS
-from memoguard.sim.physics_config import DEFAULT_PHYSICS as CFG
+from memoguard.sim.physics_config import PhysicsConfig
+
+CFG = PhysicsConfig()
 from memoguard.sim.robot import planar_pose
 from memoguard.sim.scene import build_scene
 

@@ -17,7 +17,9 @@ from scipy.stats import chi2
 from memoguard.config import SimConfig
 from memoguard.sim.ekf import ConfidenceMap, LocalizationEKF
 from memoguard.sim.sensing import Observation, sense_landmarks, wheel_odometry, wrap_angle
-from memoguard.sim.sensing_config import DEFAULT_LOCALIZATION as CFG
+from memoguard.sim.sensing_config import LocalizationConfig
+
+CFG = LocalizationConfig()
 
 # A straight-and-turn route of five 5 m corridors laid out like models/maps: one wall beacon at a
 # corner of each node room (0.95 m off both centre lines).

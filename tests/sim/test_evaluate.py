@@ -5,7 +5,7 @@ import pytest
 from memoguard.sim.evaluate import evaluate, make_tasks, read_results
 from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
 from memoguard.sim.runner import trial_seed
-from memoguard.sim.worlds import RunSpec
+from memoguard.sim.runspec import RunSpec
 from memoguard.viz.tables import render_summary
 
 POLICIES = ("top1_reuse", "always_reasoning", "memo_guard")

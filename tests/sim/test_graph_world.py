@@ -3,7 +3,7 @@ from memoguard.config import DEFAULT, PAPER, SimConfig
 from memoguard.fallback import PlannerReasoner
 from memoguard.policies import Decision, Runtime, make_policy
 from memoguard.sim.graph_world import GraphWorld
-from memoguard.sim.runner import run_episode
+from memoguard.sim.runner import fallback_charge, run_episode
 
 
 def _episode(scenario, policy, seed=1, profile=PAPER):
@@ -41,7 +41,8 @@ def _world_at(scenario, profile, node, battery):
 
 
 def _do(world, action, to_node, charged=False):
-    return world.execute(Decision(Command(action, to_node, charged), "test", "test"))
+    decision = Decision(Command(action, to_node, charged), "test", "test")
+    return world.step(decision.command, fallback_charge(decision, world.config)).execution
 
 
 def test_paper_battery_is_uncapped_default_caps_at_100(golden_scenario):

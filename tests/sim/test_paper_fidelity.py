@@ -6,7 +6,7 @@ import pytest
 from memoguard.sim.evaluate import evaluate
 from memoguard.sim.pipeline import make_traps
 from memoguard.sim.scenario import load_scenarios
-from memoguard.sim.worlds import RunSpec
+from memoguard.sim.runspec import RunSpec
 
 from conftest import reference_path
 

@@ -10,7 +10,7 @@ from memoguard.fallback import PlannerReasoner
 from memoguard.fallback.base import FallbackResult
 from memoguard.policies import Decision, Runtime, make_policy
 from memoguard.records import trial_json
-from memoguard.sim.runner import run_episode
+from memoguard.sim.runner import fallback_charge, run_episode
 
 pytest.importorskip("mujoco")
 
@@ -37,7 +37,8 @@ def linear():
 
 
 def _do(world, action, to_node, charged=False, fallback=None):
-    return world.execute(Decision(Command(action, to_node, charged), "test", "test", fallback=fallback))
+    decision = Decision(Command(action, to_node, charged), "test", "test", fallback=fallback)
+    return world.step(decision.command, fallback_charge(decision, world.config)).execution
 
 
 def test_induced_graph_keeps_the_map_and_predicts_costs(world, linear):

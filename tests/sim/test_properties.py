@@ -12,7 +12,7 @@ from memoguard.sim.families import FAMILIES
 from memoguard.sim.graph_world import GraphWorld
 from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
 from memoguard.sim.runner import run_episode, trial_seed
-from memoguard.sim.worlds import RunSpec, build_runtime
+from memoguard.sim.runspec import RunSpec, build_runtime
 
 
 @pytest.fixture(scope="module")
@@ -53,7 +53,7 @@ def test_episode_invariants(family_sets, runtimes, family, policy, profile):
     config = SimConfig()
     clean, traps = family_sets[family]
     for scenario, result in _trials(runtimes[profile], clean[:1] + traps, policy):
-        graph = scenario.graph()
+        graph = scenario.graph(SimConfig())
         previous = scenario.start_node
         cap = runtimes[profile].profile.battery_capacity
         for step in result.steps:

@@ -16,7 +16,7 @@ pytestmark = pytest.mark.slow  # a 12-trial physical evaluation in a subprocess,
 from memoguard.sim.families import FAMILIES
 from memoguard.sim.generate import generate_family
 from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
-from memoguard.sim.worlds import RunSpec
+from memoguard.sim.runspec import RunSpec
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "ci_artifacts" / "physical_smoke"

@@ -27,7 +27,7 @@ from memoguard.sim.layout import layout_for
 from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
 from memoguard.sim.runner import run_episode
 from memoguard.sim.scenario import save_scenario
-from memoguard.sim.worlds import RunSpec, build_runtime
+from memoguard.sim.runspec import RunSpec, build_runtime
 from memoguard.viz import recording as R
 from memoguard.viz.recording import TrialRecorder, covariance_ellipses, decision_text, node_positions, thin
 from memoguard.records import PhysicsSamples
@@ -205,11 +205,11 @@ class _FailingWorld(GraphWorld):
         self.executed = 0
         return super().reset(scenario, seed)
 
-    def execute(self, decision):
+    def step(self, command, charge):
         if self.executed == 3:
             raise RuntimeError("world failed at step 3")
         self.executed += 1
-        return super().execute(decision)
+        return super().step(command, charge)
 
 
 @pytest.mark.parametrize("who", ["observer", "world"])
@@ -249,8 +249,9 @@ class _StandInPhysicalWorld(GraphWorld):
                            barriers=(OrientedBox((17.5, 0.0), (0.1, 0.7)),),
                            landmarks=((0.95, 0.95), (9.05, -0.95)))
 
-    def execute(self, decision):
-        ex = super().execute(decision)
+    def step(self, command, charge):
+        outcome = super().step(command, charge)
+        ex = outcome.execution
         t = np.arange(0, self.STEP_S * self.RATE_HZ + 1) / self.RATE_HZ
         a, b = np.array(self.positions[ex.from_node]), np.array(self.positions[ex.result_node])
         xy = a + (b - a) * (t / self.STEP_S)[:, None]
@@ -259,7 +260,7 @@ class _StandInPhysicalWorld(GraphWorld):
         samples = PhysicsSamples(t, true, true + [0.1, 0.0, 0.0], cov, 20.0 + t)
         trace = _TraceWithSamples(sim_time_s=self.STEP_S, energy_j=40.0, distance_m=float(np.linalg.norm(b - a)),
                                   pose_error_m=0.1, samples=samples)
-        return replace(ex, physics=trace)
+        return replace(outcome, execution=replace(ex, physics=trace))
 
 
 def test_physical_samples_and_scene_fill_every_entity_path(tmp_path, scenario, runtime):
@@ -312,11 +313,11 @@ def test_covariance_ellipse_has_the_sigma_semi_axes():
 
 def test_a_graph_without_layout_is_laid_out_breadth_first_and_deterministically():
     graph = TopoGraph([Node("C", "high"), Node("Base", "high"), Node("A", "low"), Node("B", "high")],
-                      [Edge("Base", "A", 1.0, "none"), Edge("A", "B", 1.0, "none"), Edge("Base", "C", 1.0, "none")])
+                      [Edge("Base", "A", 1.0, "none"), Edge("A", "B", 1.0, "none"), Edge("Base", "C", 1.0, "none")], SimConfig())
     s = R.GRID_SPACING_M
     assert node_positions(graph, None) == {"Base": (0.0, 0.0), "A": (s, -s / 2), "C": (s, s / 2), "B": (2 * s, 0.0)}
     placed = TopoGraph([replace(n, position=(float(i), 0.0)) for i, n in enumerate(graph.nodes.values())],
-                       graph.edges)
+                       graph.edges, SimConfig())
     assert node_positions(placed, None)["A"] == (2.0, 0.0)  # the world's own positions win
 
 
