@@ -16,20 +16,18 @@ import argparse
 import importlib.util
 import os
 import random
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from memoguard.policies import PAPER_POLICIES  # noqa: E402
-from memoguard.sim.backends import Backend, LocalBackend, RayBackend  # noqa: E402
-from memoguard.sim.evaluate import evaluate  # noqa: E402
-from memoguard.sim.families import FAMILIES  # noqa: E402
-from memoguard.sim.generate import generate_family  # noqa: E402
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
-from memoguard.sim.runspec import RunSpec  # noqa: E402
+from memoguard.policies import PAPER_POLICIES
+from memoguard.sim.backends import Backend, LocalBackend, RayBackend
+from memoguard.sim.evaluate import evaluate
+from memoguard.sim.families import FAMILIES
+from memoguard.sim.generate import generate_family
+from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.runspec import RunSpec
 
 
 def loadavg() -> str:

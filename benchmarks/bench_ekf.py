@@ -1,6 +1,6 @@
 """Cost of the localization EKF per control tick, against filterpy's stock EKF and against physics.
 
-    PYTHONPATH=. python benchmarks/bench_ekf.py [--ticks N] [--repeats R]
+    python benchmarks/bench_ekf.py [--ticks N] [--repeats R]
 
 Prints µs per `predict` and per `update` with 1–3 beacons, the same work done by filterpy's stock
 `ExtendedKalmanFilter.predict_update` (generic matrices, stacked measurement) and their ratio, and

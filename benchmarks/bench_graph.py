@@ -11,23 +11,21 @@ from __future__ import annotations
 
 import argparse
 import random
-import sys
 import time
 from dataclasses import replace
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from memoguard.actions import allowed_actions  # noqa: E402
-from memoguard.config import DEFAULT, SimConfig  # noqa: E402
-from memoguard.memory import MemoryBank  # noqa: E402
-from memoguard.policies import PAPER_POLICIES, make_policy  # noqa: E402
-from memoguard.retrieval import Retriever  # noqa: E402
-from memoguard.state import RobotState  # noqa: E402
-from memoguard.sim.graph_world import GraphWorld  # noqa: E402
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
-from memoguard.sim.runner import run_episode, trial_seed  # noqa: E402
-from memoguard.sim.runspec import RunSpec, build_runtime  # noqa: E402
+from memoguard.actions import allowed_actions
+from memoguard.config import DEFAULT, SimConfig
+from memoguard.memory import MemoryBank
+from memoguard.policies import PAPER_POLICIES, make_policy
+from memoguard.retrieval import Retriever
+from memoguard.state import RobotState
+from memoguard.sim.graph_world import GraphWorld
+from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.runner import run_episode, trial_seed
+from memoguard.sim.runspec import RunSpec, build_runtime
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "filtered_scenarios"
 

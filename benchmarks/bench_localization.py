@@ -1,6 +1,6 @@
 """Localization in the physical world: does visibility matter, and what does the EKF cost?
 
-    PYTHONPATH=. python benchmarks/bench_localization.py [--trials N]
+    python benchmarks/bench_localization.py [--trials N]
 
 Monte Carlo over seeded EKF-driven traversals and inspections on a linear-corridor scene whose
 every node has one visibility (high, low, near_zero): traversal success rate, confidence change per
@@ -13,18 +13,15 @@ from __future__ import annotations
 import argparse
 import random
 import statistics
-import sys
 import time
 from dataclasses import replace
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from memoguard.actions import Action, Command  # noqa: E402
-from memoguard.config import DEFAULT, SimConfig  # noqa: E402
-from memoguard.sim.families import FAMILIES  # noqa: E402
-from memoguard.sim.generate import generate_family  # noqa: E402
-from memoguard.sim.physical_world import PhysicalWorld  # noqa: E402
+from memoguard.actions import Action, Command
+from memoguard.config import DEFAULT, SimConfig
+from memoguard.sim.families import FAMILIES
+from memoguard.sim.generate import generate_family
+from memoguard.sim.physical_world import PhysicalWorld
 
 
 class _TimedEKF:

@@ -1,6 +1,6 @@
 """Wall time of physical-world trials on one core, and the cost of recording them.
 
-    PYTHONPATH=. python benchmarks/bench_physical.py [--per-group 2] [--bank BANK]
+    python benchmarks/bench_physical.py [--per-group 2] [--bank BANK]
 
 Runs the four paper policies, one trial each, on the first trap scenarios of every family × trap
 type (generated and trapped here, or --traps DIR), in this process. Prints the median and p90 wall
@@ -12,17 +12,15 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from memoguard.policies import PAPER_POLICIES, make_policy  # noqa: E402
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
-from memoguard.sim.runner import run_episode, trial_seed  # noqa: E402
-from memoguard.sim.runspec import RunSpec, build_runtime, make_world  # noqa: E402
+from memoguard.policies import PAPER_POLICIES, make_policy
+from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.runner import run_episode, trial_seed
+from memoguard.sim.runspec import RunSpec, build_runtime, make_world
 
 
 def trap_set(per_group: int, traps_dir: str | None):

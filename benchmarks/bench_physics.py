@@ -1,6 +1,6 @@
 """Speed of physical edge traversals: real-time factor, and physics rate against raw mj_step.
 
-    PYTHONPATH=. python benchmarks/bench_physics.py [--repeats R]
+    python benchmarks/bench_physics.py [--repeats R]
 
 For a clear 5 m edge, a partially blocked one (weaving), a 10 m edge and a blocked one (drive in and
 back out), prints the traversal's simulated time over wall time (the real-time factor, target

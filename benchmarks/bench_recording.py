@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import random
-import sys
 import tempfile
 import time
 from dataclasses import dataclass, replace
@@ -23,20 +22,19 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from memoguard.config import SimConfig, profile_named  # noqa: E402
-from memoguard.policies import make_policy  # noqa: E402
-from memoguard.records import PhysicsTrace  # noqa: E402
-from memoguard.sim.families import FAMILIES  # noqa: E402
-from memoguard.sim.generate import generate_family  # noqa: E402
-from memoguard.sim.graph_world import GraphWorld  # noqa: E402
-from memoguard.sim.layout import layout_for  # noqa: E402
-from memoguard.sim.runner import run_episode  # noqa: E402
-from memoguard.sim.runspec import RunSpec, build_runtime  # noqa: E402
-from memoguard.viz.recording import TrialRecorder  # noqa: E402
-from memoguard.records import PhysicsSamples  # noqa: E402
-from memoguard.sim.static_scene import StaticScene  # noqa: E402
+from memoguard.config import SimConfig, profile_named
+from memoguard.policies import make_policy
+from memoguard.records import PhysicsTrace
+from memoguard.sim.families import FAMILIES
+from memoguard.sim.generate import generate_family
+from memoguard.sim.graph_world import GraphWorld
+from memoguard.sim.layout import layout_for
+from memoguard.sim.runner import run_episode
+from memoguard.sim.runspec import RunSpec, build_runtime
+from memoguard.viz.recording import TrialRecorder
+from memoguard.records import PhysicsSamples
+from memoguard.sim.static_scene import StaticScene
 
 POLICY = "always_reasoning"
 RAW_RATE_HZ = 500
