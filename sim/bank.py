@@ -25,10 +25,9 @@ class _Key:
     action: Action
 
 
-def extract_memories(rollouts: Iterable[tuple[Scenario, TrialResult]], config: SimConfig | None = None,
+def extract_memories(rollouts: Iterable[tuple[Scenario, TrialResult]], config: SimConfig,
                      recipe: dict | None = None) -> MemoryBank:
     """Memories from rollouts in the given order (the order decides which failures are counted)."""
-    config = config or SimConfig()
     memories: dict[_Key, EpisodicMemory] = {}
     graphs: dict[str, object] = {}
     for scenario, trial in rollouts:

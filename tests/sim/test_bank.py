@@ -21,7 +21,7 @@ def test_memories_come_from_successful_missions_only(golden_scenario):
 
 def test_bank_keys_are_unique_and_sorted(golden_scenario):
     runs = rollouts([golden_scenario], "oracle", 10, 0, RunSpec(profile="paper"), progress=False)
-    bank = extract_memories(runs)
+    bank = extract_memories(runs, SimConfig())
     keys = [(m.intent.scenario_id, m.key.node, m.key.visibility, m.key.obstacle, m.key.confidence_level,
              m.key.battery_low, m.action) for m in bank]
     assert len(keys) == len(set(keys))
@@ -32,7 +32,7 @@ def test_bank_keys_are_unique_and_sorted(golden_scenario):
 
 def test_outcome_counts_are_mission_level(golden_scenario):
     runs = rollouts([golden_scenario], "always_reasoning", 30, 1, RunSpec(profile="paper"), progress=False)
-    bank = extract_memories(runs)
+    bank = extract_memories(runs, SimConfig())
     start = [m for m in bank if m.key.node == "Base" and m.action is Action.RETURN_TO_SAFE_WAYPOINT
              and m.key.battery_low == 70 and m.key.confidence_level == "medium"]
     assert len(start) == 1  # the very first step of every trial shares one key
