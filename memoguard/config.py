@@ -78,9 +78,10 @@ class SimConfig:
     reasoning_margin_factor: float = 1.5
     required_battery_cap: float = 100.0
     # MemoGuard+ (memoguard/guard_plus.py); not paper constants. The contracts' thresholds are MemoGuard's.
-    plus_top_k: int = 5
-    """Candidates validated per decision. Measured on the reference traps (README, MemoGuard+): k = 1 → 3
-    changes most, k > 5 adds no accepted reuse, and each candidate costs one contract check."""
+    plus_top_k: int = 10
+    """Candidates validated per decision. Measured on the reference traps (5 trials, README MemoGuard+):
+    calls fall 7.95 / 6.25 / 5.75 / 5.26 / 4.96 at k = 1 / 3 / 5 / 10 / 20 with the same mission success;
+    at 20 safety violations start to rise (11.6 → 11.8 %), so 10."""
     plus_min_score: float = 0.8
     """Retrieval floor: MemoGuard's, so that any difference comes from validation, not from looser retrieval."""
     plus_prior_successes: float = 1.0
