@@ -16,7 +16,7 @@ from typing import Iterable, Mapping
 import networkx as nx
 
 from memoguard.config import OBSTACLES, RECOVERY_NODES, VISIBILITIES, SimConfig
-from memoguard.errors import MemoGuardError
+from memoguard.errors import MemoGuardError, quoted
 from memoguard.vocabulary import ConfidenceLevel
 
 
@@ -82,10 +82,10 @@ class TopoGraph:
         self.nodes: dict[str, Node] = {}
         for node in nodes:
             if node.id in self.nodes:
-                raise MemoGuardError(f"map_configuration.nodes: duplicate node id {node.id!r}")
+                raise MemoGuardError(f"map_configuration.nodes: duplicate node id {quoted(node.id)}")
             if node.visibility not in VISIBILITIES:
                 raise MemoGuardError(
-                    f"map_configuration.nodes[{node.id}].visibility: {node.visibility!r} is not one of "
+                    f"map_configuration.nodes[{quoted(node.id)}].visibility: {quoted(node.visibility)} is not one of "
                     f"{', '.join(VISIBILITIES)}")
             self.nodes[node.id] = node
         self.edges: tuple[Edge, ...] = tuple(edges)
@@ -93,12 +93,12 @@ class TopoGraph:
         for i, edge in enumerate(self.edges):
             for end in (edge.a, edge.b):
                 if end not in self.nodes:
-                    raise MemoGuardError(f"map_configuration.edges[{i}].nodes: unknown node {end!r}")
+                    raise MemoGuardError(f"map_configuration.edges[{i}].nodes: unknown node {quoted(end)}")
             if edge.obstacle not in OBSTACLES:
                 raise MemoGuardError(
-                    f"map_configuration.edges[{i}].obstacle: {edge.obstacle!r} is not one of {', '.join(OBSTACLES)}")
+                    f"map_configuration.edges[{i}].obstacle: {quoted(edge.obstacle)} is not one of {', '.join(OBSTACLES)}")
             if not (math.isfinite(edge.battery_cost) and edge.battery_cost >= 0):
-                raise MemoGuardError(f"map_configuration.edges[{i}].battery_cost: {edge.battery_cost!r} must be >= 0")
+                raise MemoGuardError(f"map_configuration.edges[{i}].battery_cost: {quoted(edge.battery_cost)} must be >= 0")
             self._edge_by_pair[edge.key] = edge  # a later duplicate overwrites an earlier one
         self.nx = nx.Graph()
         self.nx.add_nodes_from(self.nodes)

@@ -34,9 +34,14 @@ def read_json(path: str | os.PathLike, what: str) -> Any:
         raw = path.read_bytes()
     except OSError as err:
         raise MemoGuardError(f"{path}: cannot read {what} ({err.strerror or err})") from None
+    return decode_json(raw, str(path), what)
+
+
+def decode_json(raw: bytes, where: str, what: str) -> Any:
+    """The JSON document in the bytes of a file (`where` names it in the error)."""
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as err:
-        raise MemoGuardError(f"{path}: not a {what} (not UTF-8 text: byte 0x{raw[err.start]:02x} "
+        raise MemoGuardError(f"{where}: not a {what} (not UTF-8 text: byte 0x{raw[err.start]:02x} "
                              f"at offset {err.start})") from None
-    return parse_json(text, str(path))
+    return parse_json(text, where)

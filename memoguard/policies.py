@@ -75,6 +75,8 @@ class Policy:
         self.config, self.profile = runtime.config, runtime.profile
         if self.uses_memory and runtime.retriever is None:
             raise MemoGuardError(f"policy {self.name} needs a memory bank (retrieval over remembered episodes)")
+        if self.uses_memory and not len(runtime.retriever):
+            raise MemoGuardError(f"policy {self.name} needs memories, and the memory bank is empty")
 
     def navigator(self, graph: TopoGraph, mission: Mission) -> Navigator:
         return Navigator(graph, mission, hash_order_ties=self.profile.hash_order_recovery_ties)

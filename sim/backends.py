@@ -17,11 +17,13 @@ import multiprocessing as mp
 import os
 import re
 import signal
+import socket
+import threading
 import time
 import traceback
 from collections import deque
 from contextlib import contextmanager, nullcontext
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from multiprocessing.connection import Connection, wait as wait_ready
 from multiprocessing.process import BaseProcess
 from multiprocessing.reduction import ForkingPickler
@@ -37,6 +39,9 @@ from memoguard.sim.scenario import Scenario
 from memoguard.sim.runspec import RunSpec, build_runtime, make_world
 
 RAY_INSTALL_HINT = "pip install 'memoguard[ray]'"
+RAY_PROBE_TIMEOUT_S = 10.0
+"""Bound on resolving and reaching a cluster address before Ray is asked to connect (Ray's own connect
+to a GCS that is not there retries for ever; the `ray://` client gives up after about 30 s)."""
 DEFAULT_RETRIES = 2
 """Attempts after the first for a trial that raised or was lost with its worker."""
 BATCH_TARGET_S = 0.25
@@ -119,10 +124,17 @@ class Session(Protocol):
 
 
 class Backend(Protocol):
+    """A frozen dataclass (so `fit_workers` can resize it) that opens sessions for jobs."""
+
     name: ClassVar[str]
     workers: int
 
     def open(self, job: Job) -> ContextManager[Session]: ...
+
+
+def fit_workers(backend: Backend, tasks: int) -> Backend:
+    """`backend` with no more workers than there are tasks: 1,000 processes for 60 trials is only start-up."""
+    return replace(backend, workers=max(1, min(backend.workers, tasks)))  # type: ignore[type-var]
 
 
 # --- the driver loop -------------------------------------------------------------------------------
@@ -370,6 +382,46 @@ def check_ray_address(address: str | None) -> None:
         raise MemoGuardError(f"--ray-address: {address!r} is not auto, ray://HOST:PORT or HOST:PORT")
 
 
+def probe_address(address: str, timeout_s: float) -> None:
+    """Fail within about `timeout_s` (DNS included) unless something accepts TCP connections at the address
+    and, for a GCS address (HOST:PORT), answers gRPC's health check as a Ray GCS does (a port that is open
+    but is not a GCS would make Ray's connect hang)."""
+    host, _, port = address.removeprefix("ray://").rpartition(":")
+    host = host.strip("[]")
+    outcome: list[BaseException | None] = []
+
+    def connect() -> None:
+        try:
+            socket.create_connection((host, int(port)), timeout=timeout_s).close()
+            outcome.append(None)
+        except OSError as err:
+            outcome.append(err)
+
+    probe = threading.Thread(target=connect, daemon=True)  # daemon: a hung DNS lookup cannot hold the exit
+    probe.start()
+    probe.join(timeout_s)
+    if not outcome:
+        raise MemoGuardError(f"--ray-address {address}: no answer within {timeout_s:g} s")
+    if outcome[0] is not None:
+        err = outcome[0]
+        cause = "timed out" if isinstance(err, TimeoutError) else (getattr(err, "strerror", None) or str(err))
+        raise MemoGuardError(f"--ray-address {address}: cannot reach the Ray cluster ({cause})")
+    if not address.startswith("ray://"):
+        _check_gcs(address, timeout_s)
+
+
+def _check_gcs(address: str, timeout_s: float) -> None:
+    import grpc  # a dependency of ray[default]
+    with grpc.insecure_channel(address) as channel:
+        check = channel.unary_unary("/grpc.health.v1.Health/Check", request_serializer=bytes,
+                                    response_deserializer=bytes)
+        try:
+            check(b"", timeout=timeout_s)
+        except grpc.RpcError as err:
+            raise MemoGuardError(f"--ray-address {address}: not a Ray cluster's GCS (its health check answers "
+                                 f"{err.code().name})") from None
+
+
 def _import_ray():
     try:
         import ray
@@ -420,6 +472,9 @@ class RayBackend:
                 ray.shutdown()
 
     def _connect(self, ray) -> None:
+        target = os.environ.get("RAY_ADDRESS") if self.address == "auto" else self.address
+        if target and target != "auto":
+            probe_address(target, RAY_PROBE_TIMEOUT_S)
         try:
             if self.address is None:
                 ray.init(address="local", num_cpus=self.workers, include_dashboard=False,

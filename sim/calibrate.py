@@ -26,9 +26,11 @@ import numpy as np
 from memoguard.config import OBSTACLES, SimConfig
 from memoguard.errors import MemoGuardError
 from memoguard.graph import Edge, Node
+from memoguard.jsonfile import read_json
 from memoguard.sim.drive import drive_edge, start_sim
 from memoguard.sim.layout import LAYOUTS, Layout
 from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
+from memoguard.sim.progress import Progress, announce
 from memoguard.sim.robot import place_robot
 from memoguard.sim.scenario import Scenario, write_json_atomic
 from memoguard.sim.scene import Scene, build_scene
@@ -97,8 +99,9 @@ def raw_rate(scene: Scene, node: str, toward: tuple[float, float], steps: int = 
 
 
 def _run(trials: int, seed: int, cfg: PhysicsConfig, families: tuple[str, ...],
-         costs: tuple[float, ...]) -> dict[str, Any]:
+         costs: tuple[float, ...], progress: bool = True) -> dict[str, Any]:
     rows: list[dict[str, Any]] = []
+    bar = Progress(len(families) * len(costs) * len(OBSTACLES) * trials, "calibration scenes", enabled=progress)
     steps = wall = raw_steps = raw_wall = 0.0
     for fi, family in enumerate(families):
         layout = LAYOUTS[family]
@@ -124,6 +127,7 @@ def _run(trials: int, seed: int, cfg: PhysicsConfig, families: tuple[str, ...],
                     n, w = raw_rate(scene, c0.a, c0.end)
                     raw_steps += n
                     raw_wall += w
+                    bar.advance()
     return {"edges": rows, "summary": _summary(rows, (steps / wall) / (raw_steps / raw_wall))}
 
 
@@ -149,12 +153,14 @@ def _summary(rows: list[dict[str, Any]], physics_rate_ratio: float) -> dict[str,
 
 
 def calibrate(trials: int, seed: int, *, cfg: PhysicsConfig | None = None, cache_dir: Path | None = None,
-              families: tuple[str, ...] | None = None, costs: tuple[float, ...] = CAL_COSTS) -> dict[str, Any]:
+              families: tuple[str, ...] | None = None, costs: tuple[float, ...] = CAL_COSTS,
+              progress: bool = True) -> dict[str, Any]:
     """The calibration table {"edges": [...], "summary": {...}} (see the module docstring).
 
     Every family at every cost of `costs` unless `families` narrows it. Cached as
     `<cache_dir>/<model_hash>.json` (default `default_cache_dir()`): a repeated call with the same
-    models, code and plan returns the stored table, physics_rate_ratio included.
+    models, code and plan returns the stored table, physics_rate_ratio included. A table that has to be
+    measured is announced, with its progress, on stderr (unless not `progress`): it takes about 90 s.
     """
     cfg = physics_or_default(cfg)
     if trials < 1:
@@ -167,8 +173,11 @@ def calibrate(trials: int, seed: int, *, cfg: PhysicsConfig | None = None, cache
         raise MemoGuardError(f"calibrate: costs {costs!r} must be positive")
     path = (cache_dir or default_cache_dir()) / f"{model_hash(trials, seed, families, tuple(costs), cfg)}.json"
     if path.is_file():
-        return json.loads(path.read_text())
-    table = _run(trials, seed, cfg, families, tuple(costs))
+        return read_json(path, "calibration table")
+    if progress:
+        announce(f"calibrating the physical world ({len(families)} families, {len(costs)} costs; about 90 s on "
+                 f"first use, then cached in {path.parent}) …")
+    table = _run(trials, seed, cfg, families, tuple(costs), progress)
     write_json_atomic(path, table)
     return table
 

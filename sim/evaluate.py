@@ -2,28 +2,33 @@
 
 `results.jsonl` holds one finished trial a line and is the source of truth: a rerun skips every key
 already there (scenario × policy × trial × world × profile), so an interrupted sweep resumes without
-losing or duplicating a trial. Summaries are computed from the trials in that file (those found at the
-start and those appended), sorted by key, so they do not depend on the backend or on the order in which
-workers finished.
+losing or duplicating a trial. The folder's run manifest (`sim.manifest`) makes sure a rerun is the same
+run (seed, bank, world settings, ...). Summaries are computed from the trials the call asks for (found
+at the start or appended), sorted by key, so they do not depend on the backend, on the order in which
+workers finished, or on other trials in the file.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import sys
-import time
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 from memoguard.atomic import write_json_atomic, write_text_atomic
+from memoguard.errors import MemoGuardError, bounded
+from memoguard.jsonfile import parse_json
 from memoguard.memory import MemoryBank
 from memoguard.metrics import aggregate
 from memoguard.records import TrialResult, TrialSummary, trial_json, trial_key
 from memoguard.sim.audit import audit
-from memoguard.sim.backends import DEFAULT_RETRIES, Backend, Done, Failed, Job, LocalBackend, TrialTask, run_tasks
+from memoguard.policies import uses_memory
+from memoguard.sim.backends import (DEFAULT_RETRIES, Backend, Done, Failed, Job, LocalBackend, TrialTask, fit_workers,
+                                    run_tasks)
+from memoguard.sim.manifest import open_run, run_identity
+from memoguard.sim.progress import Progress
 from memoguard.sim.runner import trial_seed
 from memoguard.sim.scenario import Scenario
 from memoguard.sim.runspec import RunSpec, build_runtime, make_world
@@ -51,11 +56,15 @@ def _failed_line(scenario: Scenario, spec: RunSpec, task: TrialTask, failure: Fa
 
 
 def _job(scenarios: Sequence[Scenario], spec: RunSpec, emit: Callable[[TrialResult], Any],
-         observe: Callable[[Scenario, TrialTask], Any] | None = None) -> Job:
+         observe: Callable[[Scenario, TrialTask], Any] | None = None, policies: Sequence[str] = ()) -> Job:
     """The bank is loaded once here and shipped; the runtime (and, for the physical world, its
-    calibration) is built here first so that a bad bank or an unreachable reasoner fails before any
-    worker starts, and workers never calibrate concurrently."""
+    calibration) is built here first so that a bad or empty bank or an unreachable reasoner fails
+    before any worker starts, and workers never calibrate concurrently."""
     bank = MemoryBank.load(spec.bank_path) if spec.bank_path is not None else None
+    retrieving = [p for p in policies if uses_memory(p)]
+    if bank is not None and not len(bank) and retrieving:
+        raise MemoGuardError(f"{spec.bank_path}: the memory bank holds no memories, and policies that retrieve "
+                             f"from it cannot run ({bounded(retrieving)})")
     build_runtime(spec, bank)
     if spec.world_spec.costly_setup:
         make_world(spec)
@@ -68,31 +77,6 @@ def make_tasks(scenarios: Sequence[Scenario], policies: Sequence[str], trials: i
             for p in policies for i, s in enumerate(scenarios) for t in range(trials)]
 
 
-class Progress:
-    """Trials done, trials/s and ETA on stderr; a carriage-return bar on a TTY, sparse lines otherwise."""
-
-    def __init__(self, total: int, label: str = "trials", enabled: bool = True):
-        self.total, self.label, self.done = total, label, 0
-        self.start = self.last = time.monotonic()
-        self.tty = sys.stderr.isatty()
-        self.enabled = enabled and total > 0
-
-    def advance(self, n: int = 1) -> None:
-        self.done += n
-        now = time.monotonic()
-        if not self.enabled or (now - self.last < (0.2 if self.tty else 10.0) and self.done < self.total):
-            return
-        self.last = now
-        rate = self.done / max(now - self.start, 1e-9)
-        eta = (self.total - self.done) / rate if rate > 0 else float("inf")
-        width = 30
-        filled = int(width * self.done / self.total)
-        line = (f"[{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} {self.label} "
-                f"{rate:.1f}/s ETA {eta:.0f}s")
-        sys.stderr.write(("\r" + line + ("\n" if self.done >= self.total else "")) if self.tty else line + "\n")
-        sys.stderr.flush()
-
-
 def read_results(path: Path) -> list[dict]:
     """Lines of results.jsonl; a torn last line (a crash mid-write) is cut off so appends stay valid."""
     if not path.exists():
@@ -102,11 +86,11 @@ def read_results(path: Path) -> list[dict]:
         raw = raw[: raw.rfind(b"\n") + 1]
         with open(path, "r+b") as fh:
             fh.truncate(len(raw))
-    rows = []
-    for line in raw.decode().splitlines():
-        if line.strip():
-            rows.append(json.loads(line))
-    return rows
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise MemoGuardError(f"{path}: not a results file (not UTF-8 text at offset {err.start})") from None
+    return [parse_json(line, f"{path} line {n}") for n, line in enumerate(text.splitlines(), 1) if line.strip()]
 
 
 @dataclass(frozen=True)
@@ -116,6 +100,8 @@ class EvalOutcome:
     skipped: int
     failed: int
     summary: dict
+    moved_aside: Path | None = None
+    """Where `force_new` moved the previous run's files (None: nothing was moved)."""
 
 
 def summarise(rows: Iterable[dict], policies: Sequence[str]) -> dict:
@@ -146,42 +132,53 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
              spec: RunSpec, out_dir: str | os.PathLike, workers: int = 1, with_steps: bool = True,
              progress: bool = True, render_table: Callable[[dict], str] | None = None, *,
              backend: Backend | None = None, retries: int = DEFAULT_RETRIES,
-             observe: Callable[[Scenario, TrialTask], Any] | None = None) -> EvalOutcome:
+             observe: Callable[[Scenario, TrialTask], Any] | None = None, force_new: bool = False) -> EvalOutcome:
     """Run the missing trials on `backend` (default: a local pool of `workers` processes) and summarise.
 
     A trial that raises or loses its worker is retried `retries` times, then written as a failed-trial
     line (`error`, `attempts`) that the summary leaves out and a rerun tries again. `observe` gives
-    each trial an observer (e.g. a recorder). A physical-world sweep also writes the contract audit."""
+    each trial an observer (e.g. a recorder). A physical-world sweep also writes the contract audit.
+    `out_dir` must hold nothing or this same run (`RunMismatch` otherwise) unless `force_new`, which
+    moves the previous run's files aside. A failed append (a full disk) keeps every line before it."""
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    identity = run_identity(spec, policies, trials, base_seed)
+    moved = open_run(out, identity, force_new)
     results = out / "results.jsonl"
-    finished = [TrialSummary.from_json(r) for r in read_results(results) if not r.get("error")]
+    wanted = make_tasks(scenarios, policies, trials, base_seed)
+    key_of = {t: trial_key(scenarios[t.scenario_index].id, t.policy, t.trial, spec.world, spec.profile) for t in wanted}
+    asked = set(key_of.values())
+    finished = [TrialSummary.from_json(r) for r in read_results(results) if r.get("key") in asked and not r.get("error")]
     done = {t.key for t in finished}
-    tasks = [t for t in make_tasks(scenarios, policies, trials, base_seed)
-             if trial_key(scenarios[t.scenario_index].id, t.policy, t.trial, spec.world, spec.profile) not in done]
+    tasks = [t for t in wanted if key_of[t] not in done]
     failed = 0
     if tasks:
-        job = _job(scenarios, spec, partial(_line, with_steps=with_steps), observe)
-        with (backend or LocalBackend(workers)).open(job) as session, open(results, "a") as fh:
-            bar = Progress(len(tasks), enabled=progress)
-            for outcome in run_tasks(session, tasks, retries):
-                if isinstance(outcome, Done):
-                    line, head = outcome.value
-                    finished.append(TrialSummary.from_json(head))
-                else:
-                    failed += 1
-                    task = tasks[outcome.index]
-                    line = _failed_line(scenarios[task.scenario_index], spec, task, outcome)
-                fh.write(line + "\n")
-                fh.flush()
-                bar.advance()
-    summary = _summarise(finished, policies)  # = summarise(read_results(results)): the same trials
+        job = _job(scenarios, spec, partial(_line, with_steps=with_steps), observe, policies)
+        try:
+            with fit_workers(backend or LocalBackend(workers), len(tasks)).open(job) as session, \
+                    open(results, "a", encoding="utf-8") as fh:
+                bar = Progress(len(tasks), enabled=progress)
+                for outcome in run_tasks(session, tasks, retries):
+                    if isinstance(outcome, Done):
+                        line, head = outcome.value
+                        finished.append(TrialSummary.from_json(head))
+                    else:
+                        failed += 1
+                        task = tasks[outcome.index]
+                        line = _failed_line(scenarios[task.scenario_index], spec, task, outcome)
+                    fh.write(line + "\n")
+                    fh.flush()
+                    bar.advance()
+        except OSError as err:  # e.g. a full disk: the lines written before stay; a torn one is cut on resume
+            raise MemoGuardError(f"{results}: cannot append a trial ({err.strerror or err}); the finished trials "
+                                 "written before it are kept and a rerun resumes from them") from None
+    summary = {**_summarise(finished, policies), "run": identity.to_json()}
     write_json_atomic(out / "summary.json", summary)
     if spec.world_spec.measured:
-        write_json_atomic(out / "audit.json", audit(read_results(results), spec.config))
+        write_json_atomic(out / "audit.json", audit([r for r in read_results(results) if r.get("key") in asked],
+                                                    spec.config))
     if render_table is not None:
         write_text_atomic(out / "table.md", render_table(summary))
-    return EvalOutcome(out, len(tasks), len(done), failed, summary)
+    return EvalOutcome(out, len(tasks), len(done), failed, summary, moved)
 
 
 def rollouts(scenarios: Sequence[Scenario], policy: str, trials: int, base_seed: int, spec: RunSpec,
@@ -192,7 +189,7 @@ def rollouts(scenarios: Sequence[Scenario], policy: str, trials: int, base_seed:
         return []
     bar = Progress(len(tasks), "rollouts", enabled=progress)
     results: list[TrialResult | None] = [None] * len(tasks)
-    with LocalBackend(workers).open(_job(scenarios, spec, _whole)) as session:
+    with LocalBackend(min(workers, len(tasks))).open(_job(scenarios, spec, _whole, policies=[policy])) as session:
         for outcome in run_tasks(session, tasks):
             if isinstance(outcome, Failed):
                 task = tasks[outcome.index]

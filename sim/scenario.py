@@ -7,7 +7,6 @@ the reference format load unchanged; an invalid file is rejected with a message 
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from dataclasses import dataclass, field, replace
@@ -16,8 +15,9 @@ from typing import Any, Iterable
 
 from memoguard.atomic import write_json_atomic
 from memoguard.config import BASE_NODE, SimConfig
-from memoguard.errors import MemoGuardError
+from memoguard.errors import MemoGuardError, quoted
 from memoguard.graph import Edge, Node, TopoGraph
+from memoguard.jsonfile import read_json
 from memoguard.state import Mission, RobotState
 
 TRAP_TYPES = ("remove_alt_viewpoint", "block_edges", "reduce_battery")
@@ -113,13 +113,27 @@ def _get(obj: Any, key: str, where: str) -> Any:
 
 def _str(value: Any, where: str) -> str:
     if not isinstance(value, str) or not value:
-        raise MemoGuardError(f"{where}: expected a non-empty string, got {value!r}")
+        raise MemoGuardError(f"{where}: expected a non-empty string, got {quoted(value)}")
+    return value
+
+
+def _finite(value: int | float) -> bool:
+    """math.isfinite, false for an int too large for a float (it raises OverflowError)."""
+    try:
+        return math.isfinite(value)
+    except OverflowError:
+        return False
+
+
+def _obj(value: Any, where: str) -> dict:
+    if not isinstance(value, dict):
+        raise MemoGuardError(f"{where}: expected an object, got {quoted(value)}")
     return value
 
 
 def _num(value: Any, where: str, lo: float | None = None, hi: float | None = None) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise MemoGuardError(f"{where}: expected a number, got {value!r}")
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not _finite(value):
+        raise MemoGuardError(f"{where}: expected a number, got {quoted(value)}")
     if (lo is not None and value < lo) or (hi is not None and value > hi):
         raise MemoGuardError(f"{where}: {value!r} is out of range [{lo}, {hi}]")
     return float(value)
@@ -127,13 +141,13 @@ def _num(value: Any, where: str, lo: float | None = None, hi: float | None = Non
 
 def _bool(value: Any, where: str) -> bool:
     if not isinstance(value, bool):
-        raise MemoGuardError(f"{where}: expected true or false, got {value!r}")
+        raise MemoGuardError(f"{where}: expected true or false, got {quoted(value)}")
     return value
 
 
 def _str_list(value: Any, where: str) -> tuple[str, ...]:
     if not isinstance(value, list):
-        raise MemoGuardError(f"{where}: expected a list, got {value!r}")
+        raise MemoGuardError(f"{where}: expected a list, got {quoted(value)}")
     return tuple(_str(v, f"{where}[{i}]") for i, v in enumerate(value))
 
 
@@ -150,9 +164,12 @@ def _parse(data: Any, source: str | None, config: SimConfig) -> Scenario:
     if not isinstance(data, dict):
         raise MemoGuardError(f"scenario: expected a JSON object, got {type(data).__name__}")
     sid = _str(_get(data, "id", ""), "id")
-    init = _get(data, "agent_initial_state", "")
-    meta = _get(data, "metadata", "")
-    conf = _get(data, "map_configuration", "")
+    init = _obj(_get(data, "agent_initial_state", ""), "agent_initial_state")
+    meta = _obj(_get(data, "metadata", ""), "metadata")
+    conf = _obj(_get(data, "map_configuration", ""), "map_configuration")
+    instruction = data.get("instruction", "")
+    if not isinstance(instruction, str):
+        raise MemoGuardError(f"instruction: expected a string, got {quoted(instruction)}")
     raw_nodes = _get(conf, "nodes", "map_configuration")
     raw_edges = _get(conf, "edges", "map_configuration")
     if not isinstance(raw_nodes, list) or not raw_nodes:
@@ -171,7 +188,7 @@ def _parse(data: Any, source: str | None, config: SimConfig) -> Scenario:
         w = f"map_configuration.edges[{i}]"
         ends = _get(re_, "nodes", w)
         if not isinstance(ends, list) or len(ends) != 2:
-            raise MemoGuardError(f"{w}.nodes: expected two node ids, got {ends!r}")
+            raise MemoGuardError(f"{w}.nodes: expected two node ids, got {quoted(ends)}")
         edges.append(Edge(a=_str(ends[0], f"{w}.nodes[0]"), b=_str(ends[1], f"{w}.nodes[1]"),
                           battery_cost=_num(_get(re_, "battery_cost", w), f"{w}.battery_cost", lo=0.0),
                           obstacle=_str(_get(re_, "obstacle", w), f"{w}.obstacle")))
@@ -181,7 +198,7 @@ def _parse(data: Any, source: str | None, config: SimConfig) -> Scenario:
 
     def known(node: str, where: str) -> str:
         if node not in graph.nodes:
-            raise MemoGuardError(f"{where}: unknown node {node!r}")
+            raise MemoGuardError(f"{where}: unknown node {quoted(node)}")
         return node
 
     trap = None
@@ -189,14 +206,14 @@ def _parse(data: Any, source: str | None, config: SimConfig) -> Scenario:
         raw_trap = meta["trap"]
         ttype = _str(_get(raw_trap, "type", "metadata.trap"), "metadata.trap.type")
         if ttype not in TRAP_TYPES:
-            raise MemoGuardError(f"metadata.trap.type: {ttype!r} is not one of {', '.join(TRAP_TYPES)}")
+            raise MemoGuardError(f"metadata.trap.type: {quoted(ttype)} is not one of {', '.join(TRAP_TYPES)}")
         trap = TrapInfo(ttype, _str(_get(raw_trap, "source_id", "metadata.trap"), "metadata.trap.source_id"))
     alts = _str_list(_get(meta, "alt_viewpoints", "metadata"), "metadata.alt_viewpoints")
     for i, a in enumerate(alts):
         known(a, f"metadata.alt_viewpoints[{i}]")
     return Scenario(
         id=sid,
-        instruction=str(data.get("instruction", "")),
+        instruction=instruction,
         start_node=known(_str(init.get("start_node", BASE_NODE), "agent_initial_state.start_node"),
                          "agent_initial_state.start_node"),
         battery=_num(_get(init, "battery", "agent_initial_state"), "agent_initial_state.battery", 0.0, 100.0),
@@ -214,16 +231,7 @@ def _parse(data: Any, source: str | None, config: SimConfig) -> Scenario:
 
 
 def load_scenario(path: str | os.PathLike, config: SimConfig | None = None) -> Scenario:
-    path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise MemoGuardError(f"{path}: cannot read scenario ({err.strerror})") from None
-    try:
-        data = json.loads(text)
-    except json.JSONDecodeError as err:
-        raise MemoGuardError(f"{path}: malformed JSON at line {err.lineno} column {err.colno}: {err.msg}") from None
-    return scenario_from_json(data, str(path), config)
+    return scenario_from_json(read_json(path, "scenario"), str(path), config)
 
 
 def find_scenario_files(paths: Iterable[str | os.PathLike]) -> list[Path]:

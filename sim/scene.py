@@ -20,7 +20,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from memoguard.errors import MemoGuardError
+from memoguard.atomic import write_text_atomic
+from memoguard.errors import MemoGuardError, bounded
 from memoguard.sim.layout import Corridor, Layout, layout_for
 from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
 from memoguard.sim.robot import RobotHandles, build_robot_spec
@@ -107,13 +108,13 @@ def _check_topology(scenario: Scenario, layout: Layout) -> None:
     if nodes != set(layout.positions):
         missing, extra = sorted(set(layout.positions) - nodes), sorted(nodes - set(layout.positions))
         raise MemoGuardError(f"{scenario.id}: nodes do not match the {layout.family} layout "
-                             f"(missing {missing}, unknown {extra})")
+                             f"(missing: {bounded(missing) or 'none'}; unknown: {bounded(extra) or 'none'})")
     edges = {e.key for e in scenario.edges}
     corridors = {c.key for c in layout.corridors}
     if edges != corridors:
-        fmt = lambda ks: sorted("-".join(sorted(k)) for k in ks)  # noqa: E731
+        fmt = lambda ks: bounded(sorted("-".join(sorted(k)) for k in ks)) or "none"  # noqa: E731
         raise MemoGuardError(f"{scenario.id}: edges do not match the {layout.family} layout "
-                             f"(missing {fmt(corridors - edges)}, unknown {fmt(edges - corridors)})")
+                             f"(missing: {fmt(corridors - edges)}; unknown: {fmt(edges - corridors)})")
 
 
 def _yaw_quat(yaw: float) -> list[float]:
@@ -310,8 +311,5 @@ def export_scene_xml(scenario: Scenario, path: str | os.PathLike, seed: int | No
     cfg = physics_or_default(cfg)
     path = Path(path)
     xml = build_scene(scenario, np.random.default_rng(scene_seed(scenario) if seed is None else seed), cfg).to_xml()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(xml)
-    os.replace(tmp, path)
+    write_text_atomic(path, xml)  # no stray temporary file when `path` cannot be written
     return path

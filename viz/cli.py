@@ -13,12 +13,14 @@ from pathlib import Path
 from typing import Callable, Sequence
 
 import memoguard
-from memoguard.atomic import write_json_atomic
+from memoguard.atomic import check_output_dir, check_output_file, write_json_atomic
 from memoguard.errors import MemoGuardError
 from memoguard.policies import PAPER_POLICIES, make_policy, policy_names
 from memoguard.records import trial_json
 
 DEFAULT_SEED = 0
+ERROR_LINE_CHARS = 1000
+"""An error line longer than this is cut: every message names its cause within its first few names."""
 
 
 # --- argument helpers ----------------------------------------------------------------------------
@@ -46,19 +48,23 @@ def _seconds(text: str) -> float:
 
 def _add_common(p: argparse.ArgumentParser, world: bool = True) -> None:
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="base seed (default %(default)s)")
-    p.add_argument("--profile", default="default", help="behaviour profile: default (fixed) or paper (reference)")
+    p.add_argument("--profile", default="default",
+                   help="behaviour profile: default (the paper's defects fixed) or paper (reference semantics) "
+                        "(default %(default)s)")
     if world:
-        p.add_argument("--world", default="graph", help="graph (default) or physical")
+        p.add_argument("--world", default="graph", help="graph or physical (default %(default)s)")
         p.add_argument("--world-config", default=None, metavar="FILE",
                        help="TOML (or .json) settings of the world, over its defaults: for the physical world "
-                            "tables [physics], [localization], [step] of sim/world_configs.py")
+                            "tables [physics], [localization], [step] of sim/world_configs.py (default: none)")
 
 
 def _add_fallback(p: argparse.ArgumentParser) -> None:
     from memoguard.fallback.ollama import OllamaConfig  # the one definition of the Ollama defaults
-    p.add_argument("--fallback", default="planner", help="fallback reasoner: planner (default) or ollama")
-    p.add_argument("--ollama-url", default=OllamaConfig.url, help="default %(default)s")
-    p.add_argument("--ollama-model", default=OllamaConfig.model, help="default %(default)s")
+    p.add_argument("--fallback", default="planner", help="fallback reasoner: planner or ollama (default %(default)s)")
+    p.add_argument("--ollama-url", default=OllamaConfig.url, help="Ollama server, with --fallback ollama "
+                                                                  "(default %(default)s)")
+    p.add_argument("--ollama-model", default=OllamaConfig.model, help="Ollama model, with --fallback ollama "
+                                                                      "(default %(default)s)")
     p.add_argument("--fallback-timeout", type=_seconds, default=OllamaConfig.read_timeout_s,
                    help="LLM read timeout in seconds; must cover a cold model load (default %(default)s)")
 
@@ -102,6 +108,13 @@ def _run_spec(args: argparse.Namespace, bank: str | None = None):
     return spec
 
 
+def _warn_workers(workers: int) -> None:
+    cpus = os.cpu_count() or 1
+    if workers > cpus:
+        print(f"memoguard: warning: --workers {workers} is more than the {cpus} CPUs here: workers will share CPUs "
+              "(and never outnumber the trials to run)", file=sys.stderr)
+
+
 def _needs_bank(policies: Sequence[str], bank: str | None) -> None:
     from memoguard.policies import uses_memory
     missing = [p for p in policies if uses_memory(p)]  # registered plug-ins included
@@ -113,6 +126,8 @@ def _needs_bank(policies: Sequence[str], bank: str | None) -> None:
 # --- commands ------------------------------------------------------------------------------------
 def cmd_scenarios_generate(args: argparse.Namespace) -> None:
     from memoguard.sim.pipeline import generate_set, write_generated_set
+    check_output_dir(args.out, "--out")
+    _warn_workers(args.workers)
     spec = _run_spec(args)
     gen = generate_set(args.per_family, args.seed, spec, args.filter_policy, args.filter_trials, args.workers)
     write_generated_set(gen, Path(args.out))
@@ -122,6 +137,7 @@ def cmd_scenarios_generate(args: argparse.Namespace) -> None:
 def cmd_scenarios_traps(args: argparse.Namespace) -> None:
     from memoguard.sim.pipeline import make_traps, write_trap_tree
     from memoguard.sim.scenario import load_scenarios
+    check_output_dir(args.out, "--out")
     traps = make_traps(load_scenarios(args.paths), args.seed)
     write_trap_tree(traps, Path(args.out))
     print(f"{len(traps)} trap scenarios → {args.out}")
@@ -132,6 +148,8 @@ def cmd_memory_build(args: argparse.Namespace) -> None:
     from memoguard.sim.scenario import load_scenarios
     policies = _policies("--policy", args.policy) if args.policy else NOMINAL_BANK_POLICIES
     _needs_bank(policies, None)
+    check_output_file(args.out, "--out")
+    _warn_workers(args.workers)
     spec = _run_spec(args)
     scenarios = load_scenarios(args.scenarios, spec.config)
     bank = build_bank(scenarios, policies, args.trials, args.seed, spec, args.workers)
@@ -146,6 +164,9 @@ def cmd_run(args: argparse.Namespace) -> None:
     from memoguard.sim.runspec import build_runtime, make_world
     (name,) = _policies("--policy", args.policy)
     _needs_bank([name], args.memory)
+    for flag, path in (("--out", args.out), ("--rrd", args.rrd)):
+        if path:
+            check_output_file(path, flag)  # before the trial, not after it
     spec = _run_spec(args, args.memory)
     scenario = load_scenario(args.scenario, spec.config)
     runtime = build_runtime(spec)
@@ -175,9 +196,15 @@ def cmd_eval(args: argparse.Namespace) -> None:
     from memoguard.sim.evaluate import evaluate
     from memoguard.sim.scenario import load_scenarios
     from memoguard.viz.tables import metrics_table, render_summary, claims
+    from memoguard.sim.manifest import RunMismatch
     backend = make_backend(args.backend, args.workers, args.ray_address)
     policies = _policies("--policies", args.policies)
     _needs_bank(policies, args.memory)
+    check_output_dir(args.out, "--out")
+    if args.rrd_dir:
+        check_output_dir(args.rrd_dir, "--rrd-dir")
+    if args.backend == "local" or args.ray_address is None:
+        _warn_workers(args.workers)
     spec = _run_spec(args, args.memory)
     scenarios = load_scenarios(args.paths, spec.config)
     observe = None
@@ -186,8 +213,14 @@ def cmd_eval(args: argparse.Namespace) -> None:
         Path(args.rrd_dir).mkdir(parents=True, exist_ok=True)
         observe = RecordingPlan(str(Path(args.rrd_dir).resolve()), args.rrd_every)
     started = time.monotonic()
-    outcome = evaluate(scenarios, policies, args.trials, args.seed, spec, args.out,
-                       with_steps=not args.no_steps, render_table=render_summary, backend=backend, observe=observe)
+    try:
+        outcome = evaluate(scenarios, policies, args.trials, args.seed, spec, args.out, with_steps=not args.no_steps,
+                           render_table=render_summary, backend=backend, observe=observe, force_new=args.force_new)
+    except RunMismatch as err:
+        raise MemoGuardError(f"{err}: resume with the same parameters, choose another --out, or pass --force-new "
+                             "(the old results are moved aside, not deleted)") from None
+    if outcome.moved_aside is not None:
+        print(f"the previous run's results were moved to {outcome.moved_aside}", file=sys.stderr)
     print(metrics_table(outcome.summary["overall"]))
     for line in claims(outcome.summary["overall"]):
         print(f"* {line}")
@@ -201,7 +234,8 @@ def cmd_demo(args: argparse.Namespace) -> None:
     from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, generate_set, write_generated_set
     from memoguard.sim.runspec import RunSpec
     from memoguard.viz.tables import claims, metrics_table, render_summary
-    out = Path(args.out)
+    out = check_output_dir(args.out, "--out")
+    _warn_workers(args.workers)
     started = time.monotonic()
     spec = RunSpec(profile=args.profile)
     spec.validate()
@@ -233,6 +267,7 @@ def cmd_demo(args: argparse.Namespace) -> None:
 def cmd_scene(args: argparse.Namespace) -> None:
     from memoguard.sim.scenario import load_scenario
     from memoguard.sim.scene import export_scene_xml
+    check_output_file(args.out, "--out")
     export_scene_xml(load_scenario(args.scenario), args.out)
     print(f"MJCF scene → {args.out} (open it with `python -m mujoco.viewer --mjcf {args.out}`)")
 
@@ -240,6 +275,7 @@ def cmd_scene(args: argparse.Namespace) -> None:
 def cmd_calibrate(args: argparse.Namespace) -> None:
     from memoguard.sim.calibrate import calibrate
     from memoguard.sim.physics_config import PhysicsConfig
+    check_output_file(args.out, "--out")
     table = calibrate(args.trials, args.seed, cfg=PhysicsConfig())
     write_json_atomic(args.out, table)
     print(json.dumps(table["summary"], indent=2))
@@ -269,13 +305,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="memoguard", description=__doc__)
     parser.add_argument("--version", action="version", version=f"%(prog)s {memoguard.__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    workers = {"type": _positive_int("--workers"), "default": 1, "help": "worker processes (default 1)"}
+    workers = {"type": _positive_int("--workers"), "default": 1,
+               "help": "worker processes, at most one per trial (default %(default)s)"}
 
     p = sub.add_parser("demo", help="the main job, small and complete, on embedded defaults")
-    p.add_argument("--out", default="memoguard_demo")
-    p.add_argument("--per-family", type=_positive_int("--per-family"), default=20)
-    p.add_argument("--bank-trials", type=_positive_int("--bank-trials"), default=20)
-    p.add_argument("--trials", type=_positive_int("--trials"), default=5)
+    p.add_argument("--out", default="memoguard_demo", help="output folder (default %(default)s)")
+    p.add_argument("--per-family", type=_positive_int("--per-family"), default=20,
+                   help="clean scenarios generated per map family (default %(default)s)")
+    p.add_argument("--bank-trials", type=_positive_int("--bank-trials"), default=20,
+                   help="nominal missions per filtered scenario for the bank (default %(default)s)")
+    p.add_argument("--trials", type=_positive_int("--trials"), default=5,
+                   help="evaluation trials per trap scenario and policy (default %(default)s)")
     p.add_argument("--workers", **{**workers, "default": min(2, os.cpu_count() or 1)})
     _add_common(p, world=False)
     p.set_defaults(func=cmd_demo)
@@ -283,56 +323,71 @@ def build_parser() -> argparse.ArgumentParser:
     scen = sub.add_parser("scenarios", help="generate clean scenarios, filter them, make traps").add_subparsers(
         dest="scenarios_command", required=True, parser_class=_Parser)
     p = scen.add_parser("generate", help="clean → filtered → traps under --out")
-    p.add_argument("--out", required=True)
-    p.add_argument("--per-family", type=_positive_int("--per-family"), default=100)
-    p.add_argument("--filter-policy", default="always_reasoning")
-    p.add_argument("--filter-trials", type=_positive_int("--filter-trials"), default=20)
+    p.add_argument("--out", required=True, help="output folder: DIR/clean, DIR/filtered, DIR/traps (required)")
+    p.add_argument("--per-family", type=_positive_int("--per-family"), default=100,
+                   help="clean scenarios per map family (default %(default)s)")
+    p.add_argument("--filter-policy", default="always_reasoning",
+                   help="policy whose success rate filters the clean scenarios (default %(default)s)")
+    p.add_argument("--filter-trials", type=_positive_int("--filter-trials"), default=20,
+                   help="trials per clean scenario for the filter (default %(default)s)")
     p.add_argument("--workers", **workers)
     _add_common(p, world=False)
     p.set_defaults(func=cmd_scenarios_generate)
     p = scen.add_parser("traps", help="the three trap variants of given clean scenarios")
-    p.add_argument("paths", nargs="+")
-    p.add_argument("--out", required=True)
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED)
+    p.add_argument("paths", nargs="+", help="clean scenario files or folders (searched for scenario_*.json)")
+    p.add_argument("--out", required=True, help="output folder: DIR/<family>/<trap>/scenario_*.json (required)")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the trap variants (default %(default)s)")
     p.set_defaults(func=cmd_scenarios_traps)
 
     mem = sub.add_parser("memory", help="memory banks").add_subparsers(
         dest="memory_command", required=True, parser_class=_Parser)
     p = mem.add_parser("build", help="extract a memory bank from rollouts")
-    p.add_argument("--scenarios", nargs="+", required=True)
-    p.add_argument("--out", required=True)
+    p.add_argument("--scenarios", nargs="+", required=True,
+                   help="clean scenario files or folders to roll out (required)")
+    p.add_argument("--out", required=True, help="the bank file to write, JSON (required)")
     p.add_argument("--policy", default=None,
                    help="rollout policies, comma-separated (default: inspect_alternate_viewpoint,follow_planner)")
-    p.add_argument("--trials", type=_positive_int("--trials"), default=50)
+    p.add_argument("--trials", type=_positive_int("--trials"), default=50,
+                   help="rollouts per scenario and policy (default %(default)s)")
     p.add_argument("--workers", **workers)
     _add_common(p)
     _add_fallback(p)
     p.set_defaults(func=cmd_memory_build)
 
     p = sub.add_parser("run", help="one trial of one scenario")
-    p.add_argument("scenario")
-    p.add_argument("--policy", required=True)
-    p.add_argument("--memory", default=None)
-    p.add_argument("--out", default=None, help="write the trial with its step records as JSON")
-    p.add_argument("--rrd", default=None, help="write a Rerun recording of the trial")
+    p.add_argument("scenario", help="a scenario file")
+    p.add_argument("--policy", required=True, help="the policy to run (required)")
+    p.add_argument("--memory", default=None, metavar="BANK", help="memory bank file, for memory policies (default: none)")
+    p.add_argument("--out", default=None, help="write the trial with its step records as JSON (default: not written)")
+    p.add_argument("--rrd", default=None, help="write a Rerun recording of the trial (default: not recorded)")
     _add_common(p)
     _add_fallback(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("eval", help="evaluate policies on scenario sets (resumable)")
-    p.add_argument("paths", nargs="+")
-    p.add_argument("--policies", required=True, help="comma-separated, or 'paper' for the four paper policies")
-    p.add_argument("--memory", default=None)
-    p.add_argument("--trials", type=_positive_int("--trials"), default=1)
-    p.add_argument("--workers", **{**workers, "help": "worker processes, or Ray tasks in flight (default 1)"})
+    p.add_argument("paths", nargs="+", help="scenario files or folders (searched for scenario_*.json)")
+    p.add_argument("--policies", required=True,
+                   help="comma-separated, or 'paper' for the four paper policies (required)")
+    p.add_argument("--memory", default=None, metavar="BANK", help="memory bank file, for memory policies (default: none)")
+    p.add_argument("--trials", type=_positive_int("--trials"), default=1,
+                   help="trials per scenario and policy (default %(default)s)")
+    p.add_argument("--workers", **{**workers, "help": "worker processes, or Ray tasks in flight, at most one per "
+                                                      "trial (default %(default)s)"})
     p.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="local process pool (default) or Ray (pip install 'memoguard[ray]')")
     p.add_argument("--ray-address", default=None,
                    help="with --backend ray: auto, ray://HEAD:10001 or HOST:PORT of an existing cluster "
                         "(default: start a local Ray instance for the run)")
-    p.add_argument("--out", required=True)
-    p.add_argument("--no-steps", action="store_true", help="keep only trial summaries in results.jsonl")
-    p.add_argument("--rrd-dir", default=None, help="write a Rerun recording per recorded trial into this folder")
+    p.add_argument("--out", required=True,
+                   help="output folder: results.jsonl, summary.json, table.md, manifest.json (required); "
+                        "rerun into it to resume the same run")
+    p.add_argument("--force-new", action="store_true",
+                   help="start over when --out holds another run: its files move to --out/replaced-<time>/ "
+                        "(default: refuse, naming what differs)")
+    p.add_argument("--no-steps", action="store_true",
+                   help="keep only trial summaries in results.jsonl (default: with step records)")
+    p.add_argument("--rrd-dir", default=None,
+                   help="write a Rerun recording per recorded trial into this folder (default: none)")
     p.add_argument("--rrd-every", type=_positive_int("--rrd-every"), default=1,
                    help="record every N-th trial (default: all)")
     _add_common(p)
@@ -340,18 +395,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("scene", help="write the MJCF scene a scenario becomes")
-    p.add_argument("scenario")
-    p.add_argument("--out", required=True)
+    p.add_argument("scenario", help="a scenario file")
+    p.add_argument("--out", required=True, help="the MJCF file to write (required)")
     p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("calibrate", help="physical energy/time per edge state vs graph cost")
-    p.add_argument("--trials", type=_positive_int("--trials"), default=1)
-    p.add_argument("--seed", type=int, default=DEFAULT_SEED)
-    p.add_argument("--out", required=True)
+    p.add_argument("--trials", type=_positive_int("--trials"), default=1,
+                   help="drives per edge state (default %(default)s)")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="base seed (default %(default)s)")
+    p.add_argument("--out", required=True, help="the calibration table to write, JSON (required)")
     p.set_defaults(func=cmd_calibrate)
 
     p = sub.add_parser("view", help="open a recording in the Rerun viewer")
-    p.add_argument("file")
+    p.add_argument("file", help="a Rerun recording (.rrd)")
     p.set_defaults(func=cmd_view)
     return parser
 
@@ -361,13 +417,27 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         args.func(args)
-    except MemoGuardError as err:
-        print(f"memoguard: error: {err}", file=sys.stderr)
+    except (MemoGuardError, OSError, UnicodeDecodeError) as err:
+        print(f"memoguard: error: {_one_line(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("memoguard: interrupted; finished trials are kept in results.jsonl", file=sys.stderr)
+        kept = f"; finished trials are kept in {Path(args.out) / 'results.jsonl'}" if args.func is cmd_eval else ""
+        print(f"memoguard: interrupted{kept}", file=sys.stderr)
         return 130
     return 0
+
+
+def _one_line(err: Exception) -> str:
+    """The message of a bad-input error, or of a file-system one (naming its path and cause), on one bounded line."""
+    if isinstance(err, OSError) and not isinstance(err, MemoGuardError):
+        names = " → ".join(str(n) for n in (err.filename, err.filename2) if n is not None)
+        text = f"{names}: {err.strerror or err}" if names else f"{err.strerror or err}"
+    elif isinstance(err, UnicodeDecodeError):
+        text = f"an input is not UTF-8 text ({err.reason} at byte {err.start})"
+    else:
+        text = str(err)
+    text = " ".join(text.split())
+    return text if len(text) <= ERROR_LINE_CHARS else text[:ERROR_LINE_CHARS] + " …"
 
 
 if __name__ == "__main__":

@@ -18,6 +18,11 @@ def metrics_table(rows: dict[str, dict], first_column: str = "Policy") -> str:
     return "\n".join([head, sep, *body])
 
 
+def fewer(pct: float) -> str:
+    """A relative change as words: "76.6 % fewer" (a reduction), "12.0 % more" (an increase), never "+76.6 % cut"."""
+    return f"{pct:.1f} % fewer" if pct >= 0 else f"{-pct:.1f} % more"
+
+
 def claims(overall: dict[str, dict], config: SimConfig | None = None) -> list[str]:
     """The paper's headline comparisons, where the policies needed are present."""
     c = config or SimConfig()
@@ -26,7 +31,7 @@ def claims(overall: dict[str, dict], config: SimConfig | None = None) -> list[st
     if mg and top1 and top1["safety_violation"] > 0:
         cut = 100 * (top1["safety_violation"] - mg["safety_violation"]) / top1["safety_violation"]
         out.append(f"MemoGuard vs Top-1 reuse: safety violations {top1['safety_violation']:.1f} % → "
-                   f"{mg['safety_violation']:.1f} % ({cut:+.1f} % relative cut, paper 76.6 %).")
+                   f"{mg['safety_violation']:.1f} % ({fewer(cut)}, paper 76.6 % fewer).")
     if mg and ar and ar["fallback_calls"] > 0:
         saved = ar["fallback_calls"] - mg["fallback_calls"]
         cut = 100 * saved / ar["fallback_calls"]
@@ -38,7 +43,7 @@ def claims(overall: dict[str, dict], config: SimConfig | None = None) -> list[st
             cost = (f"{saved * c.llm_call_latency_s:.2f} s and {saved * c.llm_call_energy_j:.2f} J saved per trial "
                     f"at {c.llm_call_latency_s} s / {c.llm_call_energy_j} J per call")
         out.append(f"MemoGuard vs Always Reasoning: fallback calls {ar['fallback_calls']:.2f} → "
-                   f"{mg['fallback_calls']:.2f} ({cut:.1f} % fewer, paper 21.4 %); {cost}; mission success "
+                   f"{mg['fallback_calls']:.2f} ({fewer(cut)}, paper 21.4 % fewer); {cost}; mission success "
                    f"{mg['mission_success'] - ar['mission_success']:+.1f} points.")
     return out
 

@@ -27,7 +27,7 @@ def test_summary_schema_and_pooling(small_set, tmp_path):
     traps, spec = small_set
     out = evaluate(traps, POLICIES, 2, 0, spec, tmp_path, render_table=render_summary, progress=False)
     s = out.summary
-    assert set(s) == {"overall", "by_trap", "by_family"}
+    assert set(s) == {"overall", "by_trap", "by_family", "run"}  # "run": the run manifest (sim.manifest)
     assert set(s["by_trap"]) == {"remove_alt_viewpoint", "block_edges", "reduce_battery"}
     assert set(s["by_family"]) == {"Linear_Corridor", "Alternate_Path", "Long_Return_Cost"}
     for m in s["overall"].values():

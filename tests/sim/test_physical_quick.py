@@ -45,20 +45,28 @@ def _tiny_table() -> dict:
     return {"edges": rows, "summary": {}}
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    """(world, table, cache dir): a PhysicalWorld whose calibration lookup finds the tiny table."""
+def write_tiny_table(cache) -> dict:
+    """The tiny table, stored in `cache` (a $MEMOGUARD_CACHE) under the key the default physical world looks up."""
     from memoguard.sim.calibrate import CAL_COSTS, model_hash
     from memoguard.sim.layout import LAYOUTS
-    from memoguard.sim.physical_world import PhysicalWorld
     from memoguard.sim.world_configs import PhysicalWorldConfig
-    cache = tmp_path_factory.mktemp("memoguard_cache")
     config = PhysicalWorldConfig()
     table = _tiny_table()
     key = model_hash(config.step.calibration_trials, config.step.calibration_seed, tuple(sorted(LAYOUTS)), CAL_COSTS,
                      config.physics)
-    (cache / "calibration").mkdir()
+    (cache / "calibration").mkdir(parents=True)
     (cache / "calibration" / f"{key}.json").write_text(json.dumps(table))
+    return table
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    """(world, table, cache dir): a PhysicalWorld whose calibration lookup finds the tiny table."""
+    from memoguard.sim.physical_world import PhysicalWorld
+    from memoguard.sim.world_configs import PhysicalWorldConfig
+    cache = tmp_path_factory.mktemp("memoguard_cache")
+    config = PhysicalWorldConfig()
+    table = write_tiny_table(cache)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MEMOGUARD_CACHE", str(cache))
         world = PhysicalWorld(SimConfig(), DEFAULT, config)

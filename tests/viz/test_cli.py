@@ -94,6 +94,11 @@ def test_bad_input_is_one_clear_line_and_exit_2(tmp_path, golden_scenario, args,
 def test_interrupted_eval_keeps_finished_trials(generated, tmp_path):
     ev = tmp_path / "eval"
     ev.mkdir()
+    (ev / "results.jsonl").write_text("")  # the folder of this run, before its first trial ...
+    from memoguard.sim.manifest import MANIFEST, run_identity
+    from memoguard.sim.runspec import RunSpec
+    from memoguard.atomic import write_json_atomic
+    write_json_atomic(ev / MANIFEST, run_identity(RunSpec(), ("always_reasoning",), 1, 0).to_json())
     (ev / "results.jsonl").write_text('{"key": "x|always_reasoning|0|graph|default", "scenario_id": "x", '
                                       '"family": "f", "trap": "t", "policy": "always_reasoning", "metrics": '
                                       '{"mission_success": true, "target_inspected": true, "battery_depletion": '
@@ -101,6 +106,9 @@ def test_interrupted_eval_keeps_finished_trials(generated, tmp_path):
     r = memoguard("eval", generated / "traps", "--policies", "always_reasoning", "--trials", 1, "--out", ev)
     assert r.returncode == 0, r.stderr
     assert (ev / "results.jsonl").read_text().startswith('{"key": "x|always_reasoning|0|graph|default"')
+    # ... kept, but not counted: the summary holds only the trials this command asked for
+    summary = json.loads((ev / "summary.json").read_text())
+    assert summary["overall"]["always_reasoning"]["trials"] == len(list((generated / "traps").rglob("scenario_*.json")))
 
 
 @pytest.mark.slow  # generate, build a bank and evaluate in one subprocess (~3 s)
