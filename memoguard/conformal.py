@@ -6,8 +6,11 @@ Calibration data: one (score, bad) pair per decision at which a candidate passed
 tests H_λ: FAR(λ) > α for thresholds from strictest to loosest (fixed-sequence testing, so no
 multiplicity correction is needed) with the exact binomial p-value P(Bin(n_λ, α) ≤ k_λ), n_λ the
 accepted and k_λ the bad calibration points, and stops at the first λ it cannot reject at level δ.
-The last rejected λ has FAR ≤ α with probability ≥ 1 − δ over the calibration draw. If the strictest
-one already fails, no threshold achieves α and the guard is +inf (always reason).
+The last rejected λ has FAR ≤ α with probability ≥ 1 − δ over the calibration draw. The sequence is
+the distinct calibration scores, descending, from the first one that accepts enough points for a
+rejection to be possible (`min_points`, e.g. 22 at α = δ = 0.1): it is fixed by the scores alone,
+before any label is looked at. If the first tested λ already fails, no threshold achieves α and the
+guard is +inf (always reason).
 
 The binomial tail and Clopper–Pearson bounds are a few lines of exact arithmetic in log space, so
 there is no dependency (MAPIE / crepes would bring scikit-learn for this one function).
@@ -52,6 +55,11 @@ def clopper_pearson(k: int, n: int, confidence: float = 0.95) -> tuple[float, fl
     return lower, upper
 
 
+def min_points(alpha: float, delta: float) -> int:
+    """The fewest accepted points at which H: FAR > α can be rejected at all (all of them good)."""
+    return math.ceil(math.log(delta) / math.log1p(-alpha))
+
+
 def upper_bound(k: int, n: int, delta: float) -> float:
     """One-sided (1 − δ) upper confidence bound on a rate observed as k of n."""
     return clopper_pearson(k, n, 1.0 - 2.0 * delta)[1]
@@ -87,6 +95,7 @@ def learn_then_test(scores: Sequence[float], bad: Sequence[bool], alpha: float, 
         raise ValueError("alpha and delta must lie in (0, 1)")
     pairs = sorted(zip(scores, bad), key=lambda p: -p[0])
     best = Calibration(math.inf, alpha, delta, len(pairs), 0, 0, 1.0, 1.0)
+    n_min = min_points(alpha, delta)
     k = 0
     i = 0
     while i < len(pairs):
@@ -94,6 +103,8 @@ def learn_then_test(scores: Sequence[float], bad: Sequence[bool], alpha: float, 
         while i < len(pairs) and pairs[i][0] == lam:  # ties enter together: accept iff score ≥ λ
             k += pairs[i][1]
             i += 1
+        if i < n_min:  # untestable: fewer points than any rejection needs (decided by scores, not labels)
+            continue
         p = binom_cdf(k, i, alpha)
         if p > delta:
             break

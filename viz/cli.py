@@ -99,6 +99,8 @@ def _run_spec(args: argparse.Namespace, bank: str | None = None):
     _flagged("--memory", spec.validate)
     from memoguard.fallback.registry import REASONERS
     _flagged("--fallback", lambda: REASONERS.get(spec.fallback.kind))
+    from memoguard.viz.cli_plus import with_guard
+    spec = with_guard(spec, getattr(args, "guard", None))
     if spec.fallback.kind == "ollama":
         from memoguard.fallback.ollama import OllamaConfig, check_server
         f = spec.fallback
@@ -207,6 +209,13 @@ def cmd_eval(args: argparse.Namespace) -> None:
         _warn_workers(args.workers)
     spec = _run_spec(args, args.memory)
     scenarios = load_scenarios(args.paths, spec.config)
+    if args.learn_online:  # MemoGuard+: one process, learning between trials (viz/cli_plus.py)
+        from memoguard.viz.cli_plus import eval_online
+        outcome = eval_online(args, policies, spec, scenarios, render_summary)
+        print(metrics_table(outcome.summary["overall"]))
+        print(f"{outcome.ran} trials run, {outcome.skipped} already done → {args.out}; "
+              f"learned bank → {args.learn_online}")
+        return
     observe = None
     if args.rrd_dir:
         from memoguard.viz.recording import RecordingPlan
@@ -353,6 +362,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(p)
     _add_fallback(p)
     p.set_defaults(func=cmd_memory_build)
+    from memoguard.viz.cli_plus import add_guard_option, add_memory_commands, add_online_option
+    add_memory_commands(mem, _add_common, _add_fallback, _run_spec)
 
     p = sub.add_parser("run", help="one trial of one scenario")
     p.add_argument("scenario", help="a scenario file")
@@ -362,6 +373,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rrd", default=None, help="write a Rerun recording of the trial (default: not recorded)")
     _add_common(p)
     _add_fallback(p)
+    add_guard_option(p)
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("eval", help="evaluate policies on scenario sets (resumable)")
@@ -392,6 +404,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="record every N-th trial (default: all)")
     _add_common(p)
     _add_fallback(p)
+    add_guard_option(p)
+    add_online_option(p)
     p.set_defaults(func=cmd_eval)
 
     p = sub.add_parser("scene", help="write the MJCF scene a scenario becomes")

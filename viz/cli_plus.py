@@ -1,0 +1,125 @@
+"""The MemoGuard+ part of the command line: `memory update`, `memory calibrate-guard`, `--guard`,
+`eval --learn-online` (kept apart from cli.py so both evolve without stepping on each other)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+
+from memoguard.atomic import write_json_atomic
+from memoguard.errors import MemoGuardError
+
+
+def _rate(name: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
+        if not 0 < value < 1:
+            raise argparse.ArgumentTypeError(f"{name} must lie in (0, 1), got {value}")
+        return value
+    return parse
+
+
+def add_guard_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--guard", default=None, metavar="GUARD.json",
+                   help="MemoGuard+'s calibrated acceptance threshold (`memoguard memory calibrate-guard`)")
+
+
+def add_online_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--learn-online", default=None, metavar="BANK_OUT",
+                   help="learn reuse outcomes trial by trial (one memory policy, in trial-key order, one "
+                        "process) and write the learned bank here")
+
+
+def with_guard(spec, path: str | None):
+    """`spec` with the guard file's threshold in its config (unchanged without --guard)."""
+    if path is None:
+        return spec
+    from memoguard.sim.guard_calibration import load_guard_threshold
+    try:
+        data = json.loads(Path(path).read_text())
+        threshold = load_guard_threshold(data)
+    except OSError as err:
+        raise MemoGuardError(f"--guard: {path}: cannot read ({err.strerror})") from None
+    except (ValueError, TypeError, AttributeError) as err:
+        raise MemoGuardError(f"--guard: {path}: not a guard file ({err})") from None
+    return replace(spec, config=replace(spec.config, plus_guard_threshold=threshold))
+
+
+def eval_online(args: argparse.Namespace, policies, spec, scenarios, render_table):
+    from memoguard.policies import uses_memory
+    from memoguard.sim.online import evaluate_online
+    if len(policies) != 1 or not uses_memory(policies[0]):
+        raise MemoGuardError("--learn-online: give exactly one memory policy (the one that learns)")
+    return evaluate_online(scenarios, policies[0], args.trials, args.seed, spec, args.out, args.learn_online,
+                           with_steps=not args.no_steps, render_table=render_table)
+
+
+def cmd_memory_update(args: argparse.Namespace) -> None:
+    from memoguard.config import SimConfig
+    from memoguard.learning import updated_bank
+    from memoguard.memory import MemoryBank
+    from memoguard.sim.evaluate import read_results
+    bank = MemoryBank.load(args.bank)
+    rows = []
+    for path in args.results:
+        p = Path(path)
+        if not p.is_file():
+            raise MemoGuardError(f"--from: no such results file {path!r}")
+        rows += read_results(p)
+    learned, entry = updated_bank(bank, rows, SimConfig(), {"update": "results", "from": [str(p) for p in args.results]})
+    learned.save(args.out or args.bank)
+    print(f"{entry['reuse_outcomes']} reuse outcomes from {entry['trials']} trials → {entry['memories_updated']} "
+          f"memories updated, {entry['demoted_after']} demoted, {entry['unmatched']} not in this bank → "
+          f"{args.out or args.bank}")
+
+
+def cmd_memory_calibrate_guard(args: argparse.Namespace, run_spec) -> None:
+    from memoguard.sim.guard_calibration import calibrate_guard
+    from memoguard.sim.scenario import load_scenarios
+    spec = run_spec(args, args.memory)
+    if spec.world != "graph":
+        raise MemoGuardError("--world: guard calibration runs counterfactual rollouts in the graph world only")
+    scenarios = load_scenarios(args.scenarios, spec.config)
+    report = calibrate_guard(scenarios, spec, args.alpha, args.delta, args.trials, args.seed, args.split)
+    data = report.to_json()
+    write_json_atomic(args.out, data)
+    held = data["held_out"]
+    if math.isfinite(report.calibration.threshold):
+        rate = held["false_accept_rate"]
+        print(f"threshold {report.calibration.threshold:.4f}: {data['accepted']} of {data['calibration_points']} "
+              f"calibration acceptances kept, {data['bad']} false; FAR ≤ {data['far_upper_bound']:.4f} with "
+              f"probability ≥ {1 - args.delta:.2f}; held out: {held['false_accepts']}/{held['accepted']} = "
+              f"{'n/a' if rate is None else f'{rate:.4f}'} (95 % {held['interval_95'][0]:.4f}–"
+              f"{held['interval_95'][1]:.4f}) → {args.out}")
+    else:
+        print(f"no threshold achieves α = {args.alpha} at δ = {args.delta} on {data['calibration_points']} "
+              f"calibration points: the guard always reasons → {args.out}")
+
+
+def add_memory_commands(mem, add_common, add_fallback, run_spec) -> None:
+    """`memory update` and `memory calibrate-guard` under the `memory` sub-command."""
+    p = mem.add_parser("update", help="learn reuse outcomes of a bank's memories from evaluation results")
+    p.add_argument("bank")
+    p.add_argument("--from", dest="results", nargs="+", required=True, metavar="RESULTS.jsonl")
+    p.add_argument("--out", default=None, help="write the updated bank here (default: update BANK in place)")
+    p.set_defaults(func=cmd_memory_update)
+
+    p = mem.add_parser("calibrate-guard", help="MemoGuard+'s acceptance threshold with a false-accept guarantee")
+    p.add_argument("--scenarios", nargs="+", required=True)
+    p.add_argument("--memory", required=True)
+    p.add_argument("--alpha", type=_rate("--alpha"), default=0.05, help="false-accept rate bound (default %(default)s)")
+    p.add_argument("--delta", type=_rate("--delta"), default=0.1,
+                   help="the bound holds with probability >= 1 - delta (default %(default)s)")
+    p.add_argument("--split", type=_rate("--split"), default=0.5,
+                   help="share of clean sources in the calibration part; the rest is held out (default %(default)s)")
+    p.add_argument("--trials", type=int, default=2, help="trials per scenario (default %(default)s)")
+    p.add_argument("--out", required=True)
+    add_common(p)
+    add_fallback(p)
+    p.set_defaults(func=lambda a: cmd_memory_calibrate_guard(a, run_spec))
