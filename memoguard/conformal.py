@@ -19,7 +19,7 @@ there is no dependency (MAPIE / crepes would bring scikit-learn for this one fun
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Sequence
 
 
@@ -108,5 +108,5 @@ def learn_then_test(scores: Sequence[float], bad: Sequence[bool], alpha: float, 
         p = binom_cdf(k, i, alpha)
         if p > delta:
             break
-        best = Calibration(lam, alpha, delta, len(pairs), i, k, p, upper_bound(k, i, delta))
-    return best
+        best = Calibration(lam, alpha, delta, len(pairs), i, k, p, math.nan)
+    return replace(best, bound=upper_bound(best.bad, best.accepted, delta) if best.accepted else 1.0)

@@ -1,0 +1,58 @@
+"""MemoGuard+ end to end in the graph world: the same seed gives the same records, online learning is
+deterministic and resumable, and guard calibration produces a threshold with its report."""
+
+import json
+import math
+
+import pytest
+
+from memoguard.records import trial_json
+from memoguard.sim.guard_calibration import calibrate_guard, split
+from memoguard.sim.online import evaluate_online
+from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.runner import run_episode
+from memoguard.sim.runspec import RunSpec, build_runtime, make_world
+from memoguard.policies import make_policy
+
+
+def _setup(generated_scenarios, tmp_path):
+    clean = [s for group in generated_scenarios.values() for s in group]
+    bank = tmp_path / "bank.json"
+    build_bank(clean, NOMINAL_BANK_POLICIES, 3, 0, RunSpec(), progress=False).save(bank)
+    return make_traps(clean, 0), RunSpec(bank_path=str(bank))
+
+
+def test_same_seed_same_records(generated_scenarios, tmp_path):
+    traps, spec = _setup(generated_scenarios, tmp_path)
+    runtime, world = build_runtime(spec), make_world(spec)
+    for s in traps[:9]:
+        a = trial_json(run_episode(world, make_policy("memo_guard_plus", runtime), s, 5))
+        b = trial_json(run_episode(make_world(spec), make_policy("memo_guard_plus", build_runtime(spec)), s, 5))
+        assert a == b and "explanation" in json.dumps(a)
+
+
+@pytest.mark.slow
+def test_online_learning_is_deterministic_and_resumes(generated_scenarios, tmp_path):
+    traps, spec = _setup(generated_scenarios, tmp_path)
+    one = evaluate_online(traps, "memo_guard_plus", 2, 1, spec, tmp_path / "a", tmp_path / "a.json", progress=False)
+    (tmp_path / "b").mkdir()
+    full = (tmp_path / "a" / "results.jsonl").read_text().splitlines(keepends=True)
+    (tmp_path / "b" / "results.jsonl").write_text("".join(full[: len(full) // 2]))  # interrupted halfway
+    two = evaluate_online(traps, "memo_guard_plus", 2, 1, spec, tmp_path / "b", tmp_path / "b.json", progress=False)
+    assert two.skipped == len(full) // 2
+    lines = [(tmp_path / d / "results.jsonl").read_text().splitlines() for d in "ab"]
+    assert lines[0] == lines[1] and one.summary == two.summary
+    a, b = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
+    assert a["memories"] == b["memories"] and a["provenance"][-1]["update"] == "online"
+    assert a["provenance"][-1]["reuse_outcomes"] > 0
+
+
+@pytest.mark.slow
+def test_calibrate_guard_reports_threshold_and_held_out_rate(generated_scenarios, tmp_path):
+    traps, spec = _setup(generated_scenarios, tmp_path)
+    cal, held = split(traps, 0.5, 0)
+    assert {s.trap.source_id for s in cal}.isdisjoint({s.trap.source_id for s in held})
+    report = calibrate_guard(traps, spec, 0.2, 0.2, 1, 0).to_json()
+    assert report["calibration_points"] > 0 and report["held_out"]["interval_95"][0] >= 0
+    if report["threshold"] != "inf":
+        assert report["far_upper_bound"] <= 0.2 + 1e-9 or math.isclose(report["far_upper_bound"], 0.2)
