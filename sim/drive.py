@@ -28,6 +28,10 @@ from memoguard.sim.scene import Scene, TerrainPatch
 
 OUTCOMES = ("success", "blocked", "stuck", "timeout")
 _SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+_DIVERGED = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
+                                   mujoco.mjtWarning.mjWARN_BADQPOS))
+"""MuJoCo resets a diverged simulation (NaN/Inf) to time 0 and goes on: a drive that kept stepping would
+never reach its timeout, so one of these warnings ends it at once."""
 _START_CELLS = 2
 """The planner starts from the robot's lateral cell +- this many (it may be between cells)."""
 _START_WINDOW = (1 << (2 * _START_CELLS + 1)) - 1
@@ -244,6 +248,8 @@ class _Driver:
         m.opt.disableflags |= _SENSOR_OFF  # sensors are read once per control step, below
         mujoco.mj_step(m, d, self.nstep)
         m.opt.disableflags &= ~_SENSOR_OFF
+        if any(d.warning[w].number for w in _DIVERGED):
+            raise RuntimeError(f"drive in {self.scene.scenario.id}: {check_healthy(d)} (the simulation diverged)")
         self.steps += self.nstep
         self.wheel_q = (float(d.qpos[h.wheel_qpos[0]]), float(d.qpos[h.wheel_qpos[1]]))
         self.energy_j += (motor_energy_j(volts[0], self.wheel_q[0] - q0[0], dt, cfg)

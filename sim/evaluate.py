@@ -24,7 +24,7 @@ from memoguard.memory import MemoryBank
 from memoguard.metrics import aggregate
 from memoguard.records import TrialResult, TrialSummary, trial_json, trial_key
 from memoguard.sim.audit import audit
-from memoguard.policies import uses_memory
+from memoguard.policies import POLICIES, uses_memory
 from memoguard.sim.backends import (DEFAULT_RETRIES, Backend, Done, Failed, Job, LocalBackend, TrialTask, fit_workers,
                                     run_tasks)
 from memoguard.sim.manifest import open_run, run_identity
@@ -61,7 +61,7 @@ def _job(scenarios: Sequence[Scenario], spec: RunSpec, emit: Callable[[TrialResu
     calibration) is built here first so that a bad or empty bank or an unreachable reasoner fails
     before any worker starts, and workers never calibrate concurrently."""
     bank = MemoryBank.load(spec.bank_path) if spec.bank_path is not None else None
-    retrieving = [p for p in policies if uses_memory(p)]
+    retrieving = [p for p in policies if p in POLICIES and uses_memory(p)]  # (workers may register more)
     if bank is not None and not len(bank) and retrieving:
         raise MemoGuardError(f"{spec.bank_path}: the memory bank holds no memories, and policies that retrieve "
                              f"from it cannot run ({bounded(retrieving)})")

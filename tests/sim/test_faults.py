@@ -136,7 +136,7 @@ def test_fuzzed_scenario_json_never_raises_anything_but_a_one_line_error(tmp_pat
     assert accepted + refused == FUZZ_CASES and accepted > 50 and refused > FUZZ_CASES // 2
 
 
-@pytest.mark.slow  # ~600 graph-world trials, and a CLI run of every 10th case (~15 s)
+@pytest.mark.slow  # a graph-world trial per accepted mutant, a CLI run of every 10th (~2 s, more under load)
 def test_fuzzed_scenarios_that_load_also_run_or_fail_in_one_line(tmp_path, capsys):
     """Mutants the parser accepts go through a graph-world trial (and every 10th through the CLI's
     `run`): any exception other than a one-line error is a failure."""
@@ -243,6 +243,7 @@ def test_physics_nan_mid_trial_fails_that_trial_with_a_reason_and_the_sweep_goes
     from test_physical_quick import write_tiny_table
     write_tiny_table(tmp_path / "cache")
     monkeypatch.setenv("MEMOGUARD_CACHE", str(tmp_path / "cache"))
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs the divergence to ./MUJOCO_LOG.TXT
     poisoned = {"seed": None, "now": None}
     reset, step = PhysicalWorld.reset, drive._Driver._step
 
@@ -264,4 +265,5 @@ def test_physics_nan_mid_trial_fails_that_trial_with_a_reason_and_the_sweep_goes
     rows = {r["trial"]: r for r in read_results(tmp_path / "eval" / "results.jsonl")}
     assert out.failed == 1 and rows[0]["attempts"] == 2
     assert "MuJoCo warnings" in rows[0]["error"] or "non-finite" in rows[0]["error"], rows[0]["error"]
-    assert "error" not in rows[1] and out.summary["overall"]["follow_planner"]["trials"] == 1
+    assert not rows[1].get("error"), rows[1]["error"]
+    assert out.summary["overall"]["follow_planner"]["trials"] == 1

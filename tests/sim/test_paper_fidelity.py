@@ -44,4 +44,6 @@ def test_always_reasoning_ignores_the_bank(reference_traps, tmp_path):
     without = evaluate(subset, ["always_reasoning"], 3, 0, RunSpec(profile="paper"), tmp_path / "a", progress=False)
     with_bank = evaluate(subset, ["always_reasoning"], 3, 0, RunSpec(profile="paper", bank_path=str(bank)),
                          tmp_path / "b", progress=False)
-    assert without.summary == with_bank.summary
+    metrics = lambda s: {k: v for k, v in s.items() if k != "run"}  # noqa: E731  (the manifests name the banks)
+    assert metrics(without.summary) == metrics(with_bank.summary)
+    assert without.summary["run"]["bank"] is None and with_bank.summary["run"]["bank"]

@@ -351,7 +351,7 @@ def test_cli_run_to_an_unwritable_recording_is_one_line_and_exit_2(tmp_path, sce
     scenario_file = tmp_path / "scenario_0.json"
     save_scenario(scenario, scenario_file)
     r = memoguard("run", scenario_file, "--policy", "always_reasoning", "--rrd", tmp_path)
-    assert r.returncode == 2 and "cannot write the recording" in r.stderr and r.stderr.count("\n") == 1
+    assert r.returncode == 2 and f"--rrd {tmp_path}: is a folder, not a file" in r.stderr and r.stderr.count("\n") == 1
 
 
 @pytest.mark.skipif(sys.platform == "darwin", reason="macOS always has a display")
