@@ -22,6 +22,9 @@ MemoGuard+ (policy `memo_guard_plus`; `memo_guard` is untouched):
 4. **Retained recharge.** A fallback decision to recharge (wait at the charger, retreat to it before
    inspecting) is kept for the episode and re-validated every step by the recharge-purpose contract,
    so the fallback is asked once per recharge instead of once per wait (`plus_retain_recharge`).
+   While it holds it comes first: a recharge is finished (the mission affordable with the contract's
+   margin) before a memory may send the robot on — otherwise retreat and reuse alternate near the
+   affordability line and the ping-pong burns the battery (seen in the physical world).
 5. **Calibrated guard.** With `plus_guard_threshold` λ (from `memoguard memory calibrate-guard`) a
    passing candidate is reused only if rank ≥ λ; λ = +inf means no reuse at all (always reason).
 
@@ -32,11 +35,13 @@ the chosen one won.
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass, replace
 from typing import Any
 
 from memoguard.actions import Action, Command
-from memoguard.contracts import RESOURCE, TOPOLOGY, ContractChecker, ContractVerdict
+from memoguard.contracts import RESOURCE, TOPOLOGY, CheckResult, ContractChecker, ContractVerdict
+from memoguard.graph import TopoGraph
 from memoguard.learning import is_demoted
 from memoguard.memory import EpisodicMemory, Outcome, ReuseRecord
 from memoguard.navigation import Navigator
@@ -108,6 +113,33 @@ class _Intent:
     to_node: str | None
 
 
+class _CachedChecker(ContractChecker):
+    """MemoGuard's checks, memoised on what they depend on: k candidates per decision would otherwise
+    cost k path-risk similarities and k route plans. Topology depends on the state only through its
+    node; the round-trip price only through node and confidence *level* (the planner's own key)."""
+
+    def __init__(self, config, profile):
+        super().__init__(config, profile)
+        self._topology: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
+        self._cost: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
+
+    def topology(self, m, state, graph, mission) -> CheckResult:
+        key = (mission, state.node, m.action, m.to_node, m.intent.map_class, m.contract)
+        per_graph = self._topology.setdefault(graph, {})
+        found = per_graph.get(key)
+        if found is None:
+            found = per_graph[key] = super().topology(m, state, graph, mission)
+        return found
+
+    def round_trip_cost(self, m, state, graph, mission, nav) -> float:
+        key = (mission, state.node, self.config.confidence_level(state.confidence), m.action, m.to_node)
+        per_graph = self._cost.setdefault(graph, {})
+        found = per_graph.get(key)
+        if found is None:
+            found = per_graph[key] = super().round_trip_cost(m, state, graph, mission, nav)
+        return found
+
+
 @register_policy
 class MemoGuardPlus(_MemoryPolicy):
     """Top-k validation with repair, learned outcomes, retained recharges and a calibrated guard."""
@@ -116,7 +148,7 @@ class MemoGuardPlus(_MemoryPolicy):
 
     def __init__(self, runtime: Runtime):
         super().__init__(runtime)
-        self.checker = ContractChecker(runtime.config, runtime.profile)
+        self.checker = _checker(runtime)
         self.ledger = runtime.ledger
         self.retained: Action | None = None
         """The recharge intent of this episode's last fallback call, while its contract holds."""
@@ -180,8 +212,11 @@ class MemoGuardPlus(_MemoryPolicy):
     # --- the decision ----------------------------------------------------------------------
     def _reuse(self, state, graph, mission, nav):
         c = self.config
-        found = self.retrieve(state, graph, mission, k=c.plus_top_k, min_score=c.plus_min_score)
         guard = c.plus_guard_threshold
+        retained = self._retained(state, graph, mission, nav, guard)
+        if retained is not None:  # a recharge under way is finished before any memory sends the robot on
+            return retained
+        found = self.retrieve(state, graph, mission, k=c.plus_top_k, min_score=c.plus_min_score)
         cands = [self.assess(i, r, self.learned(r.memory), self.replay(r.memory, state, nav), state, graph,
                              mission, nav) for i, r in enumerate(found)]
         pool = [x for x in cands if x.usable]
@@ -202,9 +237,6 @@ class MemoGuardPlus(_MemoryPolicy):
             reason = "no memory retrieved"
         elif not pool:
             reason = "no candidate passes, none repairable"
-        retained = self._retained(state, graph, mission, nav, guard)
-        if retained is not None:
-            return retained
         top = cands[0] if cands else None
         decision = self.reason(state, graph, mission, nav, tuple(x.retrieved for x in cands),
                                top.verdict if top else None)
@@ -228,3 +260,15 @@ class MemoGuardPlus(_MemoryPolicy):
         verdict = ContractVerdict((check,))
         return Decision(command, self.name, DecisionSource.RETAINED, verdict=verdict,
                         explanation=Explanation((), None, f"retained {self.retained.value}: {check.reason}", guard))
+
+
+_CHECKERS: dict[int, tuple[Runtime, _CachedChecker]] = {}
+"""By runtime identity (a Runtime is not hashable); it holds the runtime, so the id stays its own."""
+
+
+def _checker(runtime: Runtime) -> _CachedChecker:
+    """One memoising checker per runtime, shared by the per-trial policy objects of a sweep."""
+    found = _CHECKERS.get(id(runtime))
+    if found is None or found[0] is not runtime:
+        found = _CHECKERS[id(runtime)] = (runtime, _CachedChecker(runtime.config, runtime.profile))
+    return found[1]
