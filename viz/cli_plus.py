@@ -27,13 +27,14 @@ def _rate(name: str):
 
 def add_guard_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--guard", default=None, metavar="GUARD.json",
-                   help="MemoGuard+'s calibrated acceptance threshold (`memoguard memory calibrate-guard`)")
+                   help="MemoGuard+'s calibrated acceptance threshold (`memoguard memory calibrate-guard`) "
+                        "(default: none, the contracts alone)")
 
 
 def add_online_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--learn-online", default=None, metavar="BANK_OUT",
                    help="learn reuse outcomes trial by trial (one memory policy, in trial-key order, one "
-                        "process) and write the learned bank here")
+                        "process) and write the learned bank here (default: no online learning)")
 
 
 def with_guard(spec, path: str | None):
@@ -105,21 +106,22 @@ def cmd_memory_calibrate_guard(args: argparse.Namespace, run_spec) -> None:
 def add_memory_commands(mem, add_common, add_fallback, run_spec) -> None:
     """`memory update` and `memory calibrate-guard` under the `memory` sub-command."""
     p = mem.add_parser("update", help="learn reuse outcomes of a bank's memories from evaluation results")
-    p.add_argument("bank")
-    p.add_argument("--from", dest="results", nargs="+", required=True, metavar="RESULTS.jsonl")
+    p.add_argument("bank", help="the memory bank to update")
+    p.add_argument("--from", dest="results", nargs="+", required=True, metavar="RESULTS.jsonl",
+                   help="results.jsonl files of `memoguard eval` (required)")
     p.add_argument("--out", default=None, help="write the updated bank here (default: update BANK in place)")
     p.set_defaults(func=cmd_memory_update)
 
     p = mem.add_parser("calibrate-guard", help="MemoGuard+'s acceptance threshold with a false-accept guarantee")
-    p.add_argument("--scenarios", nargs="+", required=True)
-    p.add_argument("--memory", required=True)
+    p.add_argument("--scenarios", nargs="+", required=True, help="scenario files or folders (required)")
+    p.add_argument("--memory", required=True, help="the memory bank (required)")
     p.add_argument("--alpha", type=_rate("--alpha"), default=0.05, help="false-accept rate bound (default %(default)s)")
     p.add_argument("--delta", type=_rate("--delta"), default=0.1,
                    help="the bound holds with probability >= 1 - delta (default %(default)s)")
     p.add_argument("--split", type=_rate("--split"), default=0.5,
                    help="share of clean sources in the calibration part; the rest is held out (default %(default)s)")
     p.add_argument("--trials", type=int, default=2, help="trials per scenario (default %(default)s)")
-    p.add_argument("--out", required=True)
+    p.add_argument("--out", required=True, help="the guard file to write (required)")
     add_common(p)
     add_fallback(p)
     p.set_defaults(func=lambda a: cmd_memory_calibrate_guard(a, run_spec))
