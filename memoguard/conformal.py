@@ -7,10 +7,10 @@ tests H_λ: FAR(λ) > α for thresholds from strictest to loosest (fixed-sequenc
 multiplicity correction is needed) with the exact binomial p-value P(Bin(n_λ, α) ≤ k_λ), n_λ the
 accepted and k_λ the bad calibration points, and stops at the first λ it cannot reject at level δ.
 The last rejected λ has FAR ≤ α with probability ≥ 1 − δ over the calibration draw. The sequence is
-the distinct calibration scores, descending, from the first one that accepts enough points for a
-rejection to be possible (`min_points`, e.g. 22 at α = δ = 0.1): it is fixed by the scores alone,
-before any label is looked at. If the first tested λ already fails, no threshold achieves α and the
-guard is +inf (always reason).
+a grid of score quantiles (thresholds accepting 5 %, 10 %, … of the points), never fewer than a
+rejection needs (`min_points`, e.g. 22 at α = δ = 0.1): it is fixed by the scores alone, before any
+label is looked at. If the first tested λ already fails, no threshold achieves α and the guard is
++inf (always reason).
 
 The binomial tail and Clopper–Pearson bounds are a few lines of exact arithmetic in log space, so
 there is no dependency (MAPIE / crepes would bring scikit-learn for this one function).
@@ -87,26 +87,28 @@ class Calibration:
                 "empirical_far": self.bad / self.accepted if self.accepted else None}
 
 
-def learn_then_test(scores: Sequence[float], bad: Sequence[bool], alpha: float, delta: float) -> Calibration:
-    """The loosest threshold whose false-accept rate LTT certifies ≤ α at level δ (see module doc)."""
+def learn_then_test(scores: Sequence[float], bad: Sequence[bool], alpha: float, delta: float,
+                    step: float = 0.05) -> Calibration:
+    """The loosest threshold whose false-accept rate LTT certifies ≤ α at level δ (see module doc).
+
+    The tested thresholds are the scores that accept 5 %, 10 %, … (`step`) of the calibration points,
+    strictest first, from the first that accepts at least `min_points`: a grid fixed by the scores
+    alone. Testing every distinct score instead makes the first tests tiny, and one early bad point
+    ends a fixed sequence before it reaches thresholds the data could certify."""
     if len(scores) != len(bad):
         raise ValueError("scores and labels differ in length")
     if not (0 < alpha < 1 and 0 < delta < 1):
         raise ValueError("alpha and delta must lie in (0, 1)")
     pairs = sorted(zip(scores, bad), key=lambda p: -p[0])
-    best = Calibration(math.inf, alpha, delta, len(pairs), 0, 0, 1.0, 1.0)
-    n_min = min_points(alpha, delta)
-    k = 0
-    i = 0
-    while i < len(pairs):
-        lam = pairs[i][0]
-        while i < len(pairs) and pairs[i][0] == lam:  # ties enter together: accept iff score ≥ λ
-            k += pairs[i][1]
-            i += 1
-        if i < n_min:  # untestable: fewer points than any rejection needs (decided by scores, not labels)
-            continue
-        p = binom_cdf(k, i, alpha)
+    n = len(pairs)
+    best = Calibration(math.inf, alpha, delta, n, 0, 0, 1.0, 1.0)
+    counts = sorted({max(min_points(alpha, delta), math.ceil(q * step * n)) for q in range(1, round(1 / step) + 1)})
+    for want in (c for c in counts if c <= n):
+        lam = pairs[want - 1][0]
+        accepted = [b for s, b in pairs if s >= lam]  # ties enter together: accept iff score ≥ λ
+        k = sum(accepted)
+        p = binom_cdf(k, len(accepted), alpha)
         if p > delta:
             break
-        best = Calibration(lam, alpha, delta, len(pairs), i, k, p, math.nan)
+        best = Calibration(lam, alpha, delta, n, len(accepted), k, p, math.nan)
     return replace(best, bound=upper_bound(best.bad, best.accepted, delta) if best.accepted else 1.0)

@@ -2,8 +2,11 @@
 
 1. Split the scenarios by their clean source (so a trap's siblings never straddle the split) into a
    calibration and a held-out part.
-2. Run MemoGuard+ on the calibration part. Every decision at which it reused a memory (a candidate
-   passed the contracts) is a calibration point with the candidate's rank as its score.
+2. Run MemoGuard+ on the calibration part. One decision at which it reused a memory (a candidate
+   passed the contracts), drawn uniformly from the trial's reuses with a seed of the trial, is the
+   trial's calibration point, with the candidate's rank as its score: one point per trial, because
+   the reuses of one trial share its battery history and are far from exchangeable (with every reuse
+   as a point the held-out rate exceeded the certified bound).
 3. Label each point by a counterfactual rollout with the same seed: MemoGuard+ up to and including
    that reuse, then the fallback heuristic (uncharged) for the rest of the mission. The reuse is a
    *false accept* if the world refused its step, or the mission ended below the safe floor — the
@@ -16,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import random
 from dataclasses import dataclass, replace
 from typing import Sequence
 
@@ -75,7 +79,7 @@ def _label(world: World, runtime: Runtime, scenario: Scenario, seed: int, step: 
 
 
 def points(scenarios: Sequence[Scenario], trials: int, base_seed: int, spec: RunSpec) -> list[Point]:
-    """Every MemoGuard+ reuse in these trials, labelled by its counterfactual rollout."""
+    """One MemoGuard+ reuse per trial (uniformly drawn), labelled by its counterfactual rollout."""
     runtime = build_runtime(spec)
     world = make_world(spec)
     out: list[Point] = []
@@ -84,13 +88,15 @@ def points(scenarios: Sequence[Scenario], trials: int, base_seed: int, spec: Run
             seed = trial_seed(base_seed, s.id, t)
             policy: Policy = make_policy(POLICY, runtime)
             result = run_episode(world, policy, s, seed, trial=t)
-            for rec in result.steps:
-                d = rec.decision
-                if d.source != DecisionSource.MEMORY or d.explanation is None or d.explanation.chosen is None:
-                    continue
-                chosen = d.explanation.candidates[d.explanation.chosen]
-                out.append(Point(s.id, t, rec.step, chosen.rank, chosen.verdict.check("resource_trajectory").score,
-                                 _label(world, runtime, s, seed, rec.step, spec.config)))
+            reuses = [rec for rec in result.steps if rec.decision.source == DecisionSource.MEMORY
+                      and rec.decision.explanation is not None and rec.decision.explanation.chosen is not None]
+            if not reuses:
+                continue
+            rec = random.Random(seed).choice(reuses)
+            ex = rec.decision.explanation
+            chosen = ex.candidates[ex.chosen]
+            out.append(Point(s.id, t, rec.step, chosen.rank, chosen.verdict.check("resource_trajectory").score,
+                             _label(world, runtime, s, seed, rec.step, spec.config)))
     return out
 
 
