@@ -139,7 +139,8 @@ def test_local_and_ray_summaries_are_byte_identical(ray_cluster, sweep, tmp_path
     assert local == on_ray and json.loads(local)["overall"]["memo_guard"]["trials"] == 3 * len(traps)
     rows = lambda d: sorted(read_results(tmp_path / d / "results.jsonl"), key=lambda r: r["key"])  # noqa: E731
     assert rows("local") == rows("ray")
-    assert json.loads(local) == summarise(rows("local"), PAPER)  # what the file says, not just what the driver saw
+    tables = {k: v for k, v in json.loads(local).items() if k != "run"}  # "run" is the manifest, not a table
+    assert tables == summarise(rows("local"), PAPER)  # what the file says, not just what the driver saw
 
 
 def _session_alive(sid: int) -> list[int]:
