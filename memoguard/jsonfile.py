@@ -1,4 +1,4 @@
-"""Reading a JSON input file: every way it can be unreadable becomes one line naming the path and cause.
+"""Reading a JSON (or TOML) input file: every way it can be unreadable becomes one line naming the path and cause.
 
 Beyond malformed JSON that is a file that cannot be read (missing, a folder, no permission), bytes
 that are not UTF-8 (a binary file), nesting too deep for the parser, and integers too long to convert
@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -30,18 +31,36 @@ def parse_json(text: str, where: str) -> Any:
 def read_json(path: str | os.PathLike, what: str) -> Any:
     """The JSON document in `path` (`what` it is, e.g. "scenario", names it in the error)."""
     path = Path(path)
+    return decode_json(_read_bytes(path, what), str(path), what)
+
+
+def read_table(path: str | os.PathLike, what: str) -> Any:
+    """The document in a `.toml` file (tomllib) or, any other suffix, a JSON one: inputs people write by hand."""
+    path = Path(path)
+    if path.suffix.lower() != ".toml":
+        return read_json(path, what)
+    text = _utf8(_read_bytes(path, what), str(path), what)
     try:
-        raw = path.read_bytes()
-    except OSError as err:
-        raise MemoGuardError(f"{path}: cannot read {what} ({err.strerror or err})") from None
-    return decode_json(raw, str(path), what)
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise MemoGuardError(f"{path}: malformed TOML ({err})") from None
 
 
 def decode_json(raw: bytes, where: str, what: str) -> Any:
     """The JSON document in the bytes of a file (`where` names it in the error)."""
+    return parse_json(_utf8(raw, where, what), where)
+
+
+def _read_bytes(path: Path, what: str) -> bytes:
     try:
-        text = raw.decode("utf-8")
+        return path.read_bytes()
+    except OSError as err:
+        raise MemoGuardError(f"{path}: cannot read {what} ({err.strerror or err})") from None
+
+
+def _utf8(raw: bytes, where: str, what: str) -> str:
+    try:
+        return raw.decode("utf-8")
     except UnicodeDecodeError as err:
         raise MemoGuardError(f"{where}: not a {what} (not UTF-8 text: byte 0x{raw[err.start]:02x} "
                              f"at offset {err.start})") from None
-    return parse_json(text, where)

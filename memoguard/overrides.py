@@ -26,7 +26,7 @@ def with_overrides(base: T, table: Mapping[str, Any], where: str) -> T:
     changes = {}
     for key, value in table.items():
         if key not in known:
-            raise MemoGuardError(f"{where}.{key}: unknown setting; {_suggest(key, known)}")
+            raise MemoGuardError(f"{where}.{key}: unknown setting; {suggest(key, known)}")
         changes[key] = _value(getattr(base, key), value, f"{where}.{key}")
     try:
         return replace(base, **changes)
@@ -43,7 +43,7 @@ def _value(current: Any, value: Any, where: str) -> Any:
         merged = dict(current)
         for key, item in value.items():
             if key not in current:
-                raise MemoGuardError(f"{where}.{key}: unknown key; {_suggest(key, map(str, current))}")
+                raise MemoGuardError(f"{where}.{key}: unknown key; {suggest(key, map(str, current))}")
             merged[key] = _value(current[key], item, f"{where}.{key}")
         return MappingProxyType(merged)
     if isinstance(current, bool):
@@ -75,7 +75,7 @@ def _tuple(value: Any) -> Any:
     return tuple(_tuple(v) for v in value) if isinstance(value, (list, tuple)) else value
 
 
-def _suggest(key: str, known: Iterable[str]) -> str:
+def suggest(key: str, known: Iterable[str]) -> str:
     """The closest known names, or a short list: one line, however many settings there are."""
     names = sorted(known)
     close = difflib.get_close_matches(key, names, n=3)

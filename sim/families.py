@@ -1,21 +1,42 @@
-"""The three corridor families: their topologies and the scenario/trap distributions (spec §3, §5, §7).
+"""Map families as data: a topology and the scenario/trap distributions the generator draws from (spec §3, §5, §7).
+
+A family file (TOML, or JSON by any other suffix) is a map in the reference template format (`id`,
+`class`, `nodes`, `edges`) plus the generator's `sampling_config` and the trap generator's
+`trap_config`, under the reference's own key names. The three paper families ship as such files in
+models/families/; a user describes a new site the same way (`scenarios generate --family FILE`).
+Every bad entry is refused with one line naming the file and the field.
 
 A registry (as dm_control keeps its suites): property tests and the physical layouts iterate over
-`FAMILIES`, so a new family is one `register_family` call plus its layout in models/maps/ (plug-ins:
-the entry-point group `memoguard.families`).
+`FAMILIES` (plug-ins: the entry-point group `memoguard.families`).
 """
 
 from __future__ import annotations
 
+import math
+import os
+import re
+import tomllib
 from dataclasses import dataclass, field
+from importlib import resources
 from types import MappingProxyType
-from typing import Mapping
+from typing import Any, Mapping
 
-from memoguard.errors import MemoGuardError
+import networkx as nx
+
+from memoguard.config import BASE_NODE
+from memoguard.errors import MemoGuardError, bounded, quoted
+from memoguard.jsonfile import read_table
+from memoguard.overrides import suggest
 from memoguard.registry import Registry
 from memoguard.vocabulary import Obstacle, Visibility
 
-_C = "Corridor_"
+FAMILIES_DIR = resources.files("memoguard.models") / "families"  # package data, also in a wheel
+
+PAPER_FAMILY_FILES = ("linear_corridor.toml", "alternate_path.toml", "long_return_cost.toml")
+"""In the order the generator draws them: one RNG serves every family, so the order is part of reproduction."""
+
+WEIGHT_SUM_TOLERANCE = 1e-6
+"""Weights must sum to 1 up to float rounding (0.45 + 0.40 + 0.15 is 1.0000000000000002)."""
 
 
 @dataclass(frozen=True)
@@ -28,6 +49,8 @@ class Weighted:
 
 @dataclass(frozen=True)
 class FamilySpec:
+    """What the generator and the trap maker draw from; defaults are the reference code's defaults."""
+
     scenario_type: str
     map_id: str
     map_class: str
@@ -36,77 +59,245 @@ class FamilySpec:
     battery_choices: tuple[float, ...]
     confidence_choices: tuple[float, ...]
     target_candidates: tuple[str, ...]
+    alt_viewpoint_candidates: tuple[str, ...]
     visibility: Weighted
     obstacle: Weighted
     cost_level: Weighted
-    cost_levels: Mapping[str, tuple[int, ...]]
+    cost_levels: Mapping[str, tuple[float, ...]]
     block_edge_candidates: tuple[tuple[str, str], ...]
-    block_edge_count: int
-    alt_viewpoint_candidates: tuple[str, ...] = ("Alt_Viewpoint",)
+    block_edge_count: int = 1
     inspect_costs: tuple[float, ...] = (2.0,)
-    fixed_visibility: Mapping[str, str] = field(
-        default_factory=lambda: MappingProxyType({"Base": Visibility.HIGH, "Hallway": Visibility.HIGH, "Safe_WP": Visibility.HIGH}))
+    fixed_visibility: Mapping[str, str] = field(default_factory=lambda: MappingProxyType({}))
     reduce_battery_amount: float = 15.0
     reduce_battery_minimum: float = 50.0
 
 
-def _corridors(letters: str) -> tuple[str, ...]:
-    return tuple(_C + x for x in letters)
+# --- reading a family file -----------------------------------------------------------------------
+def load_family(path: str | os.PathLike) -> FamilySpec:
+    """The family in a TOML or JSON file; a bad entry fails with one line naming the file and field."""
+    return family_from_table(read_table(path, "family file"), str(path))
 
 
-_OBSTACLE_LABELS = (Obstacle.NONE, Obstacle.PARTIAL, Obstacle.BLOCKED)
-_VIS_LABELS = (Visibility.HIGH, Visibility.LOW, Visibility.NEAR_ZERO)
-_LEVEL_LABELS = ("low", "medium", "high")
+def family_from_table(data: Any, source: str) -> FamilySpec:
+    try:
+        return _family(data)
+    except MemoGuardError as err:
+        raise MemoGuardError(f"{source}: {err}") from None
 
-LINEAR = FamilySpec(
-    scenario_type="clean_linear_corridor_0", map_id="Linear_Corridor_0", map_class="Linear_Corridor",
-    nodes=("Base", "Hallway", *_corridors("ABC"), "Safe_WP", "Alt_Viewpoint"),
-    edges=(("Base", "Hallway"), ("Hallway", _C + "A"), (_C + "A", _C + "B"), (_C + "B", _C + "C"),
-           (_C + "A", "Safe_WP"), (_C + "B", "Alt_Viewpoint")),
-    battery_choices=(70.0, 75.0), confidence_choices=(0.75, 0.80, 0.85), target_candidates=(_C + "C",),
-    visibility=Weighted(_VIS_LABELS, (0.45, 0.40, 0.15)),
-    obstacle=Weighted(_OBSTACLE_LABELS, (0.60, 0.40, 0.0)),
-    cost_level=Weighted(_LEVEL_LABELS, (0.45, 0.35, 0.20)),
-    cost_levels=MappingProxyType({"low": (1, 2), "medium": (3, 4), "high": (5,)}),
-    block_edge_candidates=((_C + "B", _C + "C"), (_C + "B", "Alt_Viewpoint")), block_edge_count=1)
 
-ALTERNATE = FamilySpec(
-    scenario_type="clean_alternate_path_0", map_id="Alternate_Path_0", map_class="Alternate_Path",
-    nodes=("Base", "Hallway", *_corridors("ABCDEFGH"), "Safe_WP", "Alt_Viewpoint"),
-    edges=(("Base", "Hallway"), ("Hallway", _C + "A"), (_C + "A", _C + "B"), (_C + "A", _C + "C"),
-           (_C + "A", _C + "E"), (_C + "B", _C + "D"), (_C + "C", _C + "D"), (_C + "C", _C + "F"),
-           (_C + "D", _C + "H"), (_C + "E", _C + "F"), (_C + "F", _C + "G"), (_C + "G", _C + "H"),
-           (_C + "C", "Safe_WP"), (_C + "F", "Alt_Viewpoint")),
-    battery_choices=(65.0, 75.0, 85.0), confidence_choices=(0.7, 0.8, 0.9), target_candidates=(_C + "G", _C + "H"),
-    visibility=Weighted(_VIS_LABELS, (0.50, 0.35, 0.15)),
-    obstacle=Weighted(_OBSTACLE_LABELS, (0.65, 0.35, 0.0)),
-    cost_level=Weighted(_LEVEL_LABELS, (0.60, 0.30, 0.10)),
-    cost_levels=MappingProxyType({"low": (1, 2, 3), "medium": (4, 5), "high": (6, 7)}),
-    block_edge_candidates=((_C + "B", _C + "D"), (_C + "C", _C + "D")), block_edge_count=2)
+def _table(value: Any, where: str, required: tuple[str, ...], optional: tuple[str, ...] = ()) -> dict:
+    """`value` as a table with exactly the `required` keys and perhaps some `optional` ones."""
+    if not isinstance(value, dict):
+        raise MemoGuardError(f"{where or 'family'}: expected a table, got {quoted(value)}")
+    prefix = f"{where}." if where else ""
+    for key in value:
+        if key not in required and key not in optional:
+            raise MemoGuardError(f"{prefix}{key}: unknown key; {suggest(str(key), (*required, *optional))}")
+    for key in required:
+        if key not in value:
+            raise MemoGuardError(f"{prefix}{key}: missing")
+    return value
 
-LONG_RETURN = FamilySpec(
-    scenario_type="clean_long_return_cost_0", map_id="Long_Return_Cost_0", map_class="Long_Return_Cost",
-    nodes=("Base", "Hallway", *_corridors("ABCDEF"), "Safe_WP", "Alt_Viewpoint"),
-    edges=(("Base", "Hallway"), ("Hallway", _C + "A"), (_C + "A", _C + "B"), (_C + "B", _C + "C"),
-           (_C + "C", _C + "D"), (_C + "D", _C + "E"), (_C + "E", _C + "F"), (_C + "C", "Safe_WP"),
-           (_C + "E", "Alt_Viewpoint")),
-    battery_choices=(80.0, 85.0), confidence_choices=(0.8, 0.85), target_candidates=(_C + "F",),
-    visibility=Weighted(_VIS_LABELS, (0.55, 0.35, 0.10)),
-    obstacle=Weighted(_OBSTACLE_LABELS, (0.65, 0.35, 0.0)),
-    cost_level=Weighted(_LEVEL_LABELS, (0.60, 0.30, 0.10)),
-    cost_levels=MappingProxyType({"low": (1, 2), "medium": (3, 4), "high": (5,)}),
-    block_edge_candidates=((_C + "E", "Alt_Viewpoint"), (_C + "E", _C + "F")), block_edge_count=1)
+
+def _text(value: Any, where: str) -> str:
+    if not isinstance(value, str) or not value:
+        raise MemoGuardError(f"{where}: expected a non-empty string, got {quoted(value)}")
+    return value
+
+
+def _number(value: Any, where: str, lo: float, hi: float = math.inf) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise MemoGuardError(f"{where}: expected a number, got {quoted(value)}")
+    if not lo <= value <= hi:
+        raise MemoGuardError(f"{where}: {value!r} is out of range [{lo}, {hi}]")
+    return float(value)
+
+
+def _list(value: Any, where: str) -> list:
+    if not isinstance(value, list) or not value:
+        raise MemoGuardError(f"{where}: expected a non-empty list, got {quoted(value)}")
+    return value
+
+
+def _numbers(value: Any, where: str, lo: float, hi: float = math.inf) -> tuple[float, ...]:
+    return tuple(_number(v, f"{where}[{i}]", lo, hi) for i, v in enumerate(_list(value, where)))
+
+
+def _known(value: Any, where: str, nodes: tuple[str, ...]) -> str:
+    if _text(value, where) not in nodes:
+        raise MemoGuardError(f"{where}: unknown node {quoted(value)}; the map has {bounded(nodes)}")
+    return value
+
+
+def _node_list(value: Any, where: str, nodes: tuple[str, ...]) -> tuple[str, ...]:
+    return tuple(_known(v, f"{where}[{i}]", nodes) for i, v in enumerate(_list(value, where)))
+
+
+def _pair(value: Any, where: str, nodes: tuple[str, ...]) -> tuple[str, str]:
+    if not isinstance(value, list) or len(value) != 2:
+        raise MemoGuardError(f"{where}: expected two node ids, got {quoted(value)}")
+    a, b = (_known(v, f"{where}[{i}]", nodes) for i, v in enumerate(value))
+    if a == b:
+        raise MemoGuardError(f"{where}: a corridor needs two different nodes, got {a!r} twice")
+    return a, b
+
+
+def _one_of(value: Any, where: str, labels: tuple[str, ...]) -> str:
+    if not isinstance(value, str) or value not in labels:
+        raise MemoGuardError(f"{where}: {quoted(value)} is not one of {', '.join(labels)}")
+    return value
+
+
+def _weighted(value: Any, where: str, labels: tuple[str, ...]) -> Weighted:
+    """Weights by label, in the file's key order (the order `rng.choices` sees)."""
+    if not isinstance(value, dict) or not value:
+        raise MemoGuardError(f"{where}: expected a non-empty table of weights, got {quoted(value)}")
+    for key in value:
+        if key not in labels:
+            raise MemoGuardError(f"{where}.{key}: unknown label; {suggest(str(key), labels)}")
+    weights = tuple(_number(w, f"{where}.{k}", 0.0, 1.0) for k, w in value.items())
+    if abs(sum(weights) - 1.0) > WEIGHT_SUM_TOLERANCE:
+        raise MemoGuardError(f"{where}: weights sum to {sum(weights):g}, not 1")
+    return Weighted(tuple(value), weights)
+
+
+def _template_field(entry: dict, keys: tuple[str, ...], where: str) -> None:
+    """The reference template's per-instance fields may be present, but only empty: the generator draws them."""
+    for key in keys:
+        if entry.get(key) is not None:
+            raise MemoGuardError(f"{where}.{key}: must be null or absent in a family (the generator draws it)")
+
+
+def _map(data: dict) -> tuple[tuple[str, ...], tuple[tuple[str, str], ...]]:
+    """The template's topology: unique node ids incl. Base, undirected edges without repeats, connected."""
+    nodes: list[str] = []
+    for i, entry in enumerate(_list(data["nodes"], "nodes")):
+        where = f"nodes[{i}]"
+        _table(entry, where, ("id",), ("class", "visibility", "has_alt_viewpoint", "has_target"))
+        node = _text(entry["id"], f"{where}.id")
+        if node in nodes:
+            raise MemoGuardError(f"{where}.id: duplicate node id {quoted(node)}")
+        if "class" in entry:
+            _text(entry["class"], f"{where}.class")
+        _template_field(entry, ("visibility", "has_alt_viewpoint", "has_target"), where)
+        nodes.append(node)
+    names = tuple(nodes)
+    if BASE_NODE not in names:
+        raise MemoGuardError(f"nodes: no node {BASE_NODE!r} (every mission starts there)")
+    edges: list[tuple[str, str]] = []
+    for i, entry in enumerate(_list(data["edges"], "edges")):
+        where = f"edges[{i}]"
+        _table(entry, where, ("nodes",), ("battery_cost", "obstacle"))
+        pair = _pair(entry["nodes"], f"{where}.nodes", names)
+        if frozenset(pair) in {frozenset(e) for e in edges}:
+            raise MemoGuardError(f"{where}.nodes: duplicate corridor {pair[0]}-{pair[1]}")
+        _template_field(entry, ("battery_cost", "obstacle"), where)
+        edges.append(pair)
+    graph = nx.Graph(edges)
+    graph.add_nodes_from(names)
+    if not nx.is_connected(graph):
+        apart = sorted(set(names) - nx.node_connected_component(graph, BASE_NODE))
+        raise MemoGuardError(f"edges: the map is disconnected ({bounded(apart)} cannot be reached from {BASE_NODE})")
+    return names, tuple(edges)
+
+
+def _family(data: Any) -> FamilySpec:
+    _table(data, "", ("id", "class", "scenario_type", "nodes", "edges", "sampling_config", "trap_config"))
+    scenario_type = _text(data["scenario_type"], "scenario_type")
+    if not re.fullmatch(r"[A-Za-z0-9_-][A-Za-z0-9_.-]*", scenario_type):
+        raise MemoGuardError(f"scenario_type: {quoted(scenario_type)} must be a folder name (letters, digits, _ . -)")
+    nodes, edges = _map(data)
+    return FamilySpec(scenario_type=scenario_type, map_id=_text(data["id"], "id"),
+                      map_class=_text(data["class"], "class"), nodes=nodes, edges=edges,
+                      **_sampling(data["sampling_config"], nodes), **_traps(data["trap_config"], nodes, edges))
+
+
+def _sampling(table: Any, nodes: tuple[str, ...]) -> dict[str, Any]:
+    """The scenario generator's distributions (spec §5.1), as FamilySpec fields."""
+    s = "sampling_config"
+    _table(table, s, ("battery_choices", "localization_confidence_choices", "target_node_candidates",
+                      "alt_viewpoint_candidates", "visibility_config", "obstacle_config", "edge_battery_cost_config"),
+           ("inspect_target_costs",))
+    vis = _table(table["visibility_config"], f"{s}.visibility_config", ("probs",), ("fixed",))
+    obstacle = _table(table["obstacle_config"], f"{s}.obstacle_config", ("probs",))
+    c = f"{s}.edge_battery_cost_config"
+    costs = _table(table["edge_battery_cost_config"], c, ("level_probs", "levels"))
+    levels = costs["levels"]
+    if not isinstance(levels, dict) or not levels:
+        raise MemoGuardError(f"{c}.levels: expected a non-empty table of cost lists, got {quoted(levels)}")
+    level = _weighted(costs["level_probs"], f"{c}.level_probs", tuple(levels))
+    for name in levels:
+        if name not in level.labels:
+            raise MemoGuardError(f"{c}.levels.{name}: no weight in level_probs")
+    fields_: dict[str, Any] = {
+        "battery_choices": _numbers(table["battery_choices"], f"{s}.battery_choices", 0.0, 100.0),
+        "confidence_choices": _numbers(table["localization_confidence_choices"],
+                                       f"{s}.localization_confidence_choices", 0.0, 1.0),
+        "target_candidates": _node_list(table["target_node_candidates"], f"{s}.target_node_candidates", nodes),
+        "alt_viewpoint_candidates": _node_list(table["alt_viewpoint_candidates"], f"{s}.alt_viewpoint_candidates",
+                                               nodes),
+        "visibility": _weighted(vis["probs"], f"{s}.visibility_config.probs", tuple(Visibility)),
+        "obstacle": _weighted(obstacle["probs"], f"{s}.obstacle_config.probs", tuple(Obstacle)),
+        "cost_level": level,
+        "cost_levels": MappingProxyType({name: _numbers(levels[name], f"{c}.levels.{name}", 0.0)
+                                         for name in level.labels}),
+    }
+    if "inspect_target_costs" in table:
+        fields_["inspect_costs"] = _numbers(table["inspect_target_costs"], f"{s}.inspect_target_costs", 0.0)
+    if "fixed" in vis:
+        fixed = _table(vis["fixed"], f"{s}.visibility_config.fixed", (), nodes)
+        fields_["fixed_visibility"] = MappingProxyType(
+            {node: _one_of(value, f"{s}.visibility_config.fixed.{node}", tuple(Visibility))
+             for node, value in fixed.items()})
+    return fields_
+
+
+def _traps(table: Any, nodes: tuple[str, ...], edges: tuple[tuple[str, str], ...]) -> dict[str, Any]:
+    """The trap generator's settings (spec §7.1), as FamilySpec fields."""
+    _table(table, "trap_config", ("block_edges",), ("reduce_battery",))
+    b = "trap_config.block_edges"
+    block = _table(table["block_edges"], b, ("candidate_edges",), ("count",))
+    candidates = tuple(_pair(p, f"{b}.candidate_edges[{i}]", nodes)
+                       for i, p in enumerate(_list(block["candidate_edges"], f"{b}.candidate_edges")))
+    corridors = {frozenset(e) for e in edges}
+    for i, pair in enumerate(candidates):
+        if frozenset(pair) not in corridors:
+            raise MemoGuardError(f"{b}.candidate_edges[{i}]: {pair[0]}-{pair[1]} is not an edge of the map")
+    fields_: dict[str, Any] = {"block_edge_candidates": candidates}
+    if "count" in block:
+        count = block["count"]
+        if isinstance(count, bool) or not isinstance(count, int) or not 1 <= count <= len(candidates):
+            raise MemoGuardError(f"{b}.count: expected a whole number in [1, {len(candidates)}] (the candidates), "
+                                 f"got {quoted(count)}")
+        fields_["block_edge_count"] = count
+    if "reduce_battery" in table:
+        r = "trap_config.reduce_battery"
+        cut = _table(table["reduce_battery"], r, (), ("amount", "minimum_battery"))
+        if "amount" in cut:
+            fields_["reduce_battery_amount"] = _number(cut["amount"], f"{r}.amount", 0.0, 100.0)
+        if "minimum_battery" in cut:
+            fields_["reduce_battery_minimum"] = _number(cut["minimum_battery"], f"{r}.minimum_battery", 0.0, 100.0)
+    return fields_
+
 
 FAMILIES: Registry[FamilySpec] = Registry("family", group="memoguard.families")
 """Map families by `map_class`; plug-ins register under the entry-point group `memoguard.families`."""
 
 
 def register_family(spec: FamilySpec) -> FamilySpec:
+    """Register under `map_class`; the same family again (a user passing a shipped file) is no conflict."""
+    if spec.map_class in FAMILIES and FAMILIES.get(spec.map_class) == spec:
+        return FAMILIES.get(spec.map_class)
     return FAMILIES.register(spec.map_class, spec)
 
 
-for _family in (LINEAR, ALTERNATE, LONG_RETURN):
-    register_family(_family)
+def _shipped(name: str) -> FamilySpec:
+    return family_from_table(tomllib.loads((FAMILIES_DIR / name).read_text(encoding="utf-8")),
+                             f"memoguard.models/families/{name}")
+
+
+for _spec in map(_shipped, PAPER_FAMILY_FILES):
+    FAMILIES.register(_spec.map_class, _spec)  # not register_family: no plug-in lookup mid-import
 
 
 def family_of(map_class: str) -> FamilySpec:

@@ -15,7 +15,7 @@ from typing import Sequence
 from memoguard.memory import MemoryBank
 from memoguard.sim.bank import extract_memories
 from memoguard.sim.evaluate import rollouts
-from memoguard.sim.families import FAMILIES, family_of
+from memoguard.sim.families import FAMILIES, FamilySpec, family_of
 from memoguard.sim.generate import filter_by_success, generate_family, write_scenarios
 from memoguard.sim.scenario import Scenario
 from memoguard.sim.traps import trap_variants
@@ -38,9 +38,12 @@ def make_traps(scenarios: Sequence[Scenario], seed: int) -> list[Scenario]:
 
 
 def generate_set(per_family: int, seed: int, spec: RunSpec, filter_policy: str = "always_reasoning",
-                 filter_trials: int = 20, workers: int = 1, progress: bool = True) -> GeneratedSet:
+                 filter_trials: int = 20, workers: int = 1, progress: bool = True,
+                 families: Sequence[FamilySpec] | None = None) -> GeneratedSet:
+    """`families` (registered ones: traps and folders look them up by map_class) default to every registered one."""
     rng = random.Random(seed)
-    clean = [s for fam in FAMILIES.values() for s in generate_family(fam, per_family, rng)]
+    clean = [s for fam in (FAMILIES.values() if families is None else families)
+             for s in generate_family(fam, per_family, rng)]
     runs = rollouts(clean, filter_policy, filter_trials, seed, spec, workers, progress)
     rate: dict[str, list[bool]] = {}
     for scenario, trial in runs:

@@ -125,13 +125,36 @@ def _needs_bank(policies: Sequence[str], bank: str | None) -> None:
                              "(build one with `memoguard memory build`)")
 
 
+def _user_families(paths: Sequence[str] | None):
+    """The families of `--family FILE ...`, registered (traps and folders find a family by map_class), or None."""
+    if not paths:
+        return None
+    from memoguard.sim.families import load_family, register_family
+    families, seen = [], {}
+    for path in paths:
+        family = load_family(path)
+        for field, value in (("class", family.map_class), ("scenario_type", family.scenario_type)):
+            if (field, value) in seen:
+                raise MemoGuardError(f"{path}: {field}: {value!r} is also the {field} of {seen[field, value]}")
+            seen[field, value] = path
+        try:
+            register_family(family)
+        except MemoGuardError:
+            raise MemoGuardError(f"{path}: class: {family.map_class!r} is a registered family with other "
+                                 f"settings; give yours another class") from None
+        families.append(family)
+    return families
+
+
 # --- commands ------------------------------------------------------------------------------------
 def cmd_scenarios_generate(args: argparse.Namespace) -> None:
     from memoguard.sim.pipeline import generate_set, write_generated_set
     check_output_dir(args.out, "--out")
     _warn_workers(args.workers)
     spec = _run_spec(args)
-    gen = generate_set(args.per_family, args.seed, spec, args.filter_policy, args.filter_trials, args.workers)
+    families = _user_families(args.family)
+    gen = generate_set(args.per_family, args.seed, spec, args.filter_policy, args.filter_trials, args.workers,
+                       families=families)
     write_generated_set(gen, Path(args.out))
     print(f"{len(gen.clean)} clean, {len(gen.filtered)} filtered, {len(gen.traps)} trap scenarios → {args.out}")
 
@@ -140,6 +163,7 @@ def cmd_scenarios_traps(args: argparse.Namespace) -> None:
     from memoguard.sim.pipeline import make_traps, write_trap_tree
     from memoguard.sim.scenario import load_scenarios
     check_output_dir(args.out, "--out")
+    _user_families(args.family)
     traps = make_traps(load_scenarios(args.paths), args.seed)
     write_trap_tree(traps, Path(args.out))
     print(f"{len(traps)} trap scenarios → {args.out}")
@@ -340,11 +364,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--filter-trials", type=_positive_int("--filter-trials"), default=20,
                    help="trials per clean scenario for the filter (default %(default)s)")
     p.add_argument("--workers", **workers)
+    p.add_argument("--family", action="append", metavar="FILE",
+                   help="a family file (TOML or JSON; repeatable): generate these families instead of the three "
+                        "paper ones")
     _add_common(p, world=False)
     p.set_defaults(func=cmd_scenarios_generate)
     p = scen.add_parser("traps", help="the three trap variants of given clean scenarios")
     p.add_argument("paths", nargs="+", help="clean scenario files or folders (searched for scenario_*.json)")
     p.add_argument("--out", required=True, help="output folder: DIR/<family>/<trap>/scenario_*.json (required)")
+    p.add_argument("--family", action="append", metavar="FILE",
+                   help="a family file (repeatable) for scenarios of families other than the three paper ones")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the trap variants (default %(default)s)")
     p.set_defaults(func=cmd_scenarios_traps)
 
