@@ -365,15 +365,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="trials per clean scenario for the filter (default %(default)s)")
     p.add_argument("--workers", **workers)
     p.add_argument("--family", action="append", metavar="FILE",
-                   help="a family file (TOML or JSON; repeatable): generate these families instead of the three "
-                        "paper ones")
+                   help="a family file (TOML or JSON; repeatable) to generate instead of the default, the three "
+                        "paper families")
     _add_common(p, world=False)
     p.set_defaults(func=cmd_scenarios_generate)
     p = scen.add_parser("traps", help="the three trap variants of given clean scenarios")
     p.add_argument("paths", nargs="+", help="clean scenario files or folders (searched for scenario_*.json)")
     p.add_argument("--out", required=True, help="output folder: DIR/<family>/<trap>/scenario_*.json (required)")
     p.add_argument("--family", action="append", metavar="FILE",
-                   help="a family file (repeatable) for scenarios of families other than the three paper ones")
+                   help="a family file (repeatable) for scenarios of other families than the default, the three "
+                        "paper ones")
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the trap variants (default %(default)s)")
     p.set_defaults(func=cmd_scenarios_traps)
 
