@@ -1,0 +1,54 @@
+"""Time and quality of the automatic layout (`sim/autolayout.py`) against node count.
+
+    python benchmarks/bench_autolayout.py [--seeds N]
+
+Lays out the seeded random planar topologies of tests/sim/test_autolayout.py, grouped by node count,
+and prints per group: layouts tried, failures (MemoGuardError), median seconds per layout and the
+median / max corridor length (centre to centre, metres).
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sim"))
+
+from test_autolayout import topology  # noqa: E402
+
+from memoguard.errors import MemoGuardError  # noqa: E402
+from memoguard.sim.autolayout import LayoutConfig, generate_layout  # noqa: E402
+
+BINS = ((5, 10), (11, 20), (21, 30), (31, 40))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=240)
+    args = parser.parse_args()
+    config = LayoutConfig()
+    rows: dict[tuple[int, int], list[tuple[float, float, float] | None]] = {b: [] for b in BINS}
+    for seed in range(args.seeds):
+        g = topology(seed)
+        start = time.perf_counter()
+        try:
+            layout = generate_layout(sorted(g.nodes), sorted(g.edges), config=config)
+        except MemoGuardError:
+            result = None
+        else:
+            lengths = [c.length_m for c in layout.corridors]
+            result = (time.perf_counter() - start, statistics.median(lengths), max(lengths))
+        rows[next(b for b in BINS if b[0] <= g.number_of_nodes() <= b[1])].append(result)
+    print("nodes   layouts  failed  s/layout  median m  max m")
+    for (lo, hi), results in rows.items():
+        ok = [r for r in results if r is not None]
+        if ok:
+            print(f"{lo:>2}-{hi:<4} {len(results):>8} {len(results) - len(ok):>7} {statistics.median(r[0] for r in ok):>9.2f}"
+                  f" {statistics.median(r[1] for r in ok):>9.1f} {max(r[2] for r in ok):>6.1f}")
+
+
+if __name__ == "__main__":
+    main()
