@@ -13,8 +13,6 @@ step limit; plug-ins register through the entry-point group `memoguard.worlds`.
 from __future__ import annotations
 
 import importlib
-import json
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Protocol
@@ -23,6 +21,7 @@ from memoguard.actions import Command
 from memoguard.config import Profile, SimConfig
 from memoguard.errors import MemoGuardError
 from memoguard.graph import TopoGraph
+from memoguard.jsonfile import read_table
 from memoguard.overrides import with_overrides
 from memoguard.registry import Registry
 from memoguard.state import RobotState
@@ -88,15 +87,8 @@ def make_world(name: str, config: SimConfig, profile: Profile, world_config: Any
 
 
 def load_world_config(name: str, path: str | Path) -> Any:
-    """A world's config with the settings of a TOML (or .json) file applied over its defaults."""
+    """A world's config with the settings of a `.toml` (or JSON) file applied over its defaults."""
     spec = world_spec(name)
     if spec.config_type is None:
         raise MemoGuardError(f"world {name!r} has no settings to configure")
-    try:
-        text = Path(path).read_text(encoding="utf-8")
-        table = json.loads(text) if str(path).endswith(".json") else tomllib.loads(text)
-    except (OSError, UnicodeDecodeError) as err:
-        raise MemoGuardError(f"{path}: cannot read world config ({err})") from None
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as err:
-        raise MemoGuardError(f"{path}: not valid {'JSON' if str(path).endswith('.json') else 'TOML'} ({err})") from None
-    return with_overrides(spec.default_config(), table, Path(path).name)
+    return with_overrides(spec.default_config(), read_table(path, "world config"), Path(path).name)
