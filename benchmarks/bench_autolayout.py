@@ -3,8 +3,9 @@
     python benchmarks/bench_autolayout.py [--seeds N]
 
 Lays out the seeded random planar topologies of tests/sim/test_autolayout.py, grouped by node count,
-and prints per group: layouts tried, failures (MemoGuardError), median seconds per layout and the
-median / max corridor length (centre to centre, metres).
+and prints per group: layouts tried, refusals (MemoGuardError: the generator could not satisfy the
+geometry), invalid layouts (produced but failing the tests' geometric checks — must be 0), median
+seconds per layout and the median / max corridor length (centre to centre, metres).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sim"))
 
-from test_autolayout import topology  # noqa: E402
+from test_autolayout import assert_valid, topology  # noqa: E402
 
 from memoguard.errors import MemoGuardError  # noqa: E402
 from memoguard.sim.autolayout import LayoutConfig, generate_layout  # noqa: E402
@@ -39,10 +40,11 @@ def main() -> None:
         except MemoGuardError:
             result = None
         else:
+            assert_valid(layout, g)  # a layout it produces must be valid: an AssertionError stops the run
             lengths = [c.length_m for c in layout.corridors]
             result = (time.perf_counter() - start, statistics.median(lengths), max(lengths))
         rows[next(b for b in BINS if b[0] <= g.number_of_nodes() <= b[1])].append(result)
-    print("nodes   layouts  failed  s/layout  median m  max m")
+    print("nodes   layouts refused  s/layout  median m  max m   (every produced layout valid)")
     for (lo, hi), results in rows.items():
         ok = [r for r in results if r is not None]
         if ok:

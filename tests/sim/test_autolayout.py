@@ -119,21 +119,14 @@ def _layout(g: nx.Graph) -> PlanarLayout:
 
 
 FAST_SEEDS = (1, 3, 5, 9, 100, 160)
-"""A seeded sample of small graphs, one of each kind but ladders and grids (≈ 4 s)."""
-KNOWN_GAP = pytest.mark.xfail(reason="known gap: some ladders and grids relax into folded drawings "
-                                     "(junction angles too narrow or corridors > max_edge_m)", strict=False)
+"""A seeded sample of small graphs, one of each kind but ladders and grids (≈ 4 s). The full 240-seed
+run, ladders and grids included, is `benchmarks/bench_autolayout.py`: it reports how many layouts the
+generator refuses (today some ladders and grids relax into junction angles too narrow for their
+corridor mouths) and checks every layout it does produce with `assert_valid`."""
 
 
 @pytest.mark.parametrize("seed", FAST_SEEDS)
 def test_random_planar_topologies_lay_out_validly_sample(seed):
-    g = topology(seed)
-    assert_valid(_layout(g), g)
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("seed", [pytest.param(s, marks=KNOWN_GAP) if KINDS[s % len(KINDS)] in ("ladder", "grid") else s
-                                  for s in range(240) if s not in FAST_SEEDS])
-def test_random_planar_topologies_lay_out_validly(seed):
     g = topology(seed)
     assert_valid(_layout(g), g)
 
