@@ -28,6 +28,8 @@ from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import Obstacle
 
 TOPOLOGY, OUTCOME, RESOURCE = "topology", "outcome_reliability", "resource_trajectory"
+RECHARGE_NEEDED = "recharge_needed"
+"""The recharge-purpose contract's pass reason: the remembered wait/retreat still recharges towards the mission."""
 
 
 @dataclass(frozen=True)
@@ -219,8 +221,8 @@ class ContractChecker:
         if capacity is not None and state.battery >= capacity:
             return verdict(False, "battery_full")
         if m.action is Action.WAIT_FOR_RECOVERY:
-            return verdict(state.node == SAFE_WAYPOINT, "recharge_needed" if state.node == SAFE_WAYPOINT
+            return verdict(state.node == SAFE_WAYPOINT, RECHARGE_NEEDED if state.node == SAFE_WAYPOINT
                            else "no_charger_here")
         cost = self.round_trip_cost(m, state, graph, nav.mission, nav)
         reachable = self.margin(state.battery, cost) >= threshold
-        return verdict(reachable, "recharge_needed" if reachable else "charger_out_of_safe_reach", cost)
+        return verdict(reachable, RECHARGE_NEEDED if reachable else "charger_out_of_safe_reach", cost)

@@ -40,7 +40,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from memoguard.actions import Action, Command
-from memoguard.contracts import RESOURCE, TOPOLOGY, CheckResult, ContractChecker, ContractVerdict
+from memoguard.contracts import RECHARGE_NEEDED, RESOURCE, TOPOLOGY, CheckResult, ContractChecker, ContractVerdict
 from memoguard.graph import TopoGraph
 from memoguard.learning import is_demoted
 from memoguard.memory import EpisodicMemory, Outcome, ReuseRecord
@@ -50,7 +50,8 @@ from memoguard.retrieval import Retrieved
 from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import DecisionSource
 
-_RECHARGE_REASONS = frozenset({"recharge_needed"})
+_RECHARGE_FACTOR = 0.5
+"""A recharge memory has no margin to rank by: it ranks as a one-safe-floor margin would (R/(1+R) at R = 1)."""
 _REPAIRABLE = frozenset({Action.FOLLOW_PLANNER, Action.INSPECT_ALTERNATE_VIEWPOINT, Action.RETURN_TO_SAFE_WAYPOINT})
 
 
@@ -181,8 +182,8 @@ class MemoGuardPlus(_MemoryPolicy):
         reliability = (o.successes + c.plus_prior_successes) / (o.trials + c.plus_prior_successes
                                                                 + c.plus_prior_failures)
         resource = verdict.check(RESOURCE)
-        if resource.passed and resource.reason in _RECHARGE_REASONS:
-            factor = 0.5
+        if resource.passed and resource.reason == RECHARGE_NEEDED:
+            factor = _RECHARGE_FACTOR
         else:
             r = max(resource.score, 0.0) if math.isfinite(resource.score) else 0.0
             factor = r / (1.0 + r)

@@ -13,7 +13,7 @@ from dataclasses import fields, is_dataclass, replace
 from types import MappingProxyType
 from typing import Any, Iterable, Mapping, TypeVar
 
-from memoguard.errors import MemoGuardError
+from memoguard.errors import MemoGuardError, bounded
 
 T = TypeVar("T")
 
@@ -81,5 +81,4 @@ def suggest(key: str, known: Iterable[str]) -> str:
     close = difflib.get_close_matches(key, names, n=3)
     if close:
         return f"did you mean {' or '.join(close)}?"
-    shown = ", ".join(names[:8])
-    return f"known: {shown}" + (f", … ({len(names)} in all)" if len(names) > 8 else "")
+    return f"known: {bounded(names)}"

@@ -20,11 +20,6 @@ from memoguard.records import Execution, PhysicsTrace
 from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import FailureReason, Obstacle, Termination
 
-# Failure reasons the reference records as no reason at all (paper profile, spec §19.2).
-_REFERENCE_DROPS = frozenset({FailureReason.INVALID_TRANSITION, FailureReason.NO_DESTINATION,
-                              FailureReason.NOTHING_TO_INSPECT})
-
-
 # --- graph-level accounting ----------------------------------------------------------------------
 def station_keeping(config: SimConfig, node: str) -> float:
     """The per-step drain of a step that ends away from Base/Safe_WP (spec §8.2)."""
@@ -67,9 +62,13 @@ def classify(command: Command, node: str, graph) -> StepKind:
     return StepKind.MOVE if graph.edge(node, there) is not None else StepKind.INVALID_TRANSITION
 
 
-def predicted_action_cost(graph, mission: Mission, node: str, command: Command, config: SimConfig) -> float:
-    """What the induced graph predicts the command's action will cost (0 for steps that stay put)."""
-    kind = classify(command, node, graph)
+REFUSED_REASONS = frozenset(kind.refused for kind in StepKind if kind.refused is not None)
+"""Reasons of commands no world can execute; the reference records them as no reason (spec §19.2)."""
+
+
+def predicted_action_cost(graph, mission: Mission, node: str, command: Command, kind: StepKind,
+                          config: SimConfig) -> float:
+    """What the induced graph predicts the command's action (of `kind`, from `classify`) will cost."""
     here = graph.nodes[node]
     if kind is StepKind.INSPECT:
         return config.inspection_cost(mission.inspect_cost, here.visibility)
@@ -148,11 +147,12 @@ def battery_after(config: SimConfig, profile: Profile, state: RobotState, effect
     return battery if cap is None else min(cap, battery)
 
 
-def conclude(state: RobotState, command: Command, effect: Effect, graph, mission: Mission, config: SimConfig,
-             profile: Profile, max_steps: int) -> StepOutcome:
-    """The step's accounting from a world's `Effect`; `graph` is the induced graph the command was decided on."""
+def conclude(state: RobotState, command: Command, kind: StepKind, effect: Effect, graph, mission: Mission,
+             config: SimConfig, profile: Profile, max_steps: int) -> StepOutcome:
+    """The step's accounting from a world's `Effect`; `graph` is the induced graph the command was decided
+    on and `kind` what `classify` made of the command there (worlds classify once, to dispatch)."""
     reason = effect.failure_reason
-    if reason in _REFERENCE_DROPS and not profile.keep_invalid_transition:
+    if reason in REFUSED_REASONS and not profile.keep_invalid_transition:
         reason = None
     success, after = effect.success, battery_after(config, profile, state, effect)
     if not affordable(state.battery, effect.action_cost, effect.reasoning_cost):
@@ -164,7 +164,7 @@ def conclude(state: RobotState, command: Command, effect: Effect, graph, mission
         battery_before=state.battery, action_cost=effect.action_cost, reasoning_cost=effect.reasoning_cost,
         battery_after=after, confidence_before=state.confidence, confidence_after=effect.confidence_after,
         target_inspected=inspected,
-        predicted_cost=predicted_action_cost(graph, mission, state.node, command, config) + drain,
+        predicted_cost=predicted_action_cost(graph, mission, state.node, command, kind, config) + drain,
         realized_cost=effect.action_cost + drain, success_probability=effect.success_probability,
         failure_reason=reason, attempted_to_node=effect.attempted_to_node, obstacle=effect.obstacle,
         physics=effect.physics)

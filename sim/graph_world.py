@@ -58,7 +58,7 @@ class GraphWorld:
             effect = self._stay(rc, kind, command)
         if effect.result_node != here:
             self.bonus_node, self.bonus = None, 0.0
-        outcome = conclude(self.state, command, effect, self._graph, self.mission, self.config, self.profile,
+        outcome = conclude(self.state, command, kind, effect, self._graph, self.mission, self.config, self.profile,
                            self.max_steps)
         self.state = outcome.state
         return outcome

@@ -30,13 +30,13 @@ from memoguard.sim.runner import run_episode, trial_seed
 from memoguard.sim.runspec import RunSpec, build_runtime, make_world
 from memoguard.sim.scenario import Scenario
 from memoguard.sim.world import World
-from memoguard.vocabulary import DecisionSource, FailureReason
+from memoguard.step import REFUSED_REASONS
+from memoguard.vocabulary import DecisionSource
 
 POLICY = "memo_guard_plus"
 CONTINUATION = "oracle"
 """The planner heuristic without call costs: a competent continuation that does not pay for its own
 thinking in battery, so a violation is the reuse's doing, not the continuation's."""
-_REFUSED = frozenset({FailureReason.INVALID_TRANSITION, FailureReason.NO_DESTINATION, FailureReason.NOTHING_TO_INSPECT})
 
 
 @dataclass(frozen=True)
@@ -75,7 +75,8 @@ class _Counterfactual:
 def _label(world: World, runtime: Runtime, scenario: Scenario, seed: int, step: int, config: SimConfig) -> bool:
     result = run_episode(world, _Counterfactual(runtime, step), scenario, seed)  # type: ignore[arg-type]
     forced = result.steps[step].execution
-    return (not forced.success and forced.failure_reason in _REFUSED) or result.final_state.battery < config.safe_floor
+    refused = not forced.success and forced.failure_reason in REFUSED_REASONS
+    return refused or result.final_state.battery < config.safe_floor
 
 
 def points(scenarios: Sequence[Scenario], trials: int, base_seed: int, spec: RunSpec) -> list[Point]:

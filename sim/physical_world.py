@@ -118,7 +118,7 @@ class PhysicalWorld:
         mean_power = trace.energy_j / trace.sim_time_s if trace.sim_time_s > 0 else 0.0
         effect = replace(effect, physics=replace(trace, fallback_time_s=fallback_s, fallback_energy_j=fallback_j,
                                                  samples=self._samples(ticks, mean_power)))
-        outcome = conclude(self.state, command, effect, decided_on, self.mission, self.config, self.profile,
+        outcome = conclude(self.state, command, kind, effect, decided_on, self.mission, self.config, self.profile,
                            self.max_steps)
         self.state = outcome.state
         return outcome
