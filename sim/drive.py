@@ -111,11 +111,13 @@ class _Leg:
     5 cm lateral cells where the robot centre would bring its footprint too close to sensed debris."""
 
     def __init__(self, origin: tuple[float, float], target: tuple[float, float], half_width: float,
-                 room_half: float, cfg: PhysicsConfig, reverse: bool = False):
+                 span: tuple[float, float], cfg: PhysicsConfig, reverse: bool = False):
         self.origin, self.reverse = origin, reverse
         self.length = math.dist(origin, target)
         self.e = ((target[0] - origin[0]) / self.length, (target[1] - origin[1]) / self.length)
-        self.half_width, self.room_half = half_width, room_half
+        self.half_width = half_width
+        self.span = span
+        """Where the corridor proper begins and ends along the leg (the rooms' walls)."""
         self.ds, self.dd = cfg.plan_slice_m, cfg.obstacle_cell_m
         self.c = round((half_width - cfg.wall_inflation_m) / self.dd)
         self.full = (1 << (2 * self.c + 1)) - 1
@@ -293,7 +295,7 @@ class _Driver:
         ox, oy = h.range_origin
         cutoff, cell = cfg.rangefinder_cutoff_m, cfg.obstacle_cell_m
         inner = leg.half_width - cfg.wall_tolerance_m
-        lo, hi = leg.room_half, leg.length - leg.room_half
+        lo, hi = leg.span
         (x0, y0), (ex, ey) = leg.origin, leg.e
         adr, front, half_w = h.range_adr, self.front_x, self.half_w
         for k, (cx, cy) in enumerate(h.range_dirs):
@@ -383,13 +385,13 @@ class _Driver:
 
 def _leg(scene: Scene, corridor: Corridor, frm: str, reverse: bool = False) -> _Leg:
     a, b = corridor.ends_from(frm)
-    return _Leg(a, b, corridor.width_m / 2, scene.layout.room_size_m / 2, scene.cfg, reverse)
+    return _Leg(a, b, corridor.width_m / 2, scene.layout.corridor_span(corridor, frm), scene.cfg, reverse)
 
 
 def _require_in_room(scene: Scene, data: mujoco.MjData, node: str, what: str) -> None:
     x, y, _ = planar_pose(data, scene.handles)
     nx, ny = scene.node_position(node)
-    if math.hypot(x - nx, y - ny) > scene.layout.room_size_m / 2:
+    if math.hypot(x - nx, y - ny) > scene.layout.room_radius(node):
         raise MemoGuardError(f"{what}: the robot is not in {node}'s room (it is at {x:.2f}, {y:.2f})")
 
 

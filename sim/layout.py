@@ -1,10 +1,11 @@
-"""Metric layouts of the map families: where every node sits and how wide every corridor is.
+"""Metric layouts: where every node's room sits, how big it is, how wide every corridor is, where the beacons are.
 
-A scenario only carries a topology; the physical world needs geometry. Each family's layout
-(`models/maps/<family>.json`) places the reference topology's nodes on an axis-aligned grid (metres),
-gives every edge a straight corridor of a given width between square junction rooms, and lists the
-wall-mounted beacons the EKF uses. `LAYOUTS` holds one per family of `sim.families.FAMILIES`
-(the tests check both registries agree, topology included).
+A scenario only carries a topology; the physical world needs geometry. A `Layout` is either drawn
+or generated. The paper families' drawn layouts (`models/maps/<family>.json`) place the reference
+topology's nodes on an axis-aligned grid (metres) with square junction rooms; `LAYOUTS` holds one per
+family of `sim.families.FAMILIES` (the tests check both registries agree, topology included). Any
+other topology is laid out by `sim.autolayout` with circular rooms and corridors at any angle
+(`sim.placement` decides which a scenario gets).
 """
 
 from __future__ import annotations
@@ -12,12 +13,14 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 from importlib import resources
 from importlib.resources.abc import Traversable
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any, Mapping
 
+from memoguard.config import SAFE_WAYPOINT
 from memoguard.errors import MemoGuardError
 
 MAPS_DIR = resources.files("memoguard.models") / "maps"  # package data, also in a wheel
@@ -48,18 +51,34 @@ class Corridor:
     def horizontal(self) -> bool:
         return self.start[1] == self.end[1]
 
+    @property
+    def axis_aligned(self) -> bool:
+        return self.start[0] == self.end[0] or self.start[1] == self.end[1]
+
     def ends_from(self, node: str) -> tuple[Point, Point]:
         """(source centre, target centre) when travelling from `node`."""
         return (self.start, self.end) if node == self.a else (self.end, self.start)
 
 
+class RoomShape(StrEnum):
+    SQUARE = "square"
+    """Drawn layouts: axis-aligned square rooms with a doorway on each side a corridor leaves by."""
+    CIRCLE = "circle"
+    """Generated layouts: a ring of wall panels with a doorway wherever a corridor arrives, at any heading."""
+
+
 @dataclass(frozen=True)
 class Layout:
     family: str
-    room_size_m: float
+    """The map_class it was drawn for, or the name a generated layout was given."""
+    room_shape: RoomShape
     positions: Mapping[str, Point]
+    room_radius_m: Mapping[str, float]
+    """Per node: a circular room's radius, or half the side of a square room."""
     corridors: tuple[Corridor, ...]
     beacons: tuple[Point, ...]
+    charger: str | None
+    """Node whose room holds the charging pad, if the topology has one."""
 
     def corridor(self, u: str, v: str) -> Corridor:
         for c in self.corridors:
@@ -67,12 +86,31 @@ class Layout:
                 return c
         raise MemoGuardError(f"{self.family}: no corridor between {u!r} and {v!r}")
 
+    def room_radius(self, node: str) -> float:
+        try:
+            return self.room_radius_m[node]
+        except KeyError:
+            raise MemoGuardError(f"{self.family}: unknown node {node!r}") from None
+
+    def in_room(self, node: str, x: float, y: float) -> bool:
+        cx, cy = self.positions[node]
+        r = self.room_radius(node)
+        if self.room_shape == RoomShape.SQUARE:
+            return abs(x - cx) <= r and abs(y - cy) <= r
+        return math.hypot(x - cx, y - cy) <= r
+
+    def corridor_span(self, corridor: Corridor, frm: str) -> tuple[float, float]:
+        """(start, end) of the corridor proper along it from `frm`'s centre: where the rooms' walls are."""
+        other = corridor.b if frm == corridor.a else corridor.a
+        return self.room_radius_m[frm], corridor.length_m - self.room_radius_m[other]
+
     def terrain_length_m(self, corridor: Corridor) -> float:
         """Length of the corridor proper, between the two rooms."""
-        return corridor.length_m - self.room_size_m
+        lo, hi = self.corridor_span(corridor, corridor.a)
+        return hi - lo
 
     def side_of(self, node: str, corridor: Corridor) -> tuple[int, int]:
-        """Unit grid direction in which `corridor` leaves `node`'s room."""
+        """Unit grid direction in which an axis-aligned `corridor` leaves `node`'s square room."""
         (x0, y0), (x1, y1) = corridor.ends_from(node)
         return (int(math.copysign(1, x1 - x0)) if x1 != x0 else 0,
                 int(math.copysign(1, y1 - y0)) if y1 != y0 else 0)
@@ -83,7 +121,9 @@ def _rects_overlap(r1: tuple[float, float, float, float], r2: tuple[float, float
 
 
 def _validate(layout: Layout, where: str) -> None:
-    half = layout.room_size_m / 2
+    """A drawn layout's square rooms and axis-aligned corridors: no overlaps, one corridor per side."""
+    half = next(iter(layout.room_radius_m.values()))
+    room_size_m = 2 * half
     rooms = {n: (x - half, y - half, x + half, y + half) for n, (x, y) in layout.positions.items()}
     sides: dict[tuple[str, tuple[int, int]], str] = {}
     bands = []
@@ -91,9 +131,9 @@ def _validate(layout: Layout, where: str) -> None:
         w = f"{where}: edges[{i}] {c.a}-{c.b}"
         if c.start[0] != c.end[0] and c.start[1] != c.end[1]:
             raise MemoGuardError(f"{w}: corridors must be axis-aligned")
-        if not 0 < c.width_m < layout.room_size_m:
+        if not 0 < c.width_m < room_size_m:
             raise MemoGuardError(f"{w}: width_m {c.width_m} must be in (0, room_size_m)")
-        if c.length_m <= layout.room_size_m:
+        if c.length_m <= room_size_m:
             raise MemoGuardError(f"{w}: rooms overlap (nodes closer than room_size_m)")
         for node in (c.a, c.b):
             side = (node, layout.side_of(node, c))
@@ -131,9 +171,12 @@ def layout_from_json(data: Any, where: str) -> Layout:
                 if end not in positions:
                     raise MemoGuardError(f"{where}: edges[{i}]: unknown node {end!r}")
             corridors.append(Corridor(a, b, positions[a], positions[b], float(e["width_m"])))
-        layout = Layout(family=str(data["family"]), room_size_m=float(data["room_size_m"]),
-                        positions=MappingProxyType(positions), corridors=tuple(corridors),
-                        beacons=tuple(_point(p, f"{where}: beacons[{i}]") for i, p in enumerate(data["beacons"])))
+        half = float(data["room_size_m"]) / 2
+        layout = Layout(family=str(data["family"]), room_shape=RoomShape.SQUARE,
+                        positions=MappingProxyType(positions),
+                        room_radius_m=MappingProxyType({n: half for n in positions}), corridors=tuple(corridors),
+                        beacons=tuple(_point(p, f"{where}: beacons[{i}]") for i, p in enumerate(data["beacons"])),
+                        charger=SAFE_WAYPOINT if SAFE_WAYPOINT in positions else None)
     except (KeyError, TypeError, ValueError) as err:
         raise MemoGuardError(f"{where}: malformed layout ({err!r})") from None
     _validate(layout, where)

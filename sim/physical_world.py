@@ -166,9 +166,7 @@ class PhysicalWorld:
 
     def _in_room(self, node: str) -> bool:
         x, y, _ = planar_pose(self.data, self.scene.handles)
-        nx, ny = self.scene.node_position(node)
-        half = self.scene.layout.room_size_m / 2
-        return abs(x - nx) <= half and abs(y - ny) <= half
+        return self.scene.layout.in_room(node, x, y)
 
     def _observe_blocked(self, key: frozenset[str]) -> None:
         """The rangefinders found no passable gap in a corridor not crossed yet this trial: the
@@ -180,7 +178,7 @@ class PhysicalWorld:
 
     def target_marker(self, node: str) -> tuple[float, float]:
         x, y = self.scene.node_position(node)
-        return x, y + self.step_cfg.target_marker_inset * self.scene.layout.room_size_m / 2
+        return x, y + self.step_cfg.target_marker_inset * self.scene.layout.room_radius(node)
 
     def static_scene(self) -> StaticScene:
         """What a recorder draws beyond the graph: debris, barriers and beacons of this scene."""

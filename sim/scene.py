@@ -1,6 +1,7 @@
 """A scenario becomes a MuJoCo scene: corridors, rooms, markers, beacons and physical edge states.
 
-The family's layout gives the geometry; the scenario's edges give each corridor its physics:
+The scenario's layout (`sim.placement`: drawn for the paper families, generated for any other
+topology) gives the geometry; the scenario's edges give each corridor its physics:
 `battery_cost` sets the corridor's terrain resistance (sized by `PhysicsConfig.terrain_force_n`),
 `partial_blockage` scatters askew debris boxes the robot must weave around, each in an apron of
 rougher rubble, `blocked` puts a barrier across the corridor. The scene is built with `mujoco.MjSpec` on top of the robot spec, so
@@ -21,9 +22,10 @@ import mujoco
 import numpy as np
 
 from memoguard.atomic import write_text_atomic
-from memoguard.errors import MemoGuardError, bounded
-from memoguard.sim.layout import Corridor, Layout, layout_for
+from memoguard.errors import MemoGuardError
+from memoguard.sim.layout import Corridor, Layout, RoomShape
 from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
+from memoguard.sim.placement import layout_of
 from memoguard.sim.robot import RobotHandles, build_robot_spec
 from memoguard.sim.scenario import Scenario
 from memoguard.vocabulary import Obstacle, Visibility
@@ -35,21 +37,38 @@ WALL_RGBA = [0.62, 0.62, 0.66, 1.0]
 DEBRIS_RGBA = [0.55, 0.35, 0.2, 1.0]
 BARRIER_RGBA = [0.8, 0.1, 0.1, 1.0]
 RUBBLE_RGBA = [0.45, 0.33, 0.22, 1.0]
-CHARGING_NODE = "Safe_WP"
+ROOM_PANEL_MAX_RAD = math.radians(15.0)
+"""A circular room's wall is a ring of flat panels, none spanning more than this: at the largest room
+(2.5 m) a panel's middle bows in by < 3 cm, far below the controller's wall tolerance."""
 
 
 @dataclass(frozen=True)
 class TerrainPatch:
-    """The floor of one corridor between its rooms, with the extra rolling resistance it imposes."""
+    """A stretch of one corridor's floor between its rooms, with the extra rolling resistance it imposes.
+
+    A rectangle in the corridor's own frame (corridors run at any heading): distances `s_lo`..`s_hi`
+    from `origin` (node a's centre) along `direction`, and up to `half_width` either side.
+    """
 
     edge: frozenset[str]
-    rect: tuple[float, float, float, float]
-    """xmin, ymin, xmax, ymax in metres."""
+    origin: tuple[float, float]
+    direction: tuple[float, float]
+    s_lo: float
+    s_hi: float
+    half_width: float
     force_n: float
 
     def contains(self, x: float, y: float) -> bool:
-        r = self.rect
-        return r[0] <= x <= r[2] and r[1] <= y <= r[3]
+        dx, dy = x - self.origin[0], y - self.origin[1]
+        s = dx * self.direction[0] + dy * self.direction[1]
+        d = dy * self.direction[0] - dx * self.direction[1]
+        return self.s_lo <= s <= self.s_hi and -self.half_width <= d <= self.half_width
+
+    def corners(self) -> tuple[tuple[float, float], ...]:
+        """The four corners in world coordinates (for drawing)."""
+        (ox, oy), (ex, ey), w = self.origin, self.direction, self.half_width
+        return tuple((ox + s * ex - d * ey, oy + s * ey + d * ex)
+                     for s, d in ((self.s_lo, -w), (self.s_hi, -w), (self.s_hi, w), (self.s_lo, w)))
 
 
 @dataclass(frozen=True)
@@ -95,26 +114,11 @@ class Scene:
         return None
 
     def on_charging_pad(self, x: float, y: float) -> bool:
-        if CHARGING_NODE not in self.layout.positions:
-            return False
-        return math.dist((x, y), self.layout.positions[CHARGING_NODE]) <= self.cfg.marker_radius_m
+        charger = self.layout.charger
+        return charger is not None and math.dist((x, y), self.layout.positions[charger]) <= self.cfg.marker_radius_m
 
     def to_xml(self) -> str:
         return self.spec.to_xml()
-
-
-def _check_topology(scenario: Scenario, layout: Layout) -> None:
-    nodes = {n.id for n in scenario.nodes}
-    if nodes != set(layout.positions):
-        missing, extra = sorted(set(layout.positions) - nodes), sorted(nodes - set(layout.positions))
-        raise MemoGuardError(f"{scenario.id}: nodes do not match the {layout.family} layout "
-                             f"(missing: {bounded(missing) or 'none'}; unknown: {bounded(extra) or 'none'})")
-    edges = {e.key for e in scenario.edges}
-    corridors = {c.key for c in layout.corridors}
-    if edges != corridors:
-        fmt = lambda ks: bounded(sorted("-".join(sorted(k)) for k in ks)) or "none"  # noqa: E731
-        raise MemoGuardError(f"{scenario.id}: edges do not match the {layout.family} layout "
-                             f"(missing: {fmt(corridors - edges)}; unknown: {fmt(edges - corridors)})")
 
 
 def _yaw_quat(yaw: float) -> list[float]:
@@ -134,19 +138,33 @@ class _Builder:
                             pos=[center[0], center[1], z0 + height / 2], quat=_yaw_quat(yaw), rgba=rgba,
                             contype=1 if solid else 0, conaffinity=1 if solid else 0, group=0 if solid else 1)
 
-    def floor_patch(self, name: str, rect: tuple[float, float, float, float], rgba: list[float]) -> None:
+    def floor_patch(self, name: str, patch: TerrainPatch, rgba: list[float]) -> None:
         """A visual-only decal showing a terrain patch (its resistance lives in `Scene.terrain`)."""
-        self.box(name, ((rect[0] + rect[2]) / 2, (rect[1] + rect[3]) / 2),
-                 ((rect[2] - rect[0]) / 2, (rect[3] - rect[1]) / 2), 0.001, rgba, solid=False, z0=0.0005)
+        s_mid = (patch.s_lo + patch.s_hi) / 2
+        (ox, oy), (ex, ey) = patch.origin, patch.direction
+        self.segment_box(name, (ox + s_mid * ex, oy + s_mid * ey), patch.direction, (patch.s_hi - patch.s_lo) / 2,
+                         patch.half_width, 0.001, rgba, solid=False, z0=0.0005)
 
-    def wall(self, center: tuple[float, float], half: tuple[float, float]) -> None:
+    def segment_box(self, name: str, center: tuple[float, float], direction: tuple[float, float], half_length: float,
+                    half_across: float, height: float, rgba: list[float], solid: bool = True, z0: float = 0.0) -> None:
+        """A box `half_length` along `direction` and `half_across` across it; axis-aligned directions
+        get an unrotated box, so drawn layouts compile to exactly the geometry they always had."""
+        ex, ey = direction
+        if ey == 0.0:
+            self.box(name, center, (half_length, half_across), height, rgba, solid=solid, z0=z0)
+        elif ex == 0.0:
+            self.box(name, center, (half_across, half_length), height, rgba, solid=solid, z0=z0)
+        else:
+            self.box(name, center, (half_length, half_across), height, rgba, yaw=math.atan2(ey, ex), solid=solid, z0=z0)
+
+    def wall(self, center: tuple[float, float], half: tuple[float, float], yaw: float = 0.0) -> None:
         self.count += 1
-        self.box(f"wall/{self.count}", center, half, self.cfg.wall_height_m, WALL_RGBA)
+        self.box(f"wall/{self.count}", center, half, self.cfg.wall_height_m, WALL_RGBA, yaw)
 
-    def room_walls(self, layout: Layout, node: str) -> None:
-        """Four walls around the junction room, each with a doorway where a corridor leaves."""
+    def square_room_walls(self, layout: Layout, node: str) -> None:
+        """Four walls around a drawn layout's square room, each with a doorway where a corridor leaves."""
         x, y = layout.positions[node]
-        half, t = layout.room_size_m / 2, self.cfg.wall_thickness_m
+        half, t = layout.room_radius(node), self.cfg.wall_thickness_m
         doors = {layout.side_of(node, c): c.width_m for c in layout.corridors if node in c.key}
         for side in ((1, 0), (-1, 0), (0, 1), (0, -1)):
             off = half + t / 2
@@ -162,16 +180,40 @@ class _Builder:
                 else:
                     self.wall((cx + mid, cy), (hl, t / 2))
 
+    def circular_room_walls(self, layout: Layout, node: str) -> None:
+        """A ring of flat panels around a generated layout's circular room, open where each corridor
+        arrives: the doorway spans the corridor's free width, the corridor's own walls close the rest."""
+        (x, y), r, t = layout.positions[node], layout.room_radius(node), self.cfg.wall_thickness_m
+        doors = sorted((math.atan2(far[1] - y, far[0] - x), math.asin(min(1.0, c.width_m / 2 / r)))
+                       for c in layout.corridors if node in c.key for far in (c.ends_from(node)[1],))
+        arcs = [(h + a, h_next - a_next + (2 * math.pi if k == len(doors) - 1 else 0.0))
+                for k, ((h, a), (h_next, a_next)) in enumerate(zip(doors, doors[1:] + doors[:1]))]
+        if not doors:
+            arcs = [(0.0, 2 * math.pi)]
+        for lo, hi in arcs:
+            count = max(1, math.ceil((hi - lo) / ROOM_PANEL_MAX_RAD))
+            step = (hi - lo) / count
+            for k in range(count):
+                mid = lo + (k + 0.5) * step
+                self.wall((x + (r + t / 2) * math.cos(mid), y + (r + t / 2) * math.sin(mid)),
+                          (r * math.tan(step / 2), t / 2), yaw=mid + math.pi / 2)  # inner corners meet
+
     def corridor_walls(self, layout: Layout, c: Corridor) -> None:
-        (x0, y0), (x1, y1) = c.start, c.end
-        mx, my = (x0 + x1) / 2, (y0 + y1) / 2
-        hl = (c.length_m - layout.room_size_m) / 2
+        """Both side walls, from room wall to room wall (into a circular room's ring, so no gap is left)."""
+        p0, e, n = _frame(c)
         t, off = self.cfg.wall_thickness_m, c.width_m / 2 + self.cfg.wall_thickness_m / 2
-        for sign in (1.0, -1.0):
-            if c.horizontal:
-                self.wall((mx, my + sign * off), (hl, t / 2))
-            else:
-                self.wall((mx + sign * off, my), (t / 2, hl))
+        if layout.room_shape == RoomShape.SQUARE:
+            lo, hi = layout.corridor_span(c, c.a)
+        else:
+            ra, rb = layout.room_radius(c.a), layout.room_radius(c.b)
+            lo = math.sqrt(max(0.0, ra ** 2 - (c.width_m / 2 + t) ** 2))
+            hi = c.length_m - math.sqrt(max(0.0, rb ** 2 - (c.width_m / 2 + t) ** 2))
+        mid = p0 + (lo + hi) / 2 * e
+        # upper / right wall first: the geom order drawn layouts always had, so they simulate bit for bit
+        for centre in sorted((mid + off * n, mid - off * n), key=lambda p: -(p[0] + p[1])):
+            self.count += 1
+            self.segment_box(f"wall/{self.count}", (float(centre[0]), float(centre[1])), (float(e[0]), float(e[1])),
+                             (hi - lo) / 2, t / 2, self.cfg.wall_height_m, WALL_RGBA)
 
 
 def _frame(c: Corridor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -185,8 +227,8 @@ def _debris(c: Corridor, layout: Layout, cfg: PhysicsConfig,
             rng: np.random.Generator) -> list[tuple[Box, float, float]]:
     """Askew pieces on random walls, each leaving a random free gap: (box, s along c, half length)."""
     p0, e, n = _frame(c)
-    half = layout.room_size_m / 2
-    start, stop = half + cfg.debris_end_clearance_m, c.length_m - half - cfg.debris_end_clearance_m
+    lo, hi = layout.corridor_span(c, c.a)
+    start, stop = lo + cfg.debris_end_clearance_m, hi - cfg.debris_end_clearance_m
     count = int(rng.integers(cfg.debris_count[0], cfg.debris_count[1] + 1))
     lengths = rng.uniform(*cfg.debris_length_m, size=count)
     slack = stop - start - float(lengths.sum()) - (count - 1) * cfg.debris_min_spacing_m
@@ -208,19 +250,16 @@ def _debris(c: Corridor, layout: Layout, cfg: PhysicsConfig,
     return pieces
 
 
-def _band(c: Corridor, s_lo: float, s_hi: float) -> tuple[float, float, float, float]:
-    """Axis-aligned rectangle of the corridor between distances s_lo and s_hi from node a."""
+def _patch(c: Corridor, s_lo: float, s_hi: float, force_n: float) -> TerrainPatch:
+    """The corridor's floor between distances s_lo and s_hi from node a."""
     p0, e, _ = _frame(c)
-    (x0, y0), (x1, y1) = p0 + s_lo * e, p0 + s_hi * e
-    w = c.width_m / 2
-    if c.horizontal:
-        return (min(x0, x1), y0 - w, max(x0, x1), y0 + w)
-    return (x0 - w, min(y0, y1), x0 + w, max(y0, y1))
+    return TerrainPatch(c.key, (float(p0[0]), float(p0[1])), (float(e[0]), float(e[1])), s_lo, s_hi,
+                        c.width_m / 2, force_n)
 
 
-def _barrier(c: Corridor, cfg: PhysicsConfig) -> Box:
+def _barrier(c: Corridor, layout: Layout, cfg: PhysicsConfig) -> Box:
     p0, e, _ = _frame(c)
-    center = p0 + 0.5 * c.length_m * e
+    center = p0 + 0.5 * sum(layout.corridor_span(c, c.a)) * e  # the middle of the corridor proper
     return Box("barrier", c.key, (float(center[0]), float(center[1])),
                (cfg.barrier_thickness_m / 2, c.width_m / 2 + cfg.wall_thickness_m), math.atan2(e[1], e[0]))
 
@@ -236,14 +275,13 @@ def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
     """Compile the scene of `scenario`; `rng` (default seed 0) places the debris."""
     cfg = physics_or_default(cfg)
     rng = rng if rng is not None else np.random.default_rng(0)
-    layout = layout_for(scenario.map_class)
-    _check_topology(scenario, layout)
+    layout = layout_of(scenario)
     spec = build_robot_spec(cfg)
     spec.modelname = f"memoguard_{scenario.id}"
     b = _Builder(spec, cfg)
     xs = [p[0] for p in layout.positions.values()]
     ys = [p[1] for p in layout.positions.values()]
-    margin = layout.room_size_m + cfg.floor_margin_m
+    margin = 2 * max(layout.room_radius_m.values()) + cfg.floor_margin_m
     spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
                             pos=[(min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2, 0.0],
                             size=[(max(xs) - min(xs)) / 2 + margin, (max(ys) - min(ys)) / 2 + margin, 0.1],
@@ -252,40 +290,42 @@ def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
                              dir=[0.0, 0.0, -1.0], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
     visibility = {n.id: n.visibility for n in scenario.nodes}
     for node, (x, y) in layout.positions.items():
-        b.room_walls(layout, node)
+        if layout.room_shape == RoomShape.SQUARE:
+            b.square_room_walls(layout, node)
+        else:
+            b.circular_room_walls(layout, node)
         spec.worldbody.add_geom(name=f"node/{node}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
                                 size=[cfg.marker_radius_m, 0.001, 0], pos=[x, y, 0.002],
-                                rgba=PAD_RGBA if node == CHARGING_NODE else VISIBILITY_RGBA[visibility[node]],
+                                rgba=PAD_RGBA if node == layout.charger else VISIBILITY_RGBA[visibility[node]],
                                 contype=0, conaffinity=0, group=1)
     edges = {e.key: e for e in scenario.edges}
     terrain, obstacles = [], []
-    half = layout.room_size_m / 2
     floor_n = cfg.floor_rolling_coeff * cfg.robot_mass_kg * cfg.gravity
     for c in layout.corridors:
         b.corridor_walls(layout, c)
         edge = edges[c.key]
         force = cfg.terrain_force_n(edge.battery_cost, c.length_m, layout.terrain_length_m(c))
         name = f"{c.a}--{c.b}"
+        start, end = layout.corridor_span(c, c.a)
         aprons: list[tuple[float, float]] = []
         if edge.obstacle == Obstacle.PARTIAL:
             for k, (box, s_k, hl) in enumerate(_debris(c, layout, cfg, rng)):
                 b.box(f"debris/{name}/{k}", box.center, box.half_size, cfg.debris_height_m, DEBRIS_RGBA, box.yaw)
                 obstacles.append(box)
-                aprons.append((max(half, s_k - hl - cfg.rubble_apron_m),
-                               min(c.length_m - half, s_k + hl + cfg.rubble_apron_m)))
+                aprons.append((max(start, s_k - hl - cfg.rubble_apron_m), min(end, s_k + hl + cfg.rubble_apron_m)))
         elif edge.obstacle == Obstacle.BLOCKED:
-            box = _barrier(c, cfg)
+            box = _barrier(c, layout, cfg)
             b.box(f"barrier/{name}", box.center, box.half_size, cfg.wall_height_m, BARRIER_RGBA, box.yaw)
             obstacles.append(box)
         rubble_force = cfg.rubble_factor * force + (cfg.rubble_factor - 1) * floor_n
-        s = half
-        for k, (lo, hi) in enumerate(aprons + [(c.length_m - half, c.length_m - half)]):
+        s = start
+        for k, (lo, hi) in enumerate(aprons + [(end, end)]):
             if lo > s:  # smooth corridor floor up to the next apron
-                terrain.append(TerrainPatch(c.key, _band(c, s, lo), force))
-                b.floor_patch(f"terrain/{name}/{k}", terrain[-1].rect, _terrain_rgba(force, cfg))
+                terrain.append(_patch(c, s, lo, force))
+                b.floor_patch(f"terrain/{name}/{k}", terrain[-1], _terrain_rgba(force, cfg))
             if hi > max(lo, s):
-                terrain.append(TerrainPatch(c.key, _band(c, max(lo, s), hi), rubble_force))
-                b.floor_patch(f"rubble/{name}/{k}", terrain[-1].rect, RUBBLE_RGBA)
+                terrain.append(_patch(c, max(lo, s), hi, rubble_force))
+                b.floor_patch(f"rubble/{name}/{k}", terrain[-1], RUBBLE_RGBA)
             s = max(s, hi)
     for k, (x, y) in enumerate(layout.beacons):
         spec.worldbody.add_geom(name=f"beacon/{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE,

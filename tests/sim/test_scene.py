@@ -12,7 +12,7 @@ import pytest
 from memoguard.errors import MemoGuardError
 from memoguard.sim.calibrate import uniform_scenario
 from memoguard.sim.families import FAMILIES
-from memoguard.sim.layout import LAYOUTS, layout_from_json, layout_for
+from memoguard.sim.layout import LAYOUTS, RoomShape, layout_from_json, layout_for
 from memoguard.sim.physics_config import PhysicsConfig
 
 CFG = PhysicsConfig()
@@ -102,13 +102,16 @@ def test_terrain_resistance_grows_with_cost_and_rubble_is_rougher():
     assert partial.terrain_patch_at(*layout.positions["Base"]) is None  # rooms are smooth
 
 
-def test_topology_mismatch_and_unknown_family_are_clear_errors():
+def test_an_unknown_family_or_edited_topology_is_laid_out_from_the_file_alone():
     layout = LAYOUTS["Linear_Corridor"]
     scenario = uniform_scenario(layout, 2.0, "none")
-    with pytest.raises(MemoGuardError, match="edges do not match"):
+    spiral = build_scene(replace(scenario, map_class="Spiral"))
+    assert spiral.layout.room_shape == RoomShape.CIRCLE and spiral.layout.family == "Spiral"
+    assert {c.key for c in spiral.layout.corridors} == {e.key for e in scenario.edges}
+    assert build_scene(replace(scenario, map_class="Spiral")).layout is spiral.layout  # generated once
+    with pytest.raises(MemoGuardError, match="must be connected.*cut off: Alt_Viewpoint") as err:
         build_scene(replace(scenario, edges=scenario.edges[:-1]))
-    with pytest.raises(MemoGuardError, match="no physical layout"):
-        build_scene(replace(scenario, map_class="Spiral"))
+    assert "\n" not in str(err.value) and str(err.value).startswith(scenario.id)
 
 
 def test_malformed_layouts_are_rejected():
