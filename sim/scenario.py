@@ -3,6 +3,8 @@
 A scenario file (spec §4) is the unit of work: a map instance (nodes with visibility and inspection
 flags, edges with cost and obstacle), the robot's initial state and the mission metadata. Files in
 the reference format load unchanged; an invalid file is rejected with a message naming the field.
+An optional top-level `layout` block (issue 12) carries geometry for the physical world: node
+positions and corridor widths in metres, anything absent generated. The graph world ignores it.
 """
 
 from __future__ import annotations
@@ -11,22 +13,57 @@ import math
 import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Iterable
+from types import MappingProxyType
+from typing import Any, Iterable, Mapping
 
 from memoguard.atomic import write_json_atomic
 from memoguard.config import BASE_NODE, SimConfig
-from memoguard.errors import MemoGuardError, quoted
+from memoguard.errors import MemoGuardError, bounded, quoted
 from memoguard.graph import Edge, Node, TopoGraph
 from memoguard.jsonfile import read_json
 from memoguard.state import Mission, RobotState
 
 TRAP_TYPES = ("remove_alt_viewpoint", "block_edges", "reduce_battery")
+LAYOUT_KEYS = ("positions", "widths")
+"""The keys a scenario's optional `layout` block may hold."""
 
 
 @dataclass(frozen=True)
 class TrapInfo:
     type: str
     source_id: str
+
+
+@dataclass(frozen=True)
+class ScenarioLayout:
+    """Geometry a scenario file may carry for the physical world; the graph world ignores it."""
+    positions: Mapping[str, tuple[float, float]]   # every node's [x, y] in metres, or empty = generate
+    widths: Mapping[frozenset[str], float]          # corridor width in metres per undirected edge; absent = default
+
+    def __post_init__(self) -> None:
+        # Read-only copies: a layout shared by scenarios (with_changes, traps) cannot be edited through one.
+        object.__setattr__(self, "positions", MappingProxyType(
+            {str(n): (float(xy[0]), float(xy[1])) for n, xy in dict(self.positions).items()}))
+        object.__setattr__(self, "widths", MappingProxyType(
+            {frozenset(k): float(w) for k, w in dict(self.widths).items()}))
+
+    def key(self) -> tuple:
+        """A hashable canonical form (order-free), for callers that cache on the geometry."""
+        return (tuple(sorted(self.positions.items())),
+                tuple(sorted((tuple(sorted(k)), w) for k, w in self.widths.items())))
+
+    def __hash__(self) -> int:  # the mapping proxies are unhashable; hash the canonical form instead
+        return hash(self.key())
+
+    def to_json(self, nodes: Iterable[Node], edges: Iterable[Edge]) -> dict[str, Any]:
+        """The `layout` block: positions in the scenario's node order, widths in its edge order."""
+        out: dict[str, Any] = {}
+        if self.positions:
+            out["positions"] = {n.id: list(self.positions[n.id]) for n in nodes if n.id in self.positions}
+        if self.widths:
+            out["widths"] = [{"nodes": [e.a, e.b], "width_m": self.widths[e.key]} for e in edges
+                             if e.key in self.widths]
+        return out
 
 
 @dataclass(frozen=True)
@@ -45,6 +82,8 @@ class Scenario:
     nodes: tuple[Node, ...]
     edges: tuple[Edge, ...]
     trap: TrapInfo | None = None
+    layout: ScenarioLayout | None = None
+    """Optional geometry for the physical world (issue 12); the graph world ignores it."""
     source_path: str | None = field(default=None, compare=False)
 
     # --- views the runtime uses ------------------------------------------------------------
@@ -69,7 +108,7 @@ class Scenario:
 
     # --- reference JSON --------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:
-        """The reference layout, key order included."""
+        """The reference format, key order included; `layout` last, and only when the scenario has one."""
         metadata: dict[str, Any] = {
             "target_node": self.target_node,
             "safe_waypoint_adjacent_nodes": list(self.safe_waypoint_adjacent_nodes),
@@ -78,7 +117,7 @@ class Scenario:
         }
         if self.trap:
             metadata["trap"] = {"type": self.trap.type, "source_id": self.trap.source_id}
-        return {
+        out: dict[str, Any] = {
             "id": self.id,
             "instruction": self.instruction,
             "agent_initial_state": {"start_node": self.start_node, "battery": self.battery,
@@ -93,6 +132,9 @@ class Scenario:
                           for e in self.edges],
             },
         }
+        if self.layout is not None:  # written last and only when present: reference files round-trip unchanged
+            out["layout"] = self.layout.to_json(self.nodes, self.edges)
+        return out
 
     def with_changes(self, **changes: Any) -> "Scenario":
         return replace(self, **changes)
@@ -227,7 +269,59 @@ def _parse(data: Any, source: str | None, config: SimConfig) -> Scenario:
                                  "metadata.inspect_target_cost", lo=0.0),
         map_id=_str(_get(data, "map_id", ""), "map_id"),
         map_class=_str(_get(data, "map_class", ""), "map_class"),
-        nodes=tuple(nodes), edges=tuple(edges), trap=trap, source_path=source)
+        nodes=tuple(nodes), edges=tuple(edges), trap=trap,
+        layout=_parse_layout(data["layout"], graph, nodes, edges) if "layout" in data else None,
+        source_path=source)
+
+
+def _parse_layout(raw: Any, graph: TopoGraph, nodes: list[Node], edges: list[Edge]) -> ScenarioLayout:
+    """The optional `layout` block: node positions (all nodes or none) and per-corridor widths, in metres."""
+    block = _obj(raw, "layout")
+    unknown = [k for k in block if k not in LAYOUT_KEYS]
+    if unknown:
+        raise MemoGuardError(f"layout: unknown key(s) {bounded(map(quoted, unknown))} "
+                             f"(expected {', '.join(LAYOUT_KEYS)})")
+    positions: dict[str, tuple[float, float]] = {}
+    for name, xy in _obj(block.get("positions", {}), "layout.positions").items():
+        if name not in graph.nodes:
+            raise MemoGuardError(f"layout.positions: unknown node {quoted(name)}")
+        w = f"layout.positions.{name}"
+        if not isinstance(xy, list) or len(xy) != 2:
+            raise MemoGuardError(f"{w}: expected [x, y] (two numbers, metres), got {quoted(xy)}")
+        positions[name] = (_num(xy[0], f"{w}[0]"), _num(xy[1], f"{w}[1]"))
+    missing = [n.id for n in nodes if n.id not in positions]
+    if positions and missing:
+        raise MemoGuardError(f"layout.positions: missing node(s) {bounded(missing)} "
+                             "(give every node a position, or none to have them generated)")
+    raw_widths = block.get("widths", [])
+    if not isinstance(raw_widths, list):
+        raise MemoGuardError(f"layout.widths: expected a list, got {quoted(raw_widths)}")
+    widths: dict[frozenset[str], float] = {}
+    first_entry: dict[frozenset[str], int] = {}
+    for i, entry in enumerate(raw_widths):
+        w = f"layout.widths[{i}]"
+        extra = [k for k in _obj(entry, w) if k not in ("nodes", "width_m")]
+        if extra:
+            raise MemoGuardError(f"{w}: unknown key(s) {bounded(map(quoted, extra))} (expected nodes, width_m)")
+        ends = _get(entry, "nodes", w)
+        if not isinstance(ends, list) or len(ends) != 2:
+            raise MemoGuardError(f"{w}.nodes: expected two node ids, got {quoted(ends)}")
+        a, b = _str(ends[0], f"{w}.nodes[0]"), _str(ends[1], f"{w}.nodes[1]")
+        for j, end in enumerate((a, b)):
+            if end not in graph.nodes:
+                raise MemoGuardError(f"{w}.nodes[{j}]: unknown node {quoted(end)}")
+        edge = graph.edge(a, b)
+        if edge is None:
+            raise MemoGuardError(f"{w}.nodes: {quoted(a)} and {quoted(b)} are not joined by an edge")
+        if edge.key in first_entry:
+            raise MemoGuardError(f"{w}.nodes: a second width for the edge {a}-{b} "
+                                 f"(first given at layout.widths[{first_entry[edge.key]}])")
+        width = _num(_get(entry, "width_m", w), f"{w}.width_m")
+        if width <= 0.0:
+            raise MemoGuardError(f"{w}.width_m: expected a width > 0 m, got {width!r}")
+        first_entry[edge.key] = i
+        widths[edge.key] = width
+    return ScenarioLayout(positions=positions, widths=widths)
 
 
 def load_scenario(path: str | os.PathLike, config: SimConfig | None = None) -> Scenario:
