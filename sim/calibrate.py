@@ -1,11 +1,14 @@
-"""Calibration: physical energy, time and outcome of every edge state, and graph cost -> prediction.
+"""Calibration: physical energy, time and outcome of every edge state on drawn and generated layouts.
 
-`calibrate(trials, seed)` drives every edge of every family in both directions, clear, partially
-blocked and blocked, at several graph costs, in high visibility with ground-truth pose, and
-summarises how well a clear corridor of cost c drains c units. It also measures, in the same run,
+`calibrate(trials, seed)` drives every corridor of every calibration layout in both directions, clear,
+partially blocked and blocked, at several graph costs, in high visibility with ground-truth pose. The
+layouts are the three paper families' drawn ones and two generated ones (`CALIBRATION_TOPOLOGIES`:
+circular rooms, corridors of 5–18 m at many headings), and every drive starts from the heading of a
+random arrival, so lengths, terrain and turns all vary. Each row records the crossing's geometry
+(`sim.energy_model.CrossingFeatures`); `CrossingEnergyModel.fit` turns the clear rows into the
+geometric prediction, and the summary reports how well it predicts. It also measures, in the same run,
 the physics rate the traversals achieve against raw `mj_step(m, d, nstep)` on the same scenes. The
-table is cached on disk under a hash of the models and the code that drives them.
-`EdgeCostModel` turns the table into per-edge predictions in battery units.
+table is cached on disk under a hash of the scenes (their MJCF), the constants and the driving code.
 """
 
 from __future__ import annotations
@@ -16,19 +19,23 @@ import math
 import os
 import statistics
 import time
-from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any, Mapping
 
 import mujoco
 import numpy as np
 
-from memoguard.config import OBSTACLES, SimConfig
+from memoguard.config import OBSTACLES
 from memoguard.errors import MemoGuardError
 from memoguard.graph import Edge, Node
 from memoguard.jsonfile import read_json
+from memoguard.sim.autolayout import generate_layout
 from memoguard.sim.drive import drive_edge, start_sim
+from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures, heading, wrap_angle
 from memoguard.sim.layout import LAYOUTS, Layout
+from memoguard.sim.placement import LAYOUT_CONFIG
 from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
 from memoguard.sim.progress import Progress, announce
 from memoguard.sim.robot import place_robot
@@ -39,15 +46,44 @@ from memoguard.vocabulary import Obstacle, Visibility
 CAL_COSTS = (1.0, 3.0, 5.0, 7.0)
 """Spans the graph costs the scenario families use (1-7)."""
 START_JITTER = (0.03, math.radians(5.0))
-"""Docking variation at the start node (m, rad), drawn per trial: trials differ even when clear."""
+"""Docking variation at the start node (m, rad) around the arrival heading, drawn per drive."""
+CALIBRATION_TOPOLOGIES: Mapping[str, tuple[tuple[str, str | None, float, float], ...]] = {
+    "Calibration_Spokes": (("S0", None, 0.0, 0.0), ("S1", "S0", 5.0, 0.0), ("S2", "S1", 9.0, 60.0),
+                           ("S3", "S2", 14.0, -20.0), ("S4", "S1", 6.0, -100.0), ("S5", "S3", 18.0, 45.0),
+                           ("S6", "S3", 7.5, -75.0)),
+}
+"""Generated calibration layouts with given geometry: (node, parent, corridor length m, heading deg) —
+a tree of corridors from 5 to 18 m at seven headings, so length and turn are not confounded with the
+drawn maps' 5 m grid."""
+CALIBRATION_WHEEL = "Calibration_Wheel"
+"""A generated layout from topology alone: a hub of degree 5 in a ring of 5 (junctions at many angles)."""
 RAW_STEPS = 10000
 """Physics steps of the raw mj_step reference timed on every calibration scene."""
-_SOURCES = ("drive.py", "battery.py", "scene.py", "robot.py", "physics_config.py", "layout.py", "calibrate.py")
+_SOURCES = ("drive.py", "battery.py", "scene.py", "robot.py", "physics_config.py", "layout.py", "autolayout.py",
+            "energy_model.py", "calibrate.py")
+
+
+@lru_cache(maxsize=1)
+def calibration_layouts() -> Mapping[str, Layout]:
+    """Every layout calibration drives, by name: the drawn families and the generated ones."""
+    out = dict(LAYOUTS)
+    for name, tree in CALIBRATION_TOPOLOGIES.items():
+        positions: dict[str, tuple[float, float]] = {}
+        for node, parent, length, deg in tree:
+            x, y = positions[parent] if parent else (0.0, 0.0)
+            positions[node] = (round(x + length * math.cos(math.radians(deg)), 3),
+                               round(y + length * math.sin(math.radians(deg)), 3))
+        out[name] = generate_layout(positions, [(n, p) for n, p, _, _ in tree if p], positions=positions,
+                                    config=LAYOUT_CONFIG, name=name)
+    wheel = [(f"W{i}", "W0") for i in range(1, 6)] + [(f"W{i}", f"W{i % 5 + 1}") for i in range(1, 6)]
+    out[CALIBRATION_WHEEL] = generate_layout([f"W{i}" for i in range(6)], wheel, config=LAYOUT_CONFIG,
+                                             name=CALIBRATION_WHEEL)
+    return MappingProxyType(out)
 
 
 def uniform_scenario(layout: Layout, battery_cost: float, obstacle: str,
                      visibility: str = Visibility.HIGH) -> Scenario:
-    """A scenario of `layout`'s family in which every edge has the same cost and obstacle state."""
+    """A scenario on `layout`'s topology in which every edge has the same cost and obstacle state."""
     nodes = tuple(Node(n, visibility) for n in layout.positions)
     edges = tuple(Edge(c.a, c.b, battery_cost, obstacle) for c in layout.corridors)
     first = next(iter(layout.positions))
@@ -57,6 +93,14 @@ def uniform_scenario(layout: Layout, battery_cost: float, obstacle: str,
                     map_id=f"{layout.family}_0", map_class=layout.family, nodes=nodes, edges=edges)
 
 
+def _layouts(families: tuple[str, ...]) -> list[Layout]:
+    known = calibration_layouts()
+    unknown = [f for f in families if f not in known]
+    if unknown:
+        raise MemoGuardError(f"calibrate: unknown family {unknown[0]!r}; known: {', '.join(sorted(known))}")
+    return [known[f] for f in families]
+
+
 def model_hash(trials: int, seed: int, families: tuple[str, ...], costs: tuple[float, ...],
                cfg: PhysicsConfig | None = None) -> str:
     """Hash of everything a table depends on: scenes, constants, the driving code, the plan."""
@@ -64,10 +108,10 @@ def model_hash(trials: int, seed: int, families: tuple[str, ...], costs: tuple[f
     h = hashlib.sha256()
     h.update(json.dumps({"trials": trials, "seed": seed, "families": families, "costs": costs,
                          "jitter": START_JITTER, "mujoco": mujoco.__version__, "cfg": repr(cfg)}).encode())
-    for family in families:
+    for layout in _layouts(families):
         for obstacle in OBSTACLES:
-            scenario = uniform_scenario(LAYOUTS[family], costs[0], obstacle)
-            h.update(build_scene(scenario, np.random.default_rng(seed), cfg).to_xml().encode())
+            scenario = uniform_scenario(layout, costs[0], obstacle)
+            h.update(build_scene(scenario, np.random.default_rng(seed), cfg, layout=layout).to_xml().encode())
     here = Path(__file__).resolve().parent
     for name in _SOURCES:
         h.update((here / name).read_bytes())
@@ -98,31 +142,39 @@ def raw_rate(scene: Scene, node: str, toward: tuple[float, float], steps: int = 
     return (steps // nstep) * nstep, wall
 
 
-def _run(trials: int, seed: int, cfg: PhysicsConfig, families: tuple[str, ...],
+def _arrival_heading(layout: Layout, node: str, rng: np.random.Generator) -> float:
+    """The heading the robot has in `node`'s room having just arrived by one of its corridors (drawn at random)."""
+    incident = [c for c in layout.corridors if node in c.key]
+    arrival = incident[int(rng.integers(len(incident)))]
+    return heading(arrival, arrival.b if arrival.a == node else arrival.a)
+
+
+def _run(trials: int, seed: int, cfg: PhysicsConfig, layouts: list[Layout],
          costs: tuple[float, ...], progress: bool = True) -> dict[str, Any]:
     rows: list[dict[str, Any]] = []
-    bar = Progress(len(families) * len(costs) * len(OBSTACLES) * trials, "calibration scenes", enabled=progress)
+    bar = Progress(len(layouts) * len(costs) * len(OBSTACLES) * trials, "calibration scenes", enabled=progress)
     steps = wall = raw_steps = raw_wall = 0.0
-    for fi, family in enumerate(families):
-        layout = LAYOUTS[family]
+    for fi, layout in enumerate(layouts):
         for ci, cost in enumerate(costs):
             for oi, obstacle in enumerate(OBSTACLES):
                 for trial in range(trials):
                     rng = np.random.default_rng([seed, fi, ci, oi, trial])
-                    scene = build_scene(uniform_scenario(layout, cost, obstacle), rng, cfg)
+                    scene = build_scene(uniform_scenario(layout, cost, obstacle), rng, cfg, layout=layout)
                     for c in layout.corridors:
                         for u, v in ((c.a, c.b), (c.b, c.a)):
-                            (ux, uy), (vx, vy) = scene.node_position(u), scene.node_position(v)
-                            data = start_sim(scene, u, math.atan2(vy - uy, vx - ux) + rng.uniform(-1, 1) * START_JITTER[1])
+                            yaw = _arrival_heading(layout, u, rng) + rng.uniform(-1, 1) * START_JITTER[1]
+                            data = start_sim(scene, u, yaw)
                             data.qpos[scene.handles.qpos_adr:scene.handles.qpos_adr + 2] += rng.uniform(-1, 1, 2) * START_JITTER[0]
                             mujoco.mj_forward(scene.model, data)
                             t = drive_edge(scene, data, u, v)
                             steps += t.physics_steps
                             wall += t.wall_time_s
-                            rows.append({"family": family, "edge": f"{c.a}--{c.b}", "direction": f"{u}->{v}",
+                            features = CrossingFeatures.of(layout, c, cost, wrap_angle(heading(c, u) - yaw), cfg)
+                            rows.append({"family": layout.family, "edge": f"{c.a}--{c.b}", "direction": f"{u}->{v}",
                                          "obstacle": obstacle, "battery_cost": cost, "outcome": t.outcome,
                                          "energy_units": round(float(t.energy_units), 4),
-                                         "time_s": round(float(t.sim_time_s), 3), "distance_m": round(float(t.distance_m), 3)})
+                                         "time_s": round(float(t.sim_time_s), 3), "distance_m": round(float(t.distance_m), 3),
+                                         **features.to_json()})
                     c0 = layout.corridors[0]
                     n, w = raw_rate(scene, c0.a, c0.end)
                     raw_steps += n
@@ -133,7 +185,9 @@ def _run(trials: int, seed: int, cfg: PhysicsConfig, families: tuple[str, ...],
 
 def _summary(rows: list[dict[str, Any]], physics_rate_ratio: float) -> dict[str, float]:
     clear = [r for r in rows if r["obstacle"] == Obstacle.NONE]
-    errors = [abs(r["energy_units"] - r["battery_cost"]) / r["battery_cost"] * 100.0 for r in clear]
+    model = CrossingEnergyModel.fit(rows)
+    errors = [abs(r["energy_units"] - model.predict_units(CrossingFeatures.from_json(r))) / r["energy_units"] * 100.0
+              for r in clear]
     # like for like: partially blocked corridors crossed successfully vs the same crossing when clear
     clear_by_key = {}
     for r in clear:
@@ -157,66 +211,24 @@ def calibrate(trials: int, seed: int, *, cfg: PhysicsConfig | None = None, cache
               progress: bool = True) -> dict[str, Any]:
     """The calibration table {"edges": [...], "summary": {...}} (see the module docstring).
 
-    Every family at every cost of `costs` unless `families` narrows it. Cached as
+    Every calibration layout at every cost of `costs` unless `families` narrows it. Cached as
     `<cache_dir>/<model_hash>.json` (default `default_cache_dir()`): a repeated call with the same
-    models, code and plan returns the stored table, physics_rate_ratio included. A table that has to be
-    measured is announced, with its progress, on stderr (unless not `progress`): it takes about 90 s.
+    scenes, code and plan returns the stored table, physics_rate_ratio included. A table that has to be
+    measured is announced, with its progress, on stderr (unless not `progress`): it takes about 3 min.
     """
     cfg = physics_or_default(cfg)
     if trials < 1:
         raise MemoGuardError(f"--trials: {trials} must be >= 1")
-    families = tuple(sorted(LAYOUTS)) if families is None else tuple(families)
-    for f in families:
-        if f not in LAYOUTS:
-            raise MemoGuardError(f"calibrate: unknown family {f!r}; known: {', '.join(sorted(LAYOUTS))}")
+    families = tuple(sorted(calibration_layouts())) if families is None else tuple(families)
+    layouts = _layouts(families)
     if not costs or min(costs) <= 0:
         raise MemoGuardError(f"calibrate: costs {costs!r} must be positive")
     path = (cache_dir or default_cache_dir()) / f"{model_hash(trials, seed, families, tuple(costs), cfg)}.json"
     if path.is_file():
         return read_json(path, "calibration table")
     if progress:
-        announce(f"calibrating the physical world ({len(families)} families, {len(costs)} costs; about 90 s on "
+        announce(f"calibrating the physical world ({len(layouts)} layouts, {len(costs)} costs; about 3 min on "
                  f"first use, then cached in {path.parent}) …")
-    table = _run(trials, seed, cfg, families, tuple(costs), progress)
+    table = _run(trials, seed, cfg, layouts, tuple(costs), progress)
     write_json_atomic(path, table)
     return table
-
-
-@dataclass(frozen=True)
-class EdgeCostModel:
-    """Graph edge -> physical prediction, fitted on a calibration table.
-
-    Per obstacle state, battery units of one attempt (its mean over outcomes, the drive back
-    included when it fails) are a least-squares line in the graph cost, and `success_probability`
-    is the observed success rate. The table is measured in high visibility with ground-truth pose;
-    for other visibilities the graph world's multiplier stands in until an EKF-driven table exists.
-    """
-
-    lines: Mapping[str, tuple[float, float]]
-    """obstacle -> (intercept, slope) in units and units per graph cost."""
-    success: Mapping[str, float]
-    visibility_factor: Mapping[str, float]
-
-    @classmethod
-    def from_table(cls, table: Mapping[str, Any], config: SimConfig) -> "EdgeCostModel":
-        lines, success = {}, {}
-        for obstacle in OBSTACLES:
-            rows = [r for r in table["edges"] if r["obstacle"] == obstacle]
-            if not rows:
-                continue
-            x = np.array([r["battery_cost"] for r in rows])
-            y = np.array([r["energy_units"] for r in rows])
-            slope, intercept = np.polyfit(x, y, 1) if len(set(x.tolist())) > 1 else (float(y.mean() / x.mean()), 0.0)
-            lines[obstacle] = (float(intercept), float(slope))
-            success[obstacle] = sum(r["outcome"] == "success" for r in rows) / len(rows)
-        return cls(lines=lines, success=success, visibility_factor=dict(config.visibility_cost))
-
-    def predict_units(self, battery_cost: float, obstacle: str, visibility: str = Visibility.HIGH) -> float:
-        try:
-            intercept, slope = self.lines[obstacle]
-        except KeyError:
-            raise MemoGuardError(f"calibration table has no '{obstacle}' edges") from None
-        return (intercept + slope * battery_cost) * self.visibility_factor[visibility]
-
-    def success_probability(self, obstacle: str) -> float:
-        return self.success[obstacle]

@@ -24,9 +24,10 @@ from memoguard.state import RobotState
 from memoguard.step import Effect, FallbackCharge, StepKind, StepOutcome, classify, conclude
 from memoguard.vocabulary import FailureReason, Obstacle
 from memoguard.sim.battery import compute_call_energy_j, hotel_energy_j, pad_energy_j, to_units
-from memoguard.sim.calibrate import EdgeCostModel, calibrate
+from memoguard.sim.calibrate import calibrate
 from memoguard.sim.drive import drive_edge, start_sim
 from memoguard.sim.ekf import LocalizationEKF
+from memoguard.sim.energy_model import CrossingEnergyModel
 from memoguard.sim.robot import place_robot, planar_pose
 from memoguard.sim.scenario import Scenario
 from memoguard.sim.scene import Scene, build_scene, scene_seed
@@ -75,8 +76,8 @@ class PhysicalWorld:
         self.config, self.profile, self.world_config = config, profile, world_config
         self.physics, self.loc, self.step_cfg = world_config.physics, world_config.localization, world_config.step
         self.max_steps = config.max_steps if max_steps is None else max_steps
-        self.costs = EdgeCostModel.from_table(
-            calibrate(self.step_cfg.calibration_trials, self.step_cfg.calibration_seed, cfg=self.physics), config)
+        self.energy = CrossingEnergyModel.fit(
+            calibrate(self.step_cfg.calibration_trials, self.step_cfg.calibration_seed, cfg=self.physics)["edges"])
         self._cache_id: str | None = None
 
     # --- World interface -------------------------------------------------------------------
@@ -125,10 +126,13 @@ class PhysicalWorld:
 
     # --- the induced graph ------------------------------------------------------------------
     def _induced_graph(self, scenario: Scenario, scene: Scene) -> TopoGraph:
-        """What the supervisor knows: the map's states, with edge costs predicted from calibration
-        (a clear corridor's units; the planner's own obstacle and visibility factors apply on top)."""
+        """What the supervisor knows: the map's states, with edge costs predicted from each corridor's
+        geometry and resistance (a clear crossing's units, `CrossingEnergyModel`; the planner's own
+        obstacle and visibility factors apply on top)."""
         nodes = [replace(n, position=scene.node_position(n.id)) for n in scenario.nodes]
-        edges = [replace(e, battery_cost=self.costs.predict_units(e.battery_cost, "none")) for e in scenario.edges]
+        edges = [replace(e, battery_cost=self.energy.edge_units(scene.layout, scene.corridor(e.a, e.b), e.battery_cost,
+                                                                self.physics))
+                 for e in scenario.edges]
         return TopoGraph(nodes, edges, self.config)
 
     # --- shared pieces ----------------------------------------------------------------------

@@ -270,12 +270,22 @@ def _terrain_rgba(force_n: float, cfg: PhysicsConfig) -> list[float]:
     return [0.55 + 0.1 * k, 0.55 - 0.2 * k, 0.55 - 0.35 * k, 1.0]
 
 
+def _check_topology(scenario: Scenario, layout: Layout) -> None:
+    nodes, edges = {n.id for n in scenario.nodes}, {e.key for e in scenario.edges}
+    if nodes != set(layout.positions) or edges != {c.key for c in layout.corridors}:
+        raise MemoGuardError(f"{scenario.id}: its topology is not the {layout.family} layout's")
+
+
 def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
-                cfg: PhysicsConfig | None = None) -> Scene:
-    """Compile the scene of `scenario`; `rng` (default seed 0) places the debris."""
+                cfg: PhysicsConfig | None = None, layout: Layout | None = None) -> Scene:
+    """Compile the scene of `scenario` on `layout` (default: `sim.placement.layout_of(scenario)`);
+    `rng` (default seed 0) places the debris."""
     cfg = physics_or_default(cfg)
     rng = rng if rng is not None else np.random.default_rng(0)
-    layout = layout_of(scenario)
+    if layout is None:
+        layout = layout_of(scenario)
+    else:
+        _check_topology(scenario, layout)
     spec = build_robot_spec(cfg)
     spec.modelname = f"memoguard_{scenario.id}"
     b = _Builder(spec, cfg)

@@ -6,14 +6,15 @@ import json
 
 import pytest
 
-from memoguard.config import SimConfig
 from memoguard.errors import MemoGuardError
-from memoguard.sim.calibrate import EdgeCostModel, calibrate, model_hash
-from memoguard.sim.layout import LAYOUTS
+from memoguard.sim.calibrate import CALIBRATION_WHEEL, calibrate, calibration_layouts, model_hash
+from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures
+from memoguard.sim.layout import LAYOUTS, RoomShape
 
 FAMILY = ("Linear_Corridor",)
 COSTS = (2.0, 6.0)
-ROW_KEYS = {"family", "edge", "direction", "obstacle", "battery_cost", "outcome", "energy_units", "time_s", "distance_m"}
+ROW_KEYS = {"family", "edge", "direction", "obstacle", "battery_cost", "outcome", "energy_units", "time_s", "distance_m",
+            "length_m", "terrain_work_j", "turn_rad"}
 pytestmark = pytest.mark.slow  # the module's table is 72 MuJoCo drives (~7 s)
 
 SUMMARY_KEYS = {"median_abs_error_pct_clear", "partial_over_clear_energy_ratio", "blocked_failure_rate",
@@ -62,18 +63,25 @@ def test_the_table_is_cached_by_model_hash(table, cache):
     assert model_hash(2, 0, FAMILY, COSTS) != model_hash(1, 0, FAMILY, COSTS)
 
 
-def test_predictions_from_the_table(table):
-    model = EdgeCostModel.from_table(table, SimConfig())
-    for cost in COSTS:
-        assert model.predict_units(cost, "none") == pytest.approx(cost, rel=0.15)
-        assert model.predict_units(cost, "partial_blockage") > model.predict_units(cost, "none")
-    assert model.predict_units(4.0, "none", "low") > model.predict_units(4.0, "none", "high")
-    assert model.success_probability("none") == 1.0
-    assert model.success_probability("blocked") == 0.0
-    assert 0.0 < model.success_probability("partial_blockage") <= 1.0
-    with pytest.raises(MemoGuardError, match="no 'blocked' edges"):
-        EdgeCostModel.from_table({"edges": [r for r in table["edges"] if r["obstacle"] != "blocked"]},
-                                 SimConfig()).predict_units(1.0, "blocked")
+def test_geometric_predictions_from_the_table(table):
+    """The fitted model predicts the table's own clear crossings, and grows with terrain and turning."""
+    model = CrossingEnergyModel.fit(table["edges"])
+    for r in table["edges"]:
+        if r["obstacle"] == "none":
+            assert model.predict_units(CrossingFeatures.from_json(r)) == pytest.approx(r["energy_units"], rel=0.15)
+    base = CrossingFeatures(5.0, 100.0, 0.0)
+    assert model.predict_units(CrossingFeatures(5.0, 300.0, 0.0)) > model.predict_units(base)
+    assert any(r["turn_rad"] > 1.0 for r in table["edges"]), "drives start from arrival headings, some turned round"
+
+
+def test_calibration_covers_generated_layouts():
+    layouts = calibration_layouts()
+    assert set(LAYOUTS) < set(layouts)
+    generated = [lay for lay in layouts.values() if lay.room_shape == RoomShape.CIRCLE]
+    assert len(generated) >= 2 and CALIBRATION_WHEEL in layouts
+    lengths = [c.length_m for lay in generated for c in lay.corridors]
+    assert min(lengths) < 6 and max(lengths) > 15
+    assert any(not c.axis_aligned for lay in generated for c in lay.corridors)
 
 
 def test_bad_requests_are_clear_errors(cache):

@@ -30,6 +30,7 @@ def _tiny_table() -> dict:
     """Calibration rows (the table's schema) from real drives of one corridor; no summary needed."""
     from memoguard.sim.calibrate import uniform_scenario
     from memoguard.sim.drive import drive_edge, start_sim
+    from memoguard.sim.energy_model import CrossingFeatures
     from memoguard.sim.layout import LAYOUTS
     from memoguard.sim.scene import build_scene
     layout, rows = LAYOUTS["Linear_Corridor"], []
@@ -38,21 +39,21 @@ def _tiny_table() -> dict:
             scene = build_scene(uniform_scenario(layout, cost, obstacle), np.random.default_rng(0))
             (ux, uy), (vx, vy) = scene.node_position("Base"), scene.node_position("Hallway")
             t = drive_edge(scene, start_sim(scene, "Base", math.atan2(vy - uy, vx - ux)), "Base", "Hallway")
+            features = CrossingFeatures.of(layout, layout.corridor("Base", "Hallway"), cost, 0.0, scene.cfg)
             rows.append({"family": "Linear_Corridor", "edge": "Base--Hallway", "direction": "Base->Hallway",
                          "obstacle": obstacle, "battery_cost": cost, "outcome": t.outcome,
                          "energy_units": float(t.energy_units), "time_s": float(t.sim_time_s),
-                         "distance_m": float(t.distance_m)})
+                         "distance_m": float(t.distance_m), **features.to_json()})
     return {"edges": rows, "summary": {}}
 
 
 def write_tiny_table(cache) -> dict:
     """The tiny table, stored in `cache` (a $MEMOGUARD_CACHE) under the key the default physical world looks up."""
-    from memoguard.sim.calibrate import CAL_COSTS, model_hash
-    from memoguard.sim.layout import LAYOUTS
+    from memoguard.sim.calibrate import CAL_COSTS, calibration_layouts, model_hash
     from memoguard.sim.world_configs import PhysicalWorldConfig
     config = PhysicalWorldConfig()
     table = _tiny_table()
-    key = model_hash(config.step.calibration_trials, config.step.calibration_seed, tuple(sorted(LAYOUTS)), CAL_COSTS,
+    key = model_hash(config.step.calibration_trials, config.step.calibration_seed, tuple(sorted(calibration_layouts())), CAL_COSTS,
                      config.physics)
     (cache / "calibration").mkdir(parents=True)
     (cache / "calibration" / f"{key}.json").write_text(json.dumps(table))
@@ -93,9 +94,10 @@ def test_the_tiny_table_was_measured_and_used(tiny, golden):
     world.reset(golden, 0)
     g = world.graph()
     (lo, e_lo), (hi, e_hi) = ((c, by[c, "none"]["energy_units"]) for c in COSTS)
-    line = lambda c: e_lo + (e_hi - e_lo) * (c - lo) / (hi - lo)  # noqa: E731  the clear-corridor fit
+    # every corridor here is 5 m and the tiny table never turns, so the geometric fit is the line in cost
+    line = lambda c: e_lo + (e_hi - e_lo) * (c - lo) / (hi - lo)  # noqa: E731
     for e in golden.edges:  # the supervisor sees predicted units; obstacle states stay the map's
-        assert g.edge(e.a, e.b).battery_cost == pytest.approx(line(e.battery_cost), abs=1e-9)
+        assert g.edge(e.a, e.b).battery_cost == pytest.approx(line(e.battery_cost), abs=1e-4)
         assert g.edge(e.a, e.b).obstacle == e.obstacle
     assert {n: g.nodes[n].visibility for n in g.nodes} == {n.id: n.visibility for n in golden.nodes}
 
