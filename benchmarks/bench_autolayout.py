@@ -3,14 +3,18 @@
     python benchmarks/bench_autolayout.py [--seeds N]
 
 Lays out the seeded random planar topologies of tests/sim/test_autolayout.py, grouped by node count,
-and prints per group: layouts tried, refusals (MemoGuardError: the generator could not satisfy the
-geometry), invalid layouts (produced but failing the tests' geometric checks — must be 0), median
-seconds per layout and the median / max corridor length (centre to centre, metres).
+and prints per group: layouts tried, refusals (MemoGuardError: no candidate drawing satisfied the
+geometry; every 4-spoke wheel is one, as no straight drawing fits its mouths, see sim/autolayout.py),
+median seconds per produced layout and the median / max corridor length (centre to centre, metres);
+then the refusals by reason. Every produced layout is checked with the tests' independent `assert_valid`
+(an AssertionError stops the run).
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
+import re
 import statistics
 import sys
 import time
@@ -32,13 +36,15 @@ def main() -> None:
     args = parser.parse_args()
     config = LayoutConfig()
     rows: dict[tuple[int, int], list[tuple[float, float, float] | None]] = {b: [] for b in BINS}
+    reasons: collections.Counter[str] = collections.Counter()
     for seed in range(args.seeds):
         g = topology(seed)
         start = time.perf_counter()
         try:
             layout = generate_layout(sorted(g.nodes), sorted(g.edges), config=config)
-        except MemoGuardError:
+        except MemoGuardError as refusal:
             result = None
+            reasons[re.sub(r"[^\s,]*\d[^\s,]*", "#", str(refusal))] += 1  # names and numbers vary, the reason not
         else:
             assert_valid(layout, g)  # a layout it produces must be valid: an AssertionError stops the run
             lengths = [c.length_m for c in layout.corridors]
@@ -50,6 +56,8 @@ def main() -> None:
         if ok:
             print(f"{lo:>2}-{hi:<4} {len(results):>8} {len(results) - len(ok):>7} {statistics.median(r[0] for r in ok):>9.2f}"
                   f" {statistics.median(r[1] for r in ok):>9.1f} {max(r[2] for r in ok):>6.1f}")
+    for reason, count in reasons.most_common():
+        print(f"{count:>4} refused: {reason}")
 
 
 if __name__ == "__main__":

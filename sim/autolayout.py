@@ -3,16 +3,25 @@
 The physical world knows only the three hand-drawn layouts of `sim/layout.py`; this module draws one
 from a topology alone (issue 12, item 1), as pure geometry. The steps:
 
-1. a planar embedding (networkx `check_planarity`) becomes a straight-line grid drawing
-   (de Fraysseix–Pach–Pollack, `combinatorial_embedding_to_pos`), which is planar but has flat
-   triangles and tiny angles;
-2. a force-directed relaxation (springs on edges, node–node and node–corridor repulsion, angular
-   spreading at junctions) moves one node at a time and rejects any move that would make two
-   corridors touch, so the drawing stays crossing-free throughout;
+1. candidate straight-line drawings, in a fixed order, each kept only if crossing-free: Kamada–Kawai
+   started from a circle, from the grid drawing of a planar embedding (de Fraysseix–Pach–Pollack,
+   `combinatorial_embedding_to_pos`), from the spectral drawing and from Tutte's barycentric drawing,
+   then the grid drawing itself (always planar, but with flat triangles and tiny angles);
+2. each candidate is tried as drawn, then after a force-directed relaxation (springs on edges,
+   node–node and node–corridor repulsion, angular spreading at junctions) that moves one node at a
+   time and rejects any move that would make two corridors touch, so it stays crossing-free;
 3. circular junction rooms are sized by degree and by the corridor angles the drawing achieved;
 4. one uniform scale makes every clearance hold (rooms apart, corridors clear of other rooms and of
    each other, corridors long enough) with the median corridor near `target_edge_m`;
+   the first candidate whose rooms fit and whose longest corridor stays within `max_edge_m` is kept;
 5. wall beacons are placed along every corridor and in every room until coverage holds.
+
+Some topologies fit no straight drawing at all: in the 4-spoke wheel (a hub inside a 4-cycle) each rim
+room's inner angle is split by a spoke, so two mouth angles of 2·asin(0.85/2.5) + 0.3/2.5 ≈ 46.6° each
+(1.5 m corridors, 2.5 m room, 0.3 m pillar) need ≈ 93° of it, four rim rooms ≈ 373° > the 4-gon's
+360° (with the hub outside, the outer triangle's 180° would have to hold ≈ 93° + 93° + 140°). Such
+a topology is refused, not squeezed: the rooms, widths and pillars are physical requirements. (Six
+corridors at one room need 6 · 46.6° ≈ 280° ≤ 360°, so degree 6 fits at the largest room.)
 
 Rooms are **circles** (a polygon of wall panels, once scenes are built from this): corridors arrive
 at any heading, and a circle presents the same wall to each, so "corridor mouths do not collide"
@@ -20,7 +29,7 @@ is one angular inequality per pair of neighbouring corridors, independent of hea
 turn-in-place footprint is a circle too. (A square room would make the mouth test depend on which
 side and how near a corner each corridor lands.)
 
-Nothing here is wired into scenes yet: `sim/scene.py` still builds the drawn, axis-aligned layouts.
+`sim.placement` gives a scenario this layout when its family has no drawn one; `sim.scene` builds it.
 """
 
 from __future__ import annotations
@@ -28,13 +37,14 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Iterable, Mapping, Sequence
+from typing import Iterable, Iterator, Mapping, Sequence
 
 import networkx as nx
 import numpy as np
 
 from memoguard.errors import MemoGuardError, bounded
-from memoguard.sim.layout import Corridor, Point
+from memoguard.config import SAFE_WAYPOINT
+from memoguard.sim.layout import Corridor, Layout, Point, RoomShape
 
 EdgeKey = frozenset[str]
 
@@ -84,8 +94,6 @@ class LayoutConfig:
     in the drawn maps), so near_zero visibility (0.8 m range) sees none from the centre line."""
     coverage_step_m: float = 0.25
     """Spacing of the sample points at which coverage is checked."""
-    charger_node: str = "Safe_WP"
-    """The node whose room holds the charging pad."""
     relax_iterations: int = 200
     """Force-directed passes; the drawing stops improving visibly well before."""
     relax_step: float = 0.12
@@ -102,28 +110,6 @@ class LayoutConfig:
     the largest room (and lifts it there when it starts below), so rooms need not all be the largest."""
     touch_tolerance: float = 0.02
     """In target edge lengths: the relaxation rejects a move that brings two corridors this close."""
-
-
-@dataclass(frozen=True)
-class PlanarLayout:
-    """A metric layout: node centres, circular room radii, straight corridors, wall beacons, the charger."""
-
-    positions: Mapping[str, Point]
-    room_radius_m: Mapping[str, float]
-    corridors: tuple[Corridor, ...]
-    beacons: tuple[Point, ...]
-    charger: str | None
-    """Node whose room holds the charging pad (`LayoutConfig.charger_node`), if the topology has it."""
-
-    def corridor(self, u: str, v: str) -> Corridor:
-        for c in self.corridors:
-            if c.key == frozenset((u, v)):
-                return c
-        raise MemoGuardError(f"no corridor between {u!r} and {v!r}")
-
-    def terrain_length_m(self, corridor: Corridor) -> float:
-        """Length of the corridor proper, between the two room walls."""
-        return corridor.length_m - self.room_radius_m[corridor.a] - self.room_radius_m[corridor.b]
 
 
 # --- vectorized segment geometry ---------------------------------------------------------------------
@@ -241,9 +227,28 @@ def _angle_slack(pos: np.ndarray, g: _Graph, u: int, config: LayoutConfig) -> fl
 
 # --- drawing and relaxation -------------------------------------------------------------------------------
 
-def _planar_drawing(g: _Graph) -> np.ndarray:
-    """Kamada–Kawai's drawing when it happens to be crossing-free (even lengths and angles: typical for
-    trees, cycles, ladders and grids), else the always-planar grid drawing of the planar embedding."""
+def _tutte(graph: nx.Graph, embedding: nx.PlanarEmbedding) -> dict[int, np.ndarray]:
+    """Tutte's barycentric drawing: the embedding's longest face on a circle, every other node at the mean
+    of its neighbours. Untwisted where Kamada–Kawai from a circle of all nodes twists (long ladders)."""
+    seen: set[tuple[int, int]] = set()
+    faces = [embedding.traverse_face(v, w, mark_half_edges=seen) for v, w in embedding.edges() if (v, w) not in seen]
+    outer = list(dict.fromkeys(max(faces, key=len)))
+    fixed = np.isin(np.arange(len(graph)), outer)
+    pos = np.zeros((len(graph), 2))
+    turn = 2 * math.pi * np.arange(len(outer)) / len(outer)
+    pos[outer] = np.stack((np.cos(turn), np.sin(turn)), axis=1)
+    laplacian = nx.laplacian_matrix(graph, nodelist=range(len(graph))).toarray().astype(float)
+    free = ~fixed
+    if free.any():
+        pos[free] = np.linalg.solve(laplacian[np.ix_(free, free)], -laplacian[np.ix_(free, fixed)] @ pos[fixed])
+    return dict(enumerate(pos))
+
+
+def _starts(g: _Graph) -> Iterator[np.ndarray]:
+    """Crossing-free straight-line drawings to start from, median edge 1, in a fixed order and computed
+    lazily: Kamada–Kawai from its default circle, from the grid drawing and from the spectral drawing
+    (even lengths and angles, but one start may twist a ladder or fold a tree where another does not),
+    then the always-planar grid drawing of the planar embedding (de Fraysseix–Pach–Pollack) itself."""
     graph = nx.Graph()
     graph.add_nodes_from(range(len(g.nodes)))
     graph.add_edges_from(g.edges)
@@ -254,12 +259,16 @@ def _planar_drawing(g: _Graph) -> np.ndarray:
                              "give node positions to lay it out")
     a, b = g.ends
     e1, e2 = np.nonzero(np.triu(g.disjoint, 1))
-    for pos in (nx.kamada_kawai_layout(graph), nx.combinatorial_embedding_to_pos(certificate)):
+    grid = nx.combinatorial_embedding_to_pos(certificate)
+    for draw in (lambda: nx.kamada_kawai_layout(graph), lambda: nx.kamada_kawai_layout(graph, pos=grid),
+                 lambda: nx.kamada_kawai_layout(graph, pos=nx.spectral_layout(graph)),
+                 lambda: nx.kamada_kawai_layout(graph, pos=_tutte(graph, certificate)), lambda: grid):
+        with np.errstate(divide="ignore", invalid="ignore"):  # a start with coincident nodes: NaN, rejected
+            pos = draw()
         xy = np.array([pos[i] for i in range(len(g.nodes))], dtype=float)
         xy /= np.median(np.linalg.norm(xy[a] - xy[b], axis=1))
         if not e1.size or _segment_distance(xy[a[e1]], xy[b[e1]], xy[a[e2]], xy[b[e2]]).min() > 0:
-            return xy
-    raise AssertionError("a de Fraysseix-Pach-Pollack drawing is crossing-free")
+            yield xy
 
 
 def _forces(pos: np.ndarray, g: _Graph, config: LayoutConfig) -> np.ndarray:
@@ -423,6 +432,31 @@ def _scale(pos: np.ndarray, radii: np.ndarray, g: _Graph, config: LayoutConfig) 
     return scale * (1 + 1e-9)
 
 
+def _fit(drawn: np.ndarray, g: _Graph, config: LayoutConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The drawing sized and scaled to metres and checked: (positions, room radii), or MemoGuardError."""
+    radii = _room_radii(drawn, g, config)
+    pos = drawn * _scale(drawn, radii, g, config)
+    pos -= pos.min(axis=0)
+    _check(pos, radii, g, config)
+    return pos, radii
+
+
+def _first_fit(g: _Graph, config: LayoutConfig) -> tuple[np.ndarray, np.ndarray]:
+    """The first start, as drawn and then relaxed, that fits; if none does, the first one's refusal.
+
+    One drawing method fails on some graphs (a relaxation can fold a ladder into narrow junctions, or leave
+    a tree so uneven that the scale its clearances need stretches some corridor past `max_edge_m`), and the
+    checks are cheap next to a relaxation, so trying a fixed sequence is both robust and deterministic."""
+    refusals = []
+    for start in _starts(g):
+        for relax in (False, True):
+            try:
+                return _fit(_relax(start, g, config) if relax else start, g, config)
+            except MemoGuardError as refusal:
+                refusals.append(refusal)
+    raise refusals[0]
+
+
 # --- beacons -------------------------------------------------------------------------------------------------
 
 def _samples(pos: np.ndarray, radii: np.ndarray, g: _Graph, config: LayoutConfig) -> np.ndarray:
@@ -477,7 +511,7 @@ def _behind_wall(p: np.ndarray, pos: np.ndarray, g: _Graph, config: LayoutConfig
     return p + max(g.widths[k] / 2 + config.wall_thickness_m / 2, config.beacon_offset_min_m) * normal
 
 
-def beacon_counts(layout: PlanarLayout, config: LayoutConfig) -> np.ndarray:
+def beacon_counts(layout: Layout, config: LayoutConfig) -> np.ndarray:
     """How many beacons are within `coverage_range_m` of each coverage sample point (the requirement's measure)."""
     g = _graph(layout.positions, [(c.a, c.b) for c in layout.corridors],
                {c.key: c.width_m for c in layout.corridors}, config)
@@ -510,7 +544,7 @@ def _given_positions(positions: Mapping[str, Sequence[float]], g: _Graph) -> np.
 def generate_layout(nodes: Iterable[str], edges: Iterable[Sequence[str]], *,
                     widths: Mapping[EdgeKey, float] | None = None,
                     positions: Mapping[str, Sequence[float]] | None = None,
-                    config: LayoutConfig) -> PlanarLayout:
+                    config: LayoutConfig, name: str = "generated") -> Layout:
     """A metric layout of the topology, deterministic for a given graph (node and edge order do not matter).
 
     `widths` maps frozenset({u, v}) to metres (absent corridors get `default_width_m`). `positions`
@@ -520,20 +554,17 @@ def generate_layout(nodes: Iterable[str], edges: Iterable[Sequence[str]], *,
     """
     g = _graph(nodes, edges, widths, config)
     if positions is None:
-        drawn = _relax(_planar_drawing(g), g, config)
-        radii = _room_radii(drawn, g, config)
-        pos = drawn * _scale(drawn, radii, g, config)
-        pos -= pos.min(axis=0)
+        pos, radii = _first_fit(g, config)
     else:
         pos = _given_positions(positions, g)
         radii = _room_radii(pos, g, config)
-    _check(pos, radii, g, config)
+        _check(pos, radii, g, config)
     beacons = _beacons(pos, radii, g, config)
     xy = {n: (float(pos[i, 0]), float(pos[i, 1])) for i, n in enumerate(g.nodes)}
-    return PlanarLayout(
-        positions=MappingProxyType(xy),
+    return Layout(
+        family=name, room_shape=RoomShape.CIRCLE, positions=MappingProxyType(xy),
         room_radius_m=MappingProxyType({n: float(radii[i]) for i, n in enumerate(g.nodes)}),
         corridors=tuple(Corridor(g.nodes[a], g.nodes[b], xy[g.nodes[a]], xy[g.nodes[b]], float(g.widths[k]))
                         for k, (a, b) in enumerate(g.edges)),
         beacons=tuple((float(x), float(y)) for x, y in beacons),
-        charger=config.charger_node if config.charger_node in xy else None)
+        charger=SAFE_WAYPOINT if SAFE_WAYPOINT in xy else None)

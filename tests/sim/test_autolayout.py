@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from memoguard.errors import MemoGuardError
-from memoguard.sim.autolayout import LayoutConfig, PlanarLayout, beacon_counts, generate_layout
+from memoguard.sim.autolayout import LayoutConfig, beacon_counts, generate_layout
+from memoguard.sim.layout import Layout
 from memoguard.sim.families import FAMILIES
 from memoguard.sim.physics_config import PhysicsConfig
 from memoguard.sim.sensing_config import LocalizationConfig
@@ -82,7 +83,7 @@ def _disc_hits_rect(centre: np.ndarray, radius: float, rect: np.ndarray) -> bool
     return False
 
 
-def assert_valid(layout: PlanarLayout, g: nx.Graph) -> None:
+def assert_valid(layout: Layout, g: nx.Graph) -> None:
     t = CFG.wall_thickness_m
     assert set(layout.positions) == set(g.nodes)
     assert {c.key for c in layout.corridors} == {frozenset(e) for e in g.edges}
@@ -114,15 +115,15 @@ def assert_valid(layout: PlanarLayout, g: nx.Graph) -> None:
     assert CFG.target_edge_m - 1e-6 <= float(np.median(lengths)) and max(lengths) <= CFG.max_edge_m
 
 
-def _layout(g: nx.Graph) -> PlanarLayout:
+def _layout(g: nx.Graph) -> Layout:
     return generate_layout(sorted(g.nodes), sorted(g.edges), config=CFG)
 
 
-FAST_SEEDS = (1, 3, 5, 9, 100, 160)
-"""A seeded sample of small graphs, one of each kind but ladders and grids (≈ 4 s). The full 240-seed
-run, ladders and grids included, is `benchmarks/bench_autolayout.py`: it reports how many layouts the
-generator refuses (today some ladders and grids relax into junction angles too narrow for their
-corridor mouths) and checks every layout it does produce with `assert_valid`."""
+FAST_SEEDS = (1, 3, 5, 9, 14, 15, 100, 160)
+"""A seeded sample of small graphs, each kind at least once (≈ 4 s): ladder 14 is one the first drawing
+alone used to fold into too narrow junctions. The full 240-seed run is `benchmarks/bench_autolayout.py`:
+it reports how many layouts the generator refuses (among them every 4-spoke wheel, which no straight
+drawing fits; see `generate_layout`) and checks every layout it does produce with `assert_valid`."""
 
 
 @pytest.mark.parametrize("seed", FAST_SEEDS)
