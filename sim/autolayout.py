@@ -246,9 +246,9 @@ def _tutte(graph: nx.Graph, embedding: nx.PlanarEmbedding) -> dict[int, np.ndarr
 
 def _starts(g: _Graph) -> Iterator[np.ndarray]:
     """Crossing-free straight-line drawings to start from, median edge 1, in a fixed order and computed
-    lazily: Kamada–Kawai from its default circle, from the grid drawing and from the spectral drawing
-    (even lengths and angles, but one start may twist a ladder or fold a tree where another does not),
-    then the always-planar grid drawing of the planar embedding (de Fraysseix–Pach–Pollack) itself."""
+    lazily: Kamada–Kawai from its default circle, from the grid drawing, from the spectral drawing and
+    from Tutte's (even lengths and angles, but one start may twist a ladder or fold a tree where another
+    does not), then the always-planar grid drawing of the planar embedding (de Fraysseix–Pach–Pollack)."""
     graph = nx.Graph()
     graph.add_nodes_from(range(len(g.nodes)))
     graph.add_edges_from(g.edges)
