@@ -16,12 +16,12 @@ from a topology alone (issue 12, item 1), as pure geometry. The steps:
    the first candidate whose rooms fit and whose longest corridor stays within `max_edge_m` is kept;
 5. wall beacons are placed along every corridor and in every room until coverage holds.
 
-Some topologies fit no straight drawing at all: in the 4-spoke wheel (a hub inside a 4-cycle) each rim
-room's inner angle is split by a spoke, so two mouth angles of 2·asin(0.85/2.5) + 0.3/2.5 ≈ 46.6° each
-(1.5 m corridors, 2.5 m room, 0.3 m pillar) need ≈ 93° of it, four rim rooms ≈ 373° > the 4-gon's
-360° (with the hub outside, the outer triangle's 180° would have to hold ≈ 93° + 93° + 140°). Such
-a topology is refused, not squeezed: the rooms, widths and pillars are physical requirements. (Six
-corridors at one room need 6 · 46.6° ≈ 280° ≤ 360°, so degree 6 fits at the largest room.)
+Junction rooms grow up to `room_max_radius_m` to fit their corridor mouths. The tightest small case is
+the 4-spoke wheel (a hub inside a 4-cycle): each rim room's inner angle is split by a spoke, so it holds
+two mouth angles of 2·asin(0.85/r) + 0.3/r (1.5 m corridors, 0.3 m pillar), and four rim rooms share
+the 4-gon's 360°: at r = 2.5 m that is ≈ 373° (infeasible), at the 2.9 m limit ≈ 320°. A topology
+whose mouths fit no room up to the limit is refused, not squeezed: the rooms, widths and pillars are
+physical requirements. (Six corridors at one room need 6 · 40° ≈ 240° at 2.9 m, so degree 6 fits.)
 
 Rooms are **circles** (a polygon of wall panels, once scenes are built from this): corridors arrive
 at any heading, and a circle presents the same wall to each, so "corridor mouths do not collide"
@@ -69,8 +69,9 @@ class LayoutConfig:
     """Wall left between two neighbouring corridor mouths on a room's circumference."""
     room_min_radius_m: float = 1.0
     """The drawn maps' 2 m rooms: the 0.72 m-diagonal robot turns in place with margin."""
-    room_max_radius_m: float = 2.5
-    """A room's wall beacons must stay within `coverage_range_m` of its centre."""
+    room_max_radius_m: float = 2.9
+    """A room's wall beacons (0.05 m behind its wall) must stay within `coverage_range_m` of its centre.
+    The largest rooms are halls where many corridors meet at tight angles: a 4-spoke wheel needs ≈ 2.6 m."""
     mouth_fill: float = 0.8
     """Fraction of a room's circumference its corridor mouths and pillars may take: the drawing's
     angles are not evenly spread, so a room sized for an even spread would be too small."""
@@ -94,6 +95,9 @@ class LayoutConfig:
     in the drawn maps), so near_zero visibility (0.8 m range) sees none from the centre line."""
     coverage_step_m: float = 0.25
     """Spacing of the sample points at which coverage is checked."""
+    max_nodes: int = 100
+    """Largest topology drawn without given positions: a 100-node drawing takes seconds, a 2,000-node one
+    would take hours (a site that large comes with a floor plan: give positions)."""
     relax_iterations: int = 200
     """Force-directed passes; the drawing stops improving visibly well before."""
     relax_step: float = 0.12
@@ -553,6 +557,9 @@ def generate_layout(nodes: Iterable[str], edges: Iterable[Sequence[str]], *,
     the given geometry cannot be laid out.
     """
     g = _graph(nodes, edges, widths, config)
+    if positions is None and len(g.nodes) > config.max_nodes:
+        raise MemoGuardError(f"layout: {len(g.nodes)} nodes are more than max_nodes ({config.max_nodes}) to draw; "
+                             "give every node's position in the scenario's layout block")
     if positions is None:
         pos, radii = _first_fit(g, config)
     else:

@@ -331,8 +331,9 @@ def test_error_lines_list_a_few_names_then_how_many_more(capsys, tmp_path):
         reg.register(f"gadget_{i}", i)
     with pytest.raises(Exception, match=r"… and 32 more$"):
         reg.get("nope")
-    # a 2,000-node map of a family with a physical layout: the scene names a few nodes, not all 2,000
+    # a 2,000-node map whose layout block positions one node: the error names a few missing nodes, not all
     big = json.loads(GOLDEN.read_text())
+    big["layout"] = {"positions": {"Base": [0.0, 0.0]}}
     conf = big["map_configuration"]
     conf["nodes"] += [{"id": f"N{i}", "visibility": "high", "has_alt_viewpoint": False, "has_target": False}
                       for i in range(2000)]
@@ -340,8 +341,11 @@ def test_error_lines_list_a_few_names_then_how_many_more(capsys, tmp_path):
                       for i in range(2000)]
     path = tmp_path / "scenario_big.json"
     path.write_text(json.dumps(big))
-    line = refused(capsys, "scene", path, "--out", tmp_path / "big.xml", cause="… and 1992 more")
+    line = refused(capsys, "scene", path, "--out", tmp_path / "big.xml", cause="… and 1998 more")
     assert len(line) < 500
+    del big["layout"]  # without positions it is too big to draw: one line, at once
+    path.write_text(json.dumps(big))
+    refused(capsys, "scene", path, "--out", tmp_path / "big.xml", cause="more than max_nodes")
 
 
 def test_every_file_written_has_the_umask_mode(capsys, tmp_path, bank):
