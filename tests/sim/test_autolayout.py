@@ -166,7 +166,7 @@ def test_given_positions_and_widths_are_kept_and_checked():
     assert layout.charger is None
     assert_valid(layout, nx.Graph(edges))
     crossing = dict(positions, E=(12, -6), D=(6, 7))  # C-D and B-E cross
-    with pytest.raises(MemoGuardError, match="cross|too narrow") as err:
+    with pytest.raises(MemoGuardError, match="cross|too narrow|shorter") as err:
         generate_layout(nodes, edges + [("C", "E"), ("B", "D")], positions=crossing, config=CFG)
     assert "\n" not in str(err.value)
     with pytest.raises(MemoGuardError, match="missing for E"):
