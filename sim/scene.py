@@ -28,6 +28,7 @@ from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
 from memoguard.sim.placement import layout_of
 from memoguard.sim.robot import RobotHandles, build_robot_spec
 from memoguard.sim.scenario import Scenario
+from memoguard.sim.static_scene import Segment
 from memoguard.vocabulary import Obstacle, Visibility
 
 VISIBILITY_RGBA = {Visibility.HIGH: [0.2, 0.75, 0.3, 1.0], Visibility.LOW: [0.9, 0.75, 0.2, 1.0],
@@ -95,6 +96,8 @@ class Scene:
     """Non-overlapping floor patches tiling every corridor between its rooms (rubble aprons are
     patches of their own)."""
     obstacles: tuple[Box, ...]
+    walls: tuple[Segment, ...]
+    """Every wall panel's centre line, for drawing the map."""
     cfg: PhysicsConfig
 
     def node_position(self, node: str) -> tuple[float, float]:
@@ -131,6 +134,7 @@ class _Builder:
     def __init__(self, spec: mujoco.MjSpec, cfg: PhysicsConfig):
         self.spec, self.cfg, self.world = spec, cfg, spec.worldbody
         self.count = 0
+        self.walls: list[Segment] = []
 
     def box(self, name: str, center: tuple[float, float], half: tuple[float, float], height: float,
             rgba: list[float], yaw: float = 0.0, solid: bool = True, z0: float = 0.0) -> None:
@@ -147,19 +151,18 @@ class _Builder:
 
     def segment_box(self, name: str, center: tuple[float, float], direction: tuple[float, float], half_length: float,
                     half_across: float, height: float, rgba: list[float], solid: bool = True, z0: float = 0.0) -> None:
-        """A box `half_length` along `direction` and `half_across` across it; axis-aligned directions
-        get an unrotated box, so drawn layouts compile to exactly the geometry they always had."""
-        ex, ey = direction
-        if ey == 0.0:
-            self.box(name, center, (half_length, half_across), height, rgba, solid=solid, z0=z0)
-        elif ex == 0.0:
-            self.box(name, center, (half_across, half_length), height, rgba, solid=solid, z0=z0)
-        else:
-            self.box(name, center, (half_length, half_across), height, rgba, yaw=math.atan2(ey, ex), solid=solid, z0=z0)
+        """A box `half_length` along `direction` and `half_across` across it."""
+        half, yaw = _oriented(direction, half_length, half_across)
+        self.box(name, center, half, height, rgba, yaw=yaw, solid=solid, z0=z0)
 
     def wall(self, center: tuple[float, float], half: tuple[float, float], yaw: float = 0.0) -> None:
+        """A wall panel; its centre line is kept for drawing (`Scene.walls`)."""
         self.count += 1
         self.box(f"wall/{self.count}", center, half, self.cfg.wall_height_m, WALL_RGBA, yaw)
+        along = yaw if half[0] >= half[1] else yaw + math.pi / 2
+        hl = max(half)
+        dx, dy = hl * math.cos(along), hl * math.sin(along)
+        self.walls.append(((center[0] - dx, center[1] - dy), (center[0] + dx, center[1] + dy)))
 
     def square_room_walls(self, layout: Layout, node: str) -> None:
         """Four walls around a drawn layout's square room, each with a doorway where a corridor leaves."""
@@ -210,10 +213,21 @@ class _Builder:
             hi = c.length_m - math.sqrt(max(0.0, rb ** 2 - (c.width_m / 2 + t) ** 2))
         mid = p0 + (lo + hi) / 2 * e
         # upper / right wall first: the geom order drawn layouts always had, so they simulate bit for bit
+        half, yaw = _oriented((float(e[0]), float(e[1])), (hi - lo) / 2, t / 2)
         for centre in sorted((mid + off * n, mid - off * n), key=lambda p: -(p[0] + p[1])):
-            self.count += 1
-            self.segment_box(f"wall/{self.count}", (float(centre[0]), float(centre[1])), (float(e[0]), float(e[1])),
-                             (hi - lo) / 2, t / 2, self.cfg.wall_height_m, WALL_RGBA)
+            self.wall((float(centre[0]), float(centre[1])), half, yaw)
+
+
+def _oriented(direction: tuple[float, float], half_length: float,
+              half_across: float) -> tuple[tuple[float, float], float]:
+    """(box half sizes, yaw) of a box lying along `direction`; axis-aligned directions get an unrotated
+    box, so drawn layouts compile to exactly the geometry they always had."""
+    ex, ey = direction
+    if ey == 0.0:
+        return (half_length, half_across), 0.0
+    if ex == 0.0:
+        return (half_across, half_length), 0.0
+    return (half_length, half_across), math.atan2(ey, ex)
 
 
 def _frame(c: Corridor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -346,7 +360,7 @@ def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
     except ValueError as err:
         raise MemoGuardError(f"{scenario.id}: scene does not compile ({err})") from None
     return Scene(scenario=scenario, layout=layout, spec=spec, model=model, handles=RobotHandles.resolve(model, cfg),
-                 terrain=tuple(terrain), obstacles=tuple(obstacles), cfg=cfg)
+                 terrain=tuple(terrain), obstacles=tuple(obstacles), walls=tuple(b.walls), cfg=cfg)
 
 
 def scene_seed(scenario: Scenario) -> int:

@@ -102,6 +102,10 @@ def test_terrain_resistance_grows_with_cost_and_rubble_is_rougher():
     assert partial.terrain_patch_at(*layout.positions["Base"]) is None  # rooms are smooth
 
 
+def _geom_names(scene) -> list[str]:
+    return [scene.model.geom(i).name for i in range(scene.model.ngeom)]
+
+
 def test_an_unknown_family_or_edited_topology_is_laid_out_from_the_file_alone():
     layout = LAYOUTS["Linear_Corridor"]
     scenario = uniform_scenario(layout, 2.0, "none")
@@ -109,6 +113,7 @@ def test_an_unknown_family_or_edited_topology_is_laid_out_from_the_file_alone():
     assert spiral.layout.room_shape == RoomShape.CIRCLE and spiral.layout.family == "Spiral"
     assert {c.key for c in spiral.layout.corridors} == {e.key for e in scenario.edges}
     assert build_scene(replace(scenario, map_class="Spiral")).layout is spiral.layout  # generated once
+    assert len(spiral.walls) == sum(n.startswith("wall/") for n in _geom_names(spiral))  # drawn as they are built
     with pytest.raises(MemoGuardError, match="must be connected.*cut off: Alt_Viewpoint") as err:
         build_scene(replace(scenario, edges=scenario.edges[:-1]))
     assert "\n" not in str(err.value) and str(err.value).startswith(scenario.id)
