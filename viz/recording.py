@@ -40,7 +40,8 @@ from memoguard.errors import MemoGuardError
 from memoguard.graph import TopoGraph
 from memoguard.records import PhysicsSamples, StepRecord, TrialResult, decision_json
 from memoguard.state import RobotState
-from memoguard.sim.layout import Layout, layout_for
+from memoguard.sim.layout import Layout
+from memoguard.sim.placement import layout_of
 from memoguard.sim.scenario import Scenario
 from memoguard.sim.static_scene import Point, StaticScene
 from memoguard.vocabulary import Obstacle, Visibility
@@ -118,10 +119,11 @@ class SceneSource(Protocol):
 
 
 # --- geometry ------------------------------------------------------------------------------------
-def family_layout(graph: TopoGraph, family: str) -> Layout | None:
-    """The family's metric layout, if it places every node of this graph."""
+def scenario_layout(scenario: Scenario, graph: TopoGraph) -> Layout | None:
+    """The scenario's metric layout (its family's drawn one, or generated from the file), if there is one
+    and it places every node of this graph: a graph-world trial is drawn where the physical one would be."""
     try:
-        layout = layout_for(family)
+        layout = layout_of(scenario)
     except MemoGuardError:
         return None
     return layout if set(graph.nodes) <= set(layout.positions) else None
@@ -304,7 +306,7 @@ class TrialRecorder:
     def on_reset(self, scenario: Scenario, world: Any, state: RobotState) -> None:
         self._world, self._k, self._t = world, 0, 0.0
         graph = world.graph()
-        self._layout = family_layout(graph, scenario.map_class)
+        self._layout = scenario_layout(scenario, graph)
         scene = world.static_scene() if isinstance(world, SceneSource) else StaticScene(
             landmarks=self._layout.beacons if self._layout is not None else ())
         world_name = getattr(world, "name", "?")
