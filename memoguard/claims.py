@@ -213,7 +213,8 @@ class _Parser:
         elif len(parts) == 2:
             subject, metric = parts
             if subject in WORLDS:
-                raise MemoGuardError(f"'{text}' names a world but no policy; write {subject}.POLICY.{metric}")
+                missing = f"{text}.METRIC" if metric in self.policies else f"{subject}.POLICY.{metric}"
+                raise MemoGuardError(f"'{text}' is incomplete; write {missing}")
             if self.world is None:
                 raise MemoGuardError(f"'{text}' needs a world: set the claim's world or write "
                                      f"{self.worlds[0]}.{text}")
