@@ -265,6 +265,8 @@ def _describe_op(op: ast.cmpop) -> str:
 
 @dataclass(frozen=True)
 class Claim:
+    """One named comparison; `world` (None when every name in `expr` has its world) is what bare names mean."""
+
     name: str
     world: str | None
     expr: Expression
@@ -450,20 +452,21 @@ def evaluate(claim: Claim, samples: ClaimData, *, bootstrap: int = 2000, seed: i
         raise MemoGuardError(f"confidence: expected a number between 0 and 1, got {quoted(confidence)}")
     expr = claim.expr
     values = _values(claim, samples, bootstrap, seed)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore"):  # 0/0 → NaN (inconclusive), x/0 → ±inf
         sides = [_evaluate_term(t, values) for t in expr.terms]
+        margins = [_margin(op, lhs, rhs) for op, lhs, rhs in zip(expr.ops, sides, sides[1:])]
     alpha = 1.0 - confidence
     links = []
-    for op, lhs, rhs in zip(expr.ops, sides, sides[1:]):
-        point, reps = _margin(op, lhs, rhs)
+    for op, lhs, rhs, m in zip(expr.ops, sides, sides[1:], margins):
+        point = float(m[0])
         if op in ("==", "!="):
-            interval = (point[0], point[0])
-            verdict = Verdict.HOLDS if (point[0] == 0 if op == "==" else point[0] > 0) else Verdict.FAILS
+            interval = (point, point)
+            verdict = Verdict.HOLDS if (point == 0 if op == "==" else point > 0) else Verdict.FAILS
         else:
-            lo, hi = (float(q) for q in np.quantile(reps, [alpha / 2, 1 - alpha / 2]))
+            lo, hi = (float(q) for q in np.quantile(m[1:], [alpha / 2, 1 - alpha / 2]))
             interval = (lo, hi)
             verdict = _verdict(op, lo, hi)
-        links.append((verdict, point[0], float(lhs[0]), float(rhs[0]), interval))
+        links.append((verdict, point, float(lhs[0]), float(rhs[0]), interval))
     verdict, margin, lhs, rhs, interval = max(links, key=lambda link: (_SEVERITY[link[0]], -link[1]))
     return ClaimResult(claim.name, verdict, lhs, rhs, margin, interval, expr.text)
 
@@ -477,18 +480,13 @@ def _verdict(op: str, lo: float, hi: float) -> Verdict:
     return Verdict.INCONCLUSIVE
 
 
-def _margin(op: str, lhs: np.ndarray, rhs: np.ndarray) -> tuple[list[float], np.ndarray]:
+def _margin(op: str, lhs: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """The margin (positive = holds) at the point (index 0) and in every replicate (the rest)."""
-    with np.errstate(invalid="ignore"):
-        if op in ("<", "<="):
-            m = rhs - lhs
-        elif op in (">", ">="):
-            m = lhs - rhs
-        elif op == "==":
-            m = -np.abs(lhs - rhs)
-        else:
-            m = np.abs(lhs - rhs)
-    return [float(m[0])], m[1:]
+    if op in ("<", "<="):
+        return rhs - lhs
+    if op in (">", ">="):
+        return lhs - rhs
+    return -np.abs(lhs - rhs) if op == "==" else np.abs(lhs - rhs)
 
 
 def _evaluate_term(term: Term, values: Mapping[Ref, np.ndarray]) -> np.ndarray:
