@@ -410,3 +410,11 @@ def test_loaded_claims_evaluate(tmp_path):
     verdicts = [evaluate(c, data, seed=cf.seed).verdict for c in cf.claims]
     assert verdicts[:2] == [Verdict.HOLDS, Verdict.HOLDS]
     assert verdicts[2] in (Verdict.HOLDS, Verdict.INCONCLUSIVE, Verdict.FAILS)
+
+
+def test_functions_and_unary_minus_evaluate():
+    data = ClaimData({"graph": {"memo_guard": {"a": [{"fallback_calls": 2}], "b": [{"fallback_calls": 4}]}}})
+    c = a_claim("max(memo_guard.fallback_calls, 5, -memo_guard.fallback_calls) - min(memo_guard.fallback_calls, 1)"
+                " >= 4", world="graph")
+    result = evaluate(c, data, bootstrap=50)
+    assert (result.verdict, result.value_lhs, result.margin) == (Verdict.HOLDS, 4.0, 0.0)
