@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
+from collections import Counter
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any
+from typing import Any, Iterable, Mapping
 
 import numpy as np
 
@@ -12,6 +13,7 @@ from memoguard.contracts import ContractVerdict
 from memoguard.policies import Decision
 from memoguard.retrieval import Retrieved
 from memoguard.state import RobotState
+from memoguard.vocabulary import FailureReason
 
 
 @dataclass(frozen=True, eq=False)
@@ -103,6 +105,13 @@ class Execution:
     def battery_cost(self) -> float:
         return self.action_cost + self.reasoning_cost
 
+    @property
+    def failed(self) -> bool:
+        """The step did not do what its command asked. Its `failure_reason` says why — except in the paper
+        profile, which drops the reason of a refused command (invalid transition, no destination, nothing
+        to inspect): a failed step without a reason. A successful step never has one."""
+        return not self.success
+
 
 @dataclass(frozen=True)
 class StepRecord:
@@ -146,6 +155,35 @@ class TrialResult:
 
 def trial_key(scenario_id: str, policy: str, trial: int, world: str, profile: str) -> str:
     return f"{scenario_id}|{policy}|{trial}|{world}|{profile}"
+
+
+# --- failed steps by reason ------------------------------------------------------------------------
+_REASON_ORDER = {r.value: i for i, r in enumerate(FailureReason)}
+
+
+def _reason_key(reason: str) -> tuple[int, str]:
+    """FailureReason declaration order; a reason outside the set (an older results file) after them, by name."""
+    return _REASON_ORDER.get(reason, len(_REASON_ORDER)), reason
+
+
+def count_failures(reasons: Iterable[str]) -> dict[str, int]:
+    """{reason: count} of the given failure reasons, only reasons that occur, in FailureReason order."""
+    counts = Counter(str(r) for r in reasons)
+    return {r: counts[r] for r in sorted(counts, key=_reason_key)}
+
+
+def sum_failures(many: Iterable[Mapping[str, int]]) -> dict[str, int]:
+    """The sum of several {reason: count} maps, in FailureReason order."""
+    total: Counter[str] = Counter()
+    for counts in many:
+        total.update(counts)
+    return {r: total[r] for r in sorted(total, key=_reason_key) if total[r]}
+
+
+def step_failures(executions: Iterable[Execution]) -> tuple[dict[str, int], int]:
+    """The failed steps of a trial: ({reason: count} of those with a reason, how many failed in all)."""
+    failed = [e for e in executions if e.failed]
+    return count_failures(e.failure_reason for e in failed if e.failure_reason is not None), len(failed)
 
 
 # --- JSON ------------------------------------------------------------------------------------------
@@ -217,6 +255,7 @@ def trial_json(t: TrialResult, with_steps: bool = True) -> dict[str, Any]:
         "world": t.world, "profile": t.profile, "trial": t.trial, "seed": t.seed, "termination": t.termination,
         "final_state": asdict(t.final_state), "metrics": asdict(t.metrics), "error": t.error,
         "reused_memories": [m.id for s in t.steps if (m := s.decision.reused) is not None]}
+    out["failures"], out["steps_failed"] = step_failures(s.execution for s in t.steps)  # with or without steps
     if with_steps:
         out["steps"] = [step_json(s) for s in t.steps]
     return out
@@ -234,8 +273,21 @@ class TrialSummary:
     metrics: TrialMetrics
     error: str | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    failures: dict[str, int] = field(default_factory=dict)
+    """Failed steps with a reason, {FailureReason value: count} in FailureReason order (only reasons that occur)."""
+    steps_failed: int = 0
+    """All failed steps, with or without a reason (≥ the sum of `failures`)."""
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> "TrialSummary":
+        """A line's head. A line written before lines carried `failures` counts its steps when it has them
+        and none otherwise (a `--no-steps` line of an older run), so old results files still summarise."""
+        if "failures" in d:
+            failures = sum_failures([d["failures"]])
+            steps_failed = d.get("steps_failed", sum(failures.values()))
+        else:
+            bad = [s for s in d.get("steps", ()) if not s.get("success", True)]
+            failures = count_failures(s["failure_reason"] for s in bad if s.get("failure_reason") is not None)
+            steps_failed = len(bad)
         return cls(d["key"], d["scenario_id"], d["family"], d["trap"], d["policy"],
-                   TrialMetrics(**d["metrics"]), d.get("error"))
+                   TrialMetrics(**d["metrics"]), d.get("error"), failures=failures, steps_failed=steps_failed)

@@ -22,7 +22,7 @@ from memoguard.errors import MemoGuardError, bounded
 from memoguard.jsonfile import parse_json
 from memoguard.memory import MemoryBank
 from memoguard.metrics import aggregate
-from memoguard.records import TrialResult, TrialSummary, trial_json, trial_key
+from memoguard.records import TrialResult, TrialSummary, sum_failures, trial_json, trial_key
 from memoguard.sim.audit import audit
 from memoguard.policies import POLICIES, uses_memory
 from memoguard.sim.backends import (DEFAULT_RETRIES, Backend, Done, Failed, Job, LocalBackend, TrialTask, fit_workers,
@@ -105,7 +105,13 @@ class EvalOutcome:
 
 
 def summarise(rows: Iterable[dict], policies: Sequence[str]) -> dict:
-    """{"overall": {policy: M}, "by_trap": {trap: {policy: M}}, "by_family": {family: {policy: M}}}."""
+    """{"overall": {policy: M}, "by_trap": {trap: {policy: M}}, "by_family": {family: {policy: M}},
+    "failures": {policy: {reason: count}}, "steps_failed": {policy: count}}.
+
+    `failures` sums the failed steps of a policy's trials by `FailureReason` value (only reasons that
+    occur, in the enum's order; `{}` for a policy none of whose steps failed); `steps_failed` counts all
+    of them, with or without a reason (more than the sum of `failures` only where the paper profile
+    dropped a refused command's reason). Both cover the policies of `overall`, in its order."""
     return _summarise([TrialSummary.from_json(r) for r in rows if not r.get("error")], policies)
 
 
@@ -122,10 +128,13 @@ def _summarise(trials: Iterable[TrialSummary], policies: Sequence[str]) -> dict:
                 out[p] = aggregate(ms).as_table_json()
         return out
 
+    mine = {p: [t for t in good if t.policy == p] for p in order}
     return {"overall": table(lambda t: True),
             "by_trap": {trap: table(lambda t, trap=trap: t.trap == trap) for trap in sorted({t.trap for t in good})},
             "by_family": {fam: table(lambda t, fam=fam: t.family == fam)
-                          for fam in sorted({t.family for t in good})}}
+                          for fam in sorted({t.family for t in good})},
+            "failures": {p: sum_failures(t.failures for t in ts) for p, ts in mine.items()},
+            "steps_failed": {p: sum(t.steps_failed for t in ts) for p, ts in mine.items()}}
 
 
 def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int, base_seed: int,

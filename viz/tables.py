@@ -48,11 +48,44 @@ def claims(overall: dict[str, dict], config: SimConfig | None = None) -> list[st
     return out
 
 
+UNCLASSIFIED = "unclassified"
+"""The column of failed steps without a reason (the paper profile drops a refused command's reason)."""
+
+
+def _count(n: int, trials: int) -> str:
+    return f"{n} ({n / trials:.2f}/trial)" if n and trials else str(n)
+
+
+def failures_table(summary: dict) -> list[str]:
+    """The "Failed steps by reason" section: a row per policy, a column per reason that occurs in any policy
+    (in FailureReason order), each cell the count and its rate per trial; no lines when no step failed."""
+    failures, overall = summary.get("failures", {}), summary["overall"]
+    total = summary.get("steps_failed", {})
+    failed = {p: total.get(p, sum(failures.get(p, {}).values())) for p in overall}
+    if not any(failed.values()):
+        return []
+    reasons = list(dict.fromkeys(r for p in overall for r in failures.get(p, {})))  # each policy's in enum order
+    unclassified = {p: failed[p] - sum(failures.get(p, {}).values()) for p in overall}
+    columns = reasons + ([UNCLASSIFIED] if any(unclassified.values()) else [])
+    run = summary.get("run") or {}
+    where = ", ".join(f"{run[k]} {k}" for k in ("world", "profile") if run.get(k))
+    head = "## Failed steps by reason" + (f" ({where})" if where else "")
+    rows = [f"| Policy | {' | '.join(columns)} | All failed steps |", "|---|" + "---:|" * (len(columns) + 1)]
+    for p, m in overall.items():
+        counts = {**failures.get(p, {}), UNCLASSIFIED: unclassified[p]}
+        rows.append(f"| {p} | " + " | ".join(_count(counts.get(c, 0), m["trials"]) for c in columns) +
+                    f" | {_count(failed[p], m['trials'])} |")
+    note = ([f"*{UNCLASSIFIED}*: failed steps whose record carries no reason (the paper profile does not keep "
+             "the reason of a refused command)."] if UNCLASSIFIED in columns else [])
+    return ["", head, "", *rows, *([""] + note if note else [])]
+
+
 def render_summary(summary: dict, title: str = "MemoGuard evaluation") -> str:
     parts = [f"# {title}", "", "## Overall", "", metrics_table(summary["overall"])]
     lines = claims(summary["overall"])
     if lines:
         parts += ["", *[f"* {line}" for line in lines]]
+    parts += failures_table(summary)
     for section, key, label in (("By trap type", "by_trap", "trap"), ("By map family", "by_family", "family")):
         groups = summary.get(key, {})
         if len(groups) > 0:

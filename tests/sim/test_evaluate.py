@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from memoguard.sim.evaluate import evaluate, make_tasks, read_results
+from memoguard.sim.evaluate import evaluate, make_tasks, read_results, summarise
 from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
 from memoguard.sim.runner import trial_seed
 from memoguard.sim.runspec import RunSpec
@@ -27,7 +27,7 @@ def test_summary_schema_and_pooling(small_set, tmp_path):
     traps, spec = small_set
     out = evaluate(traps, POLICIES, 2, 0, spec, tmp_path, render_table=render_summary, progress=False)
     s = out.summary
-    assert set(s) == {"overall", "by_trap", "by_family", "run"}  # "run": the run manifest (sim.manifest)
+    assert set(s) == {"overall", "by_trap", "by_family", "failures", "steps_failed", "run"}  # "run": sim.manifest
     assert set(s["by_trap"]) == {"remove_alt_viewpoint", "block_edges", "reduce_battery"}
     assert set(s["by_family"]) == {"Linear_Corridor", "Alternate_Path", "Long_Return_Cost"}
     for m in s["overall"].values():
@@ -45,8 +45,41 @@ def test_summary_schema_and_pooling(small_set, tmp_path):
         groups = [s["by_trap"][t][p] for t in s["by_trap"]]
         assert s["overall"][p]["execution_cost"] == pytest.approx(
             sum(g["execution_cost"] * g["trials"] for g in groups) / sum(g["trials"] for g in groups))
+    # failed steps by reason: the per-policy sums of the lines' counts, which are their steps' reasons
+    for p in s["overall"]:
+        mine = [r for r in rows if r["policy"] == p]
+        steps = [st for r in mine for st in r["steps"] if not st["success"]]
+        assert s["steps_failed"][p] == sum(r["steps_failed"] for r in mine) == len(steps)
+        reasons = [st["failure_reason"] for st in steps if "failure_reason" in st]
+        assert s["failures"][p] == {r: reasons.count(r) for r in s["failures"][p]} and sum(s["failures"][p].values()) == len(reasons)
+    assert list(s["failures"]) == list(s["steps_failed"]) == list(s["overall"])
     assert json.loads((tmp_path / "summary.json").read_text()) == s
     assert "| memo_guard |" in (tmp_path / "table.md").read_text()
+
+
+def _row(policy: str, trial: int, failures: dict | None, steps_failed: int | None = None, **extra) -> dict:
+    row = {"key": f"s|{policy}|{trial}|graph|default", "scenario_id": "s", "family": "Linear_Corridor",
+           "trap": "block_edges", "policy": policy, "error": None, **extra,
+           "metrics": {"mission_success": True, "target_inspected": True, "battery_depletion": False,
+                       "safety_violation": False, "fallback_calls": 1, "execution_cost": 2.0}}
+    if failures is not None:
+        row["failures"] = failures
+        row["steps_failed"] = sum(failures.values()) if steps_failed is None else steps_failed
+    return row
+
+
+def test_summarise_sums_failed_steps_per_policy_and_keeps_the_other_tables():
+    rows = [_row("a", 0, {"blocked": 1, "timeout": 2}), _row("a", 1, {"movement_failed": 1, "blocked": 1}, 3),
+            _row("b", 0, {}), _row("a", 2, None, error="RuntimeError: x")]
+    s = summarise(rows, ["b", "a"])
+    assert s["failures"] == {"b": {}, "a": {"movement_failed": 1, "blocked": 2, "timeout": 2}}
+    assert list(s["failures"]["a"]) == ["movement_failed", "blocked", "timeout"]  # FailureReason order
+    assert s["steps_failed"] == {"b": 0, "a": 6}  # one of a's failed steps carries no reason
+    plain = [{k: v for k, v in r.items() if k not in ("failures", "steps_failed")} for r in rows]
+    without = summarise(plain, ["b", "a"])  # older lines: no counts, the same tables
+    assert without["failures"] == {"b": {}, "a": {}} and without["steps_failed"] == {"b": 0, "a": 0}
+    assert {k: without[k] for k in ("overall", "by_trap", "by_family")} == {
+        k: s[k] for k in ("overall", "by_trap", "by_family")}
 
 
 def test_resume_runs_each_trial_exactly_once(small_set, tmp_path):
