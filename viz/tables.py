@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from memoguard.config import SimConfig
+from memoguard.records import sum_failures
 
 COLUMNS = (("mission_success", "Mission Success (%)", "{:.1f}"), ("target_inspected", "Target Inspected (%)", "{:.1f}"),
            ("battery_depletion", "Battery Depletion (%)", "{:.1f}"), ("safety_violation", "Safety Violation (%)", "{:.1f}"),
@@ -64,7 +65,7 @@ def failures_table(summary: dict) -> list[str]:
     failed = {p: total.get(p, sum(failures.get(p, {}).values())) for p in overall}
     if not any(failed.values()):
         return []
-    reasons = list(dict.fromkeys(r for p in overall for r in failures.get(p, {})))  # each policy's in enum order
+    reasons = list(sum_failures(failures.get(p, {}) for p in overall))  # any policy's, in FailureReason order
     unclassified = {p: failed[p] - sum(failures.get(p, {}).values()) for p in overall}
     columns = reasons + ([UNCLASSIFIED] if any(unclassified.values()) else [])
     run = summary.get("run") or {}

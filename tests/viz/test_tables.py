@@ -21,8 +21,8 @@ def test_failed_steps_section_counts_and_rates_per_policy_after_the_overall_tabl
                                  run={"world": "physical", "profile": "default", "seed": 0}))
     assert "## Failed steps by reason (physical world, default profile)" in md
     assert md.index("## Overall") < md.index("## Failed steps by reason")
-    assert "| Policy | blocked | timeout | stuck | All failed steps |" in md
-    assert "| a | 12 (0.40/trial) | 3 (0.10/trial) | 0 | 15 (0.50/trial) |" in md
+    assert "| Policy | blocked | stuck | timeout | All failed steps |" in md  # FailureReason order
+    assert "| a | 12 (0.40/trial) | 0 | 3 (0.10/trial) | 15 (0.50/trial) |" in md
     assert "| b | 0 | 1 (0.10/trial) | 1 (0.10/trial) | 2 (0.20/trial) |" in md
     assert UNCLASSIFIED not in md
 
