@@ -5,7 +5,8 @@ from a topology alone (issue 12, item 1), as pure geometry. The steps:
 
 1. candidate straight-line drawings, in a fixed order, each kept only if crossing-free: Kamada–Kawai
    started from a circle, from the grid drawing of a planar embedding (de Fraysseix–Pach–Pollack,
-   `combinatorial_embedding_to_pos`), from the spectral drawing and from Tutte's barycentric drawing,
+   `combinatorial_embedding_to_pos`), from the spectral drawing and from Tutte's barycentric drawing
+   (outer face on a polygon shaped like the face: a ladder or grid starts as its rectangle),
    then the grid drawing itself (always planar, but with flat triangles and tiny angles);
 2. each candidate is tried as drawn, then after a force-directed relaxation (springs on edges,
    node–node and node–corridor repulsion, angular spreading at junctions) that moves one node at a
@@ -231,20 +232,89 @@ def _angle_slack(pos: np.ndarray, g: _Graph, u: int, config: LayoutConfig) -> fl
 
 # --- drawing and relaxation -------------------------------------------------------------------------------
 
-def _tutte(graph: nx.Graph, embedding: nx.PlanarEmbedding) -> dict[int, np.ndarray]:
-    """Tutte's barycentric drawing: the embedding's longest face on a circle, every other node at the mean
-    of its neighbours. Untwisted where Kamada–Kawai from a circle of all nodes twists (long ladders)."""
+def _cyclic_polygon(sides: Sequence[int]) -> np.ndarray | None:
+    """Corners of the convex polygon with these side lengths inscribed in a circle (unique; the widest
+    polygon with those sides), first corner at angle 0; None when the longest side is too long for one."""
+    s = np.asarray(sides, dtype=float)
+    longest = int(np.argmax(s))
+    if 2 * s[longest] >= s.sum():
+        return None
+
+    def arcs(radius: float) -> np.ndarray:
+        return 2 * np.arcsin(np.minimum(s / (2 * radius), 1.0))
+
+    lo, hi = s[longest] / 2, s.sum()
+    centre_inside = arcs(lo).sum() >= 2 * math.pi  # else the longest side's arc is the reflex one
+    for _ in range(60):
+        mid = (lo + hi) / 2
+        a = arcs(mid)
+        too_small = a.sum() > 2 * math.pi if centre_inside else a.sum() - a[longest] < a[longest]
+        lo, hi = (mid, hi) if too_small else (lo, mid)
+    a = arcs(hi)
+    if not centre_inside:
+        a[longest] = 2 * math.pi - a[longest]
+    turn = np.concatenate(([0.0], np.cumsum(a)[:-1]))
+    return hi * np.stack((np.cos(turn), np.sin(turn)), axis=1)
+
+
+def _outer_face(core: nx.Graph, corners: Sequence[int]) -> list[int]:
+    """A face of a planar embedding of `core` holding every corner node when one exists (an apex joined to
+    them all keeps them on one face: a ladder's embedding is then not folded at a rung), else the longest."""
+    apex = -1
+    joined = nx.Graph(core)
+    joined.add_edges_from((apex, v) for v in corners)
+    planar, joined_embedding = nx.check_planarity(joined)
+    if planar:
+        embedding = nx.PlanarEmbedding()
+        embedding.set_data({v: [w for w in around if w != apex]
+                            for v, around in joined_embedding.get_data().items() if v != apex})
+    else:
+        embedding = nx.check_planarity(core)[1]
     seen: set[tuple[int, int]] = set()
     faces = [embedding.traverse_face(v, w, mark_half_edges=seen) for v, w in embedding.edges() if (v, w) not in seen]
-    outer = list(dict.fromkeys(max(faces, key=len)))
-    fixed = np.isin(np.arange(len(graph)), outer)
-    pos = np.zeros((len(graph), 2))
-    turn = 2 * math.pi * np.arange(len(outer)) / len(outer)
-    pos[outer] = np.stack((np.cos(turn), np.sin(turn)), axis=1)
-    laplacian = nx.laplacian_matrix(graph, nodelist=range(len(graph))).toarray().astype(float)
-    free = ~fixed
-    if free.any():
-        pos[free] = np.linalg.solve(laplacian[np.ix_(free, free)], -laplacian[np.ix_(free, fixed)] @ pos[fixed])
+    return max(faces, key=lambda f: (len(set(f) & set(corners)), len(f)))
+
+
+def _tutte(graph: nx.Graph) -> dict[int, np.ndarray]:
+    """Tutte's barycentric drawing of the 2-core: an outer face fixed on a convex polygon, every other core
+    node at the mean of its neighbours; then the pendant trees, each node out along the widest gap at its
+    parent. The polygon's corners are the face's degree-2 nodes (nothing inside needs their angle) and its
+    sides are as long as the face paths between them, so a ladder or grid is drawn as its rectangle with
+    even rungs; without three such corners (a wheel), or when the face passes a node twice, a circle."""
+    n = len(graph)
+    core = nx.Graph()
+    core.add_nodes_from(sorted(nx.k_core(graph, 2)) or range(n))  # a tree: its whole boundary walk on the circle
+    core.add_edges_from(sorted(e for e in graph.edges if e[0] in core and e[1] in core))
+    face = _outer_face(core, [v for v in core if core.degree(v) == 2])
+    at = [i for i, v in enumerate(face) if core.degree(v) == 2]
+    sides = [(at[(j + 1) % len(at)] - at[j]) % len(face) for j in range(len(at))]
+    polygon = _cyclic_polygon(sides) if len(at) >= 3 and len(set(face)) == len(face) else None
+    pos = np.zeros((n, 2))
+    if polygon is None:
+        face = list(dict.fromkeys(face))
+        turn = 2 * math.pi * np.arange(len(face)) / len(face)
+        pos[face] = np.stack((np.cos(turn), np.sin(turn)), axis=1)
+    else:
+        for j, (corner, side) in enumerate(zip(at, sides)):
+            step = (polygon[(j + 1) % len(at)] - polygon[j]) / side
+            for t in range(side):
+                pos[face[(corner + t) % len(face)]] = polygon[j] + t * step
+    nodes = np.array(sorted(core))
+    fixed = np.isin(nodes, face)
+    if not fixed.all():
+        laplacian = nx.laplacian_matrix(core, nodelist=nodes).toarray().astype(float)
+        pos[nodes[~fixed]] = np.linalg.solve(laplacian[np.ix_(~fixed, ~fixed)],
+                                             -laplacian[np.ix_(~fixed, fixed)] @ pos[nodes[fixed]])
+    a, b = np.array(core.edges, dtype=int).reshape(-1, 2).T
+    reach = float(np.median(np.linalg.norm(pos[a] - pos[b], axis=1))) if a.size else 1.0
+    placed = set(core)
+    while len(placed) < n:
+        v, u = min((v, u) for v in range(n) if v not in placed for u in graph[v] if u in placed)
+        heads = sorted(math.atan2(*(pos[w] - pos[u])[::-1]) for w in graph[u] if w in placed)
+        gaps = [(heads[(i + 1) % len(heads)] - heads[i]) % (2 * math.pi) or 2 * math.pi for i in range(len(heads))]
+        i = int(np.argmax(gaps))
+        pos[v] = pos[u] + reach * np.array((math.cos(heads[i] + gaps[i] / 2), math.sin(heads[i] + gaps[i] / 2)))
+        placed.add(v)
     return dict(enumerate(pos))
 
 
@@ -252,7 +322,8 @@ def _starts(g: _Graph) -> Iterator[np.ndarray]:
     """Crossing-free straight-line drawings to start from, median edge 1, in a fixed order and computed
     lazily: Kamada–Kawai from its default circle, from the grid drawing, from the spectral drawing and
     from Tutte's (even lengths and angles, but one start may twist a ladder or fold a tree where another
-    does not), then the always-planar grid drawing of the planar embedding (de Fraysseix–Pach–Pollack)."""
+    does not: long ladders fold from all but Tutte's rectangle), then the always-planar grid drawing of
+    the planar embedding (de Fraysseix–Pach–Pollack)."""
     graph = nx.Graph()
     graph.add_nodes_from(range(len(g.nodes)))
     graph.add_edges_from(g.edges)
@@ -266,7 +337,7 @@ def _starts(g: _Graph) -> Iterator[np.ndarray]:
     grid = nx.combinatorial_embedding_to_pos(certificate)
     for draw in (lambda: nx.kamada_kawai_layout(graph), lambda: nx.kamada_kawai_layout(graph, pos=grid),
                  lambda: nx.kamada_kawai_layout(graph, pos=nx.spectral_layout(graph)),
-                 lambda: nx.kamada_kawai_layout(graph, pos=_tutte(graph, certificate)), lambda: grid):
+                 lambda: nx.kamada_kawai_layout(graph, pos=_tutte(graph)), lambda: grid):
         with np.errstate(divide="ignore", invalid="ignore"):  # a start with coincident nodes: NaN, rejected
             pos = draw()
         xy = np.array([pos[i] for i in range(len(g.nodes))], dtype=float)
