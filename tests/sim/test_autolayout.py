@@ -119,11 +119,12 @@ def _layout(g: nx.Graph) -> Layout:
     return generate_layout(sorted(g.nodes), sorted(g.edges), config=CFG)
 
 
-FAST_SEEDS = (1, 3, 5, 9, 14, 15, 100, 160)
-"""A seeded sample of small graphs, each kind at least once (≈ 4 s): ladder 14 is one the first drawing
-alone used to fold into too narrow junctions. The full 240-seed run is `benchmarks/bench_autolayout.py`:
-it reports how many layouts the generator refuses (among them every 4-spoke wheel, which no straight
-drawing fits; see `generate_layout`) and checks every layout it does produce with `assert_valid`."""
+FAST_SEEDS = (1, 3, 5, 9, 14, 15, 68, 100, 122, 160)
+"""A seeded sample of graphs, each kind at least once (≈ 2 s): ladder 14 is one the first drawing alone
+used to fold into too narrow junctions; ladders 68 (35 nodes, a leaf at a corner) and 122 (38 nodes)
+folded from every start until Tutte's drawing put their outer face on a rectangle. The full 240-seed run
+is `benchmarks/bench_autolayout.py`: it reports how many layouts the generator refuses and checks every
+layout it does produce with `assert_valid`."""
 
 
 @pytest.mark.parametrize("seed", FAST_SEEDS)
@@ -132,8 +133,9 @@ def test_random_planar_topologies_lay_out_validly_sample(seed):
     assert_valid(_layout(g), g)
 
 
-def test_same_graph_same_layout_whatever_the_order():
-    g = topology(3)
+@pytest.mark.parametrize("seed", (3, 68))
+def test_same_graph_same_layout_whatever_the_order(seed):
+    g = topology(seed)
     edges = list(g.edges)
     shuffled = generate_layout(list(reversed(list(g.nodes))), [(b, a) for a, b in reversed(edges)], config=CFG)
     assert shuffled == _layout(g)
