@@ -103,8 +103,8 @@ class PhysicalWorld:
 
     def step(self, command: Command, charge: FallbackCharge | None) -> StepOutcome:
         decided_on = self._graph  # a move may reveal a blocked corridor; the prediction is the one decided on
-        fallback_s, fallback_j = self._fallback(charge)
-        rc = to_units(fallback_j, self.physics)
+        fallback_s, fallback_j, fallback_battery_j = self._fallback(charge)
+        rc = to_units(fallback_battery_j, self.physics)
         ticks = _Tick()
         kind = classify(command, self.state.node, self._graph)
         if kind is StepKind.WAIT:
@@ -136,12 +136,17 @@ class PhysicalWorld:
         return TopoGraph(nodes, edges, self.config)
 
     # --- shared pieces ----------------------------------------------------------------------
-    def _fallback(self, charge: FallbackCharge | None) -> tuple[float, float]:
-        """A fallback call: the robot idles through its latency; the computer spends its energy."""
+    def _fallback(self, charge: FallbackCharge | None) -> tuple[float, float, float]:
+        """A fallback call: the robot idles through its latency; the computer spends its energy.
+
+        (seconds, joules the call spent — computer plus idle hotel load, the figure a trial reports —,
+        joules the battery lost — the same less what the charging pad put back meanwhile, if on it).
+        """
         if charge is None:
-            return 0.0, 0.0
-        idle_s, idle_j = self._hold(charge.latency_s)
-        return idle_s, compute_call_energy_j(charge.energy_j, 0.0, self.physics) + idle_j
+            return 0.0, 0.0, 0.0
+        compute_j = compute_call_energy_j(charge.energy_j, 0.0, self.physics)
+        idle_s, idle_battery_j = self._hold(charge.latency_s)
+        return idle_s, compute_j + hotel_energy_j(idle_s, self.physics), compute_j + idle_battery_j
 
     def _sensor(self, ticks: _Tick):
         """Landmark observations for the EKF at the true pose, in the local smoke; also samples the tick."""

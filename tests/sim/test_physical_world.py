@@ -116,6 +116,11 @@ def test_a_fallback_call_idles_through_its_latency(world, linear):
     assert ex.physics.fallback_time_s == pytest.approx(0.922, abs=0.01)
     assert ex.physics.fallback_energy_j == pytest.approx(9.288 + 2.0 * 0.922, rel=0.05)
     assert ex.reasoning_cost > 0
+    # on the charging pad the call costs the same energy, but the pad puts some back into the battery
+    world.reset(linear.with_changes(start_node="Safe_WP"), 4)
+    on_pad = _do(world, Action.WAIT_FOR_RECOVERY, "Safe_WP", charged=True, fallback=call)
+    assert on_pad.physics.fallback_energy_j == pytest.approx(ex.physics.fallback_energy_j)
+    assert on_pad.reasoning_cost < ex.reasoning_cost  # (the pad out-charges the call: negative)
 
 
 def test_same_seed_same_step_records(world, linear):
