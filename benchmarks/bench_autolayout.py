@@ -4,8 +4,7 @@
 
 Lays out the seeded random planar topologies of tests/sim/test_autolayout.py, grouped by node count,
 and prints per group: layouts tried, refusals (MemoGuardError: no candidate drawing satisfied the
-geometry; every 4-spoke wheel is one, as no straight drawing fits its mouths, see sim/autolayout.py),
-median seconds per produced layout and the median / max corridor length (centre to centre, metres);
+geometry), median seconds per produced layout and the median / max corridor length (centre to centre, metres);
 then the refusals by reason. Every produced layout is checked with the tests' independent `assert_valid`
 (an AssertionError stops the run).
 """

@@ -200,7 +200,7 @@ def decision_text(record: StepRecord) -> str:
     lines.append("fallback: none" if f is None else
                  f"fallback: {f['reasoner']} → {f['decision']}, {_fmt(f['latency_s'])} s, {_fmt(f['energy_j'])} J"
                  + (f"; {f['note']}" if f["note"] else "") + _details(f.get("details", {}), ()))
-    outcome = "ok" if e.success else f"FAILED ({e.failure_reason or 'blocked'})"
+    outcome = "ok" if e.success else f"FAILED ({e.failure_reason or 'refused, no reason in the paper profile'})"
     lines.append(f"cost: predicted {_fmt(e.predicted_cost)}, realized {_fmt(e.realized_cost)}; battery "
                  f"{e.battery_before:.2f} → {e.battery_after:.2f}; {outcome}, at {e.result_node}")
     if e.physics is not None:
