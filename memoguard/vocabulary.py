@@ -58,6 +58,9 @@ class FailureReason(StrEnum):
     NOTHING_TO_INSPECT = "nothing_to_inspect"
     # physical world: how a traversal failed
     BLOCKED = "blocked"
+    """A full-width obstacle seen across the corridor (a barrier)."""
+    NO_PASSAGE = "no_passage"
+    """The debris as mapped left no gap wide enough, though nothing spans the corridor."""
     STUCK = "stuck"
     TIMEOUT = "timeout"
     LOST = "lost"

@@ -26,7 +26,9 @@ from memoguard.sim.physics_config import PhysicsConfig
 from memoguard.sim.robot import check_healthy, place_robot, planar_pose
 from memoguard.sim.scene import Scene, TerrainPatch
 
-OUTCOMES = ("success", "blocked", "stuck", "timeout")
+OUTCOMES = ("success", "blocked", "no_passage", "stuck", "timeout")
+"""`blocked`: a full-width obstacle was seen across the corridor (a barrier: evidence it is closed);
+`no_passage`: the mapped debris left no gap the planner could fit, though nothing spans the width."""
 _SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 _DIVERGED = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
                                    mujoco.mjtWarning.mjWARN_BADQPOS))
@@ -60,7 +62,7 @@ class Traversal:
     source: str
     target: str
     outcome: str
-    """success, or why the edge failed: blocked / stuck / timeout (the robot then backed out)."""
+    """success, or why the edge failed: blocked / no_passage / stuck / timeout (the robot then backed out)."""
     end_node: str | None
     """target on success, source after a failure; None only if the drive back failed too (stranded)."""
     sim_time_s: float
@@ -151,6 +153,12 @@ class _Leg:
         for i in range(i_lo, i_hi + 1):
             self.occ[i] |= mask
         self.first, self.last = min(self.first, i_lo), max(self.last, i_hi)
+
+    def spans_width(self, s_from: float, s_to: float) -> bool:
+        """Whether some slice between the two distances is occupied across the whole corridor (a barrier)."""
+        lo = max(0, round(s_from / self.ds))
+        hi = min(len(self.occ) - 1, round(s_to / self.ds))
+        return any(self.occ[i] == self.full for i in range(lo, hi + 1))
 
     def plan(self, s: float, d: float) -> tuple[float, float | None, bool]:
         """(lateral target at the look-ahead, distance to the first impassable slice or None, debris near).
@@ -361,7 +369,7 @@ class _Driver:
                 if blocked_since < 0:
                     blocked_since = now
                 elif now - blocked_since >= cfg.blocked_confirm_s:
-                    return "blocked"
+                    return "blocked" if leg.spans_width(s, s + gap + cfg.plan_slice_m) else "no_passage"
             else:
                 blocked_since = -1.0
             # stuck: commanded forward, no progress along the corridor over the window

@@ -30,7 +30,7 @@ from memoguard.sim.ekf import LocalizationEKF
 from memoguard.sim.energy_model import CrossingEnergyModel
 from memoguard.sim.robot import place_robot, planar_pose
 from memoguard.sim.scenario import Scenario
-from memoguard.sim.scene import Scene, build_scene, scene_seed
+from memoguard.sim.scene import Scene, build_scene, trial_debris_rng
 from memoguard.sim.sensing import VisibilityField, detect_target, sense_landmarks, wheel_odometry
 from memoguard.sim.sensing_config import LocalizationConfig
 from memoguard.sim.static_scene import OrientedBox, StaticScene
@@ -82,8 +82,10 @@ class PhysicalWorld:
 
     # --- World interface -------------------------------------------------------------------
     def reset(self, scenario: Scenario, seed: int) -> RobotState:
-        if self._cache_id != scenario.id:  # the scene is a property of the scenario, not of the trial
-            self.scene = build_scene(scenario, np.random.default_rng(scene_seed(scenario)), self.physics)
+        # Debris is placed and shaped per trial (the file fixes only that a corridor is partially
+        # blocked), so trials of one scenario are independent samples of the world it describes.
+        self.scene = build_scene(scenario, trial_debris_rng(scenario, seed), self.physics)
+        if self._cache_id != scenario.id:  # what the file fixes: the induced graph, beacons, smoke
             self._prior_graph = self._induced_graph(scenario, self.scene)
             self._beacons = np.array(self.scene.layout.beacons, float).reshape(-1, 2)
             self._field = VisibilityField(self.scene.layout.positions, {n.id: n.visibility for n in scenario.nodes},
@@ -92,6 +94,7 @@ class PhysicalWorld:
         self.scenario, self.mission = scenario, scenario.mission
         self._graph = self._prior_graph  # what the robot knows before it sees anything this trial
         self._crossed: set[frozenset[str]] = set()  # corridors proven passable this trial (debris is static)
+        self._failures: dict[frozenset[str], int] = {}  # failed crossings per corridor this trial
         self.rng = np.random.default_rng(seed)
         self.data = start_sim(self.scene, scenario.start_node)
         self.ekf = LocalizationEKF(planar_pose(self.data, self.scene.handles), scenario.confidence, self.loc)
@@ -178,10 +181,10 @@ class PhysicalWorld:
         return self.scene.layout.in_room(node, x, y)
 
     def _observe_blocked(self, key: frozenset[str]) -> None:
-        """The rangefinders found no passable gap in a corridor not crossed yet this trial: the
-        supervisor's map now shows it blocked (obstacle states are *as observed*; retrying an
-        impassable debris field never helps). A corridor already crossed is known passable, so a
-        failure there is taken as bad luck and may be retried — it is often the only way home."""
+        """The supervisor's map now shows the corridor blocked (obstacle states are *as observed*), on
+        evidence only: a full-width obstacle seen across it, or `blocked_after_failures` failed
+        crossings of a corridor not crossed yet this trial (debris is static within a trial, so a
+        corridor once crossed is known passable and a failure there is taken as bad luck)."""
         edges = [replace(e, obstacle=Obstacle.BLOCKED) if e.key == key else e for e in self._graph.edges]
         self._graph = TopoGraph(self._graph.nodes.values(), edges, self.config)
 
@@ -231,8 +234,11 @@ class PhysicalWorld:
         reason = None if success else FailureReason(trip.outcome)
         if success:
             self._crossed.add(edge.key)
-        elif reason is FailureReason.BLOCKED and edge.key not in self._crossed:
-            self._observe_blocked(edge.key)
+        else:
+            self._failures[edge.key] = self._failures.get(edge.key, 0) + 1
+            if reason is FailureReason.BLOCKED or (
+                    edge.key not in self._crossed and self._failures[edge.key] >= self.step_cfg.blocked_after_failures):
+                self._observe_blocked(edge.key)
         if end is None or not self._in_room(end):
             # stranded mid-corridor, or arrived only in belief: an operator brings it back to the
             # source room and re-localises it (a failed step)

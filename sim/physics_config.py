@@ -177,16 +177,17 @@ class PhysicsConfig:
     """Pieces per partially blocked corridor (inclusive range; short corridors hold fewer)."""
     debris_length_m: tuple[float, float] = (0.3, 0.6)
     """Along the corridor: fallen ceiling panels, crates, a toppled cabinet."""
-    debris_gap_m: tuple[float, float] = (0.6, 1.0)
-    """Free width a piece leaves against the opposite wall. The planner needs half width + margin +
-    wall keep-out = 0.58 m plus what the piece's skew takes, so most gaps pass, some (bottom of the
-    range) are judged too tight, and gaps just above the limit are squeezed through with a chance
-    of catching a corner."""
+    debris_gap_m: tuple[float, float] = (0.75, 1.0)
+    """Free width a piece leaves against the opposite wall, at its narrowest (skewed corner included).
+    The weaving planner needs the robot's half width + obstacle margin + wall keep-out = 0.58 m, plus
+    up to two 5 cm cells of rounding and some mapping noise: 0.75 m is passable by construction, as a
+    `partial_blockage` is in the scenario format; what fails is physics (corners caught, rubble, smoke)."""
     debris_yaw_deg: float = 20.0
     """Pieces lie askew by up to this, leaving corners the robot can catch on."""
     debris_min_spacing_m: float = 2.2
-    """Free length between consecutive pieces: room for the planner's 27-degree S-bend between
-    pieces on opposite walls in most cases, not in all."""
+    """Free length between consecutive pieces. A piece goes on the opposite wall only when the free
+    length also holds the planner's 27-degree S-bend between the two gaps (2 × the lateral shift +
+    the robot's length); otherwise on the same wall as the previous one."""
     rubble_apron_m: float = 0.4
     """Loose rubble extends this far before and after each piece, across the corridor."""
     rubble_factor: float = 1.25

@@ -239,7 +239,13 @@ def _frame(c: Corridor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 def _debris(c: Corridor, layout: Layout, cfg: PhysicsConfig,
             rng: np.random.Generator) -> list[tuple[Box, float, float]]:
-    """Askew pieces on random walls, each leaving a random free gap: (box, s along c, half length)."""
+    """Askew pieces against the walls, each leaving a passable gap by construction: (box, s along c, half length).
+
+    A piece's free gap — measured at its narrowest, the skewed corner included — is drawn from
+    `debris_gap_m`, whose floor is what the weaving planner needs plus a margin, so a partial blockage
+    is passable as the scenario format says. Consecutive pieces go on opposite walls only when the free
+    length between them holds the planner's S-bend from one gap to the other; otherwise on the same wall.
+    """
     p0, e, n = _frame(c)
     lo, hi = layout.corridor_span(c, c.a)
     start, stop = lo + cfg.debris_end_clearance_m, hi - cfg.debris_end_clearance_m
@@ -252,15 +258,27 @@ def _debris(c: Corridor, layout: Layout, cfg: PhysicsConfig,
         slack = stop - start - float(lengths.sum()) - (count - 1) * cfg.debris_min_spacing_m
     offsets = np.sort(rng.uniform(0.0, max(slack, 0.0), size=count))
     yaw0 = math.atan2(e[1], e[0])
-    pieces = []
+    robot_length = 2 * cfg.chassis_half_m[0] + 2 * cfg.obstacle_margin_m
+    pieces: list[tuple[Box, float, float]] = []
+    side, prev_end, prev_centre = (1.0 if rng.random() < 0.5 else -1.0), -math.inf, 0.0
     for k in range(count):
-        s_k = start + offsets[k] + float(lengths[:k].sum()) + k * cfg.debris_min_spacing_m + lengths[k] / 2
-        side = 1.0 if rng.random() < 0.5 else -1.0
-        protrusion = max(c.width_m - float(rng.uniform(*cfg.debris_gap_m)), cfg.wall_thickness_m)
-        center = p0 + s_k * e + side * (c.width_m / 2 - protrusion / 2) * n
-        yaw = yaw0 + math.radians(float(rng.uniform(-cfg.debris_yaw_deg, cfg.debris_yaw_deg)))
-        box = Box("debris", c.key, (float(center[0]), float(center[1])), (float(lengths[k]) / 2, protrusion / 2), yaw)
-        pieces.append((box, s_k, float(lengths[k]) / 2))
+        hl = float(lengths[k]) / 2
+        s_k = start + offsets[k] + float(lengths[:k].sum()) + k * cfg.debris_min_spacing_m + hl
+        gap = float(rng.uniform(*cfg.debris_gap_m))
+        skew = math.radians(float(rng.uniform(-cfg.debris_yaw_deg, cfg.debris_yaw_deg)))
+        across = max((c.width_m - gap) / 2, cfg.wall_thickness_m / 2)  # half the width the piece may take
+        hd = (across - hl * abs(math.sin(skew))) / math.cos(skew)
+        if hd < cfg.wall_thickness_m / 2:  # too askew for so shallow a piece: lay it straighter
+            skew = math.copysign(math.asin(min(1.0, max(0.0, across - cfg.wall_thickness_m / 2) / hl)), skew)
+            hd = cfg.wall_thickness_m / 2
+        gap_centre = -side * across  # lateral centre of the free gap, were the piece on `side`
+        flip = 1.0 if rng.random() < 0.5 else -1.0
+        if flip < 0 and (s_k - hl - prev_end) >= 2 * abs(-gap_centre - prev_centre) + robot_length:
+            side, gap_centre = -side, -gap_centre  # room for the S-bend: the other wall
+        prev_end, prev_centre = s_k + hl, gap_centre
+        center = p0 + s_k * e + side * (c.width_m / 2 - across) * n
+        box = Box("debris", c.key, (float(center[0]), float(center[1])), (hl, hd), yaw0 + skew)
+        pieces.append((box, s_k, hl))
     return pieces
 
 
@@ -364,16 +382,22 @@ def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
 
 
 def scene_seed(scenario: Scenario) -> int:
-    """The debris layout is a property of the scenario, not of a trial: seeded by its id."""
+    """The scenario's part of a trial's debris seed: its id."""
     return int.from_bytes(hashlib.sha256(scenario.id.encode()).digest()[:8], "big") >> 1
 
 
-def export_scene_xml(scenario: Scenario, path: str | os.PathLike, seed: int | None = None,
+def trial_debris_rng(scenario: Scenario, trial_seed: int) -> np.random.Generator:
+    """Where a trial meets its debris: drawn per trial (its world seed, a results line's `seed`), within
+    what the scenario file fixes (which corridors are partially blocked)."""
+    return np.random.default_rng([scene_seed(scenario), trial_seed])
+
+
+def export_scene_xml(scenario: Scenario, path: str | os.PathLike, trial_seed: int = 0,
                      cfg: PhysicsConfig | None = None) -> Path:
-    """Write the MJCF that `scenario` becomes (debris placed as the physical world places it, unless
-    `seed` says otherwise); returns the path written."""
+    """Write the MJCF that `scenario` becomes for the trial with world seed `trial_seed` (debris placed
+    as the physical world places it); returns the path written."""
     cfg = physics_or_default(cfg)
     path = Path(path)
-    xml = build_scene(scenario, np.random.default_rng(scene_seed(scenario) if seed is None else seed), cfg).to_xml()
+    xml = build_scene(scenario, trial_debris_rng(scenario, trial_seed), cfg).to_xml()
     write_text_atomic(path, xml)  # no stray temporary file when `path` cannot be written
     return path

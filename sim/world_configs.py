@@ -28,6 +28,9 @@ class PhysicalStepConfig:
     target_marker_inset: float = 0.8
     """The inspection marker hangs on the room's +y wall, at this fraction of the half room size
     from the node centre (within every visibility's camera range)."""
+    blocked_after_failures: int = 2
+    """Failed crossings of a corridor (no passage found, stuck, timeout) before the supervisor's map
+    marks it blocked, when no full-width obstacle was seen: one misjudgement is not evidence."""
     sample_every_ticks: int = 1
     """Keep every k-th 50 Hz control tick for recordings (1: all; the recorder thins to <= 50 Hz)."""
 

@@ -301,7 +301,7 @@ def cmd_scene(args: argparse.Namespace) -> None:
     from memoguard.sim.scenario import load_scenario
     from memoguard.sim.scene import export_scene_xml
     check_output_file(args.out, "--out")
-    export_scene_xml(load_scenario(args.scenario), args.out)
+    export_scene_xml(load_scenario(args.scenario), args.out, args.trial_seed)
     print(f"MJCF scene → {args.out} (open it with `python -m mujoco.viewer --mjcf {args.out}`)")
 
 
@@ -441,6 +441,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("scene", help="write the MJCF scene a scenario becomes")
     p.add_argument("scenario", help="a scenario file")
     p.add_argument("--out", required=True, help="the MJCF file to write (required)")
+    p.add_argument("--trial-seed", type=int, default=0,
+                   help="place the debris a physical trial with this world seed met (a results line's "
+                        "\"seed\"; default %(default)s)")
     p.set_defaults(func=cmd_scene)
 
     p = sub.add_parser("calibrate", help="physical energy/time per edge state vs graph cost")

@@ -72,7 +72,9 @@ def test_a_barrier_always_fails_and_the_robot_backs_out_to_its_source(family):
 
 
 @pytest.mark.slow  # three debris fields x every Alternate_Path corridor (~9 s)
-def test_debris_costs_more_than_a_clear_corridor_and_sometimes_fails():
+def test_debris_costs_more_than_a_clear_corridor_and_is_passable_by_construction():
+    """With ground-truth pose every partially blocked corridor is crossed (its gaps are wide enough by
+    construction); what remains is the energy of weaving and rubble."""
     layout = LAYOUTS["Alternate_Path"]
     clear = build_scene(uniform_scenario(layout, 4.0, "none"))
     outcomes, ratios = [], []
@@ -89,8 +91,8 @@ def test_debris_costs_more_than_a_clear_corridor_and_sometimes_fails():
             assert t.end_node == (c.b if t.success else c.a)
             if t.success:
                 ratios.append(t.energy_j / ends[False].energy_j)
-    assert set(outcomes) - {"success"}, "some partially blocked corridors must fail"
-    assert outcomes.count("success") > len(outcomes) / 2
+    assert "blocked" not in outcomes, "debris never spans the corridor"
+    assert outcomes.count("success") >= 0.95 * len(outcomes)
     assert np.mean(ratios) >= 1.10
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import replace
 
 import mujoco
@@ -18,7 +19,7 @@ from memoguard.sim.physics_config import PhysicsConfig
 CFG = PhysicsConfig()
 from memoguard.sim.robot import ROBOT_XML, build_robot_spec
 from memoguard.sim.scenario import load_scenario
-from memoguard.sim.scene import build_scene, export_scene_xml
+from memoguard.sim.scene import build_scene, export_scene_xml, trial_debris_rng
 
 from conftest import REFERENCE, fixture_path
 
@@ -71,9 +72,9 @@ def test_robot_asset_matches_the_code():
 
 def test_exported_xml_reopens_with_the_same_world(tmp_path):
     scenario = uniform_scenario(LAYOUTS["Alternate_Path"], 4.0, "partial_blockage")
-    path = export_scene_xml(scenario, tmp_path / "out" / "scene.xml", seed=3)
+    path = export_scene_xml(scenario, tmp_path / "out" / "scene.xml", trial_seed=3)
     reopened = mujoco.MjModel.from_xml_path(str(path))
-    built = build_scene(scenario, np.random.default_rng(3)).model
+    built = build_scene(scenario, trial_debris_rng(scenario, 3)).model
     assert (reopened.ngeom, reopened.nbody, reopened.nu, reopened.nsensor) == (
         built.ngeom, built.nbody, built.nu, built.nsensor)
     np.testing.assert_allclose(reopened.geom_pos, built.geom_pos, atol=1e-4)  # MJCF keeps 6 digits
@@ -152,3 +153,32 @@ def test_reference_trap_scenarios_become_scenes():
         scene = build_scene(scenario)
         blocked = {e.key for e in scenario.edges if e.obstacle == "blocked"}
         assert {b.edge for b in scene.obstacles if b.kind == "barrier"} == blocked
+
+
+def _free_gaps(scene) -> list[float]:
+    """Per debris piece: the free width it leaves across its corridor, measured at its corners."""
+    gaps = []
+    for box in scene.obstacles:
+        if box.kind != "debris":
+            continue
+        corridor = next(c for c in scene.layout.corridors if c.key == box.edge)
+        p0 = np.array(corridor.start)
+        e = (np.array(corridor.end) - p0) / corridor.length_m
+        n = np.array([-e[1], e[0]])
+        rot = np.array([[math.cos(box.yaw), -math.sin(box.yaw)], [math.sin(box.yaw), math.cos(box.yaw)]])
+        across = [float((np.array(box.center) + rot @ np.array([sx * box.half_size[0], sy * box.half_size[1]]) - p0) @ n)
+                  for sx in (1, -1) for sy in (1, -1)]
+        half = corridor.width_m / 2
+        gaps.append(max(half - max(across), min(across) + half))  # the side it leaves open
+    return gaps
+
+
+@pytest.mark.parametrize("family", sorted(LAYOUTS))
+def test_partial_blockages_leave_a_passable_gap_and_differ_per_trial(family):
+    scenario = uniform_scenario(LAYOUTS[family], 3.0, "partial_blockage")
+    cfg = build_scene(scenario).cfg
+    scenes = [build_scene(scenario, trial_debris_rng(scenario, seed)) for seed in range(12)]
+    gaps = [g for scene in scenes for g in _free_gaps(scene)]
+    assert min(gaps) >= cfg.debris_gap_m[0] - 1e-9 and max(gaps) <= cfg.debris_gap_m[1] + 1e-9
+    assert len({scene.obstacles for scene in scenes}) == len(scenes), "every trial meets its own debris"
+    assert build_scene(scenario, trial_debris_rng(scenario, 5)).obstacles == scenes[5].obstacles
