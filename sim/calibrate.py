@@ -33,7 +33,7 @@ from memoguard.graph import Edge, Node
 from memoguard.jsonfile import read_json
 from memoguard.sim.autolayout import generate_layout
 from memoguard.sim.drive import drive_edge, start_sim
-from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures, heading, wrap_angle
+from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures, heading
 from memoguard.sim.layout import LAYOUTS, Layout
 from memoguard.sim.placement import LAYOUT_CONFIG
 from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
@@ -41,6 +41,7 @@ from memoguard.sim.progress import Progress, announce
 from memoguard.sim.robot import place_robot
 from memoguard.sim.scenario import Scenario, write_json_atomic
 from memoguard.sim.scene import Scene, build_scene
+from memoguard.sim.sensing import wrap_angle
 from memoguard.vocabulary import Obstacle, Visibility
 
 CAL_COSTS = (1.0, 3.0, 5.0, 7.0)

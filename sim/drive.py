@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Protocol, Sequence
 
 import mujoco
+import numpy as np
 
 from memoguard.errors import MemoGuardError
 from memoguard.sim.battery import hotel_energy_j, motor_energy_j, pad_energy_j, to_units
@@ -25,6 +26,7 @@ from memoguard.sim.layout import Corridor
 from memoguard.sim.physics_config import PhysicsConfig
 from memoguard.sim.robot import check_healthy, place_robot, planar_pose
 from memoguard.sim.scene import Scene, TerrainPatch
+from memoguard.sim.sensing import WallObservation
 
 OUTCOMES = ("success", "blocked", "no_passage", "stuck", "timeout")
 """`blocked`: a full-width obstacle was seen across the corridor (a barrier: evidence it is closed);
@@ -47,6 +49,9 @@ class PoseEstimator(Protocol):
 
     def update(self, observations: Sequence[Any]) -> Any:
         """This tick's landmark observations, as produced by the `LandmarkSensor` given to `drive_edge`."""
+
+    def update_walls(self, observations: Sequence[WallObservation]) -> Any:
+        """This tick's rangefinder beams that hit the corridor's side walls (ranges to known lines)."""
 
     def pose(self) -> tuple[float, float, float]:
         """Current (x, y, yaw) estimate."""
@@ -294,6 +299,45 @@ class _Driver:
             out.append(max(-cfg.supply_voltage_v, min(cfg.supply_voltage_v, volt)))
         return out[0], out[1]
 
+    def _wall_fix(self) -> None:
+        """Match every beam against the map's walls from the estimated pose and feed the estimator the
+        ones that hit a wall: ranges to known lines (corridor sides, room walls, any heading). In a
+        corridor they pin the offset and heading; a room's walls also pin where along the corridor the
+        robot has stopped. A beam that hits debris reads short and fails the estimator's gate."""
+        if self.estimator is None:
+            return
+        faces, sd, h = self.scene.wall_faces, self.sd, self.h
+        x, y, th = self.estimator.pose()
+        c, s = math.cos(th), math.sin(th)
+        ox, oy = h.range_origin
+        px, py = x + c * ox - s * oy, y + s * ox + c * oy
+        near = faces[np.abs(faces[:, :, 0] - px).min(axis=1) + np.abs(faces[:, :, 1] - py).min(axis=1)
+                     < 2 * self.cfg.rangefinder_cutoff_m]
+        if not len(near):
+            return
+        a, ab = near[:, 0], near[:, 1] - near[:, 0]
+        ap = a - (px, py)
+        walls = []
+        for k, (cx, cy) in enumerate(h.range_dirs):
+            r = sd[h.range_adr + k]
+            if r < 0.0 or r >= self.cfg.rangefinder_cutoff_m:
+                continue
+            ux, uy = c * cx - s * cy, s * cx + c * cy
+            denom = ux * ab[:, 1] - uy * ab[:, 0]
+            ok = np.abs(denom) > 1e-9
+            with np.errstate(divide="ignore", invalid="ignore"):
+                dist = (ap[:, 0] * ab[:, 1] - ap[:, 1] * ab[:, 0]) / denom
+                t = (ap[:, 0] * uy - ap[:, 1] * ux) / denom
+            hit = ok & (dist > 0) & (t >= 0) & (t <= 1)
+            if not hit.any():
+                continue
+            j = int(np.argmin(np.where(hit, dist, np.inf)))
+            length = math.hypot(ab[j, 0], ab[j, 1])
+            normal = (-ab[j, 1] / length, ab[j, 0] / length)
+            walls.append(WallObservation((ox, oy), math.atan2(cy, cx), (float(a[j, 0]), float(a[j, 1])), normal, r))
+        if walls:
+            self.estimator.update_walls(walls)
+
     # --- obstacle map --------------------------------------------------------------------------
     def _map_ranges(self, leg: _Leg, pose: tuple[float, float, float]) -> None:
         """Beam hits that are not mapped walls become debris cells; also track sensed clearance."""
@@ -339,6 +383,7 @@ class _Driver:
         self.v_cmd = 0.0
         while True:
             now = self.d.time
+            self._wall_fix()
             pose = self.pose()
             self._map_ranges(leg, pose)
             s, d = leg.to_local(pose[0], pose[1])

@@ -18,7 +18,7 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from memoguard.config import confidence_level
 from memoguard.vocabulary import ConfidenceLevel
-from memoguard.sim.sensing import Observation, Pose, wrap_angle
+from memoguard.sim.sensing import Observation, Pose, WallObservation, wrap_angle
 from memoguard.sim.sensing_config import LocalizationConfig, localization_or_default
 
 class ConfidenceMap:
@@ -212,6 +212,49 @@ class LocalizationEKF(ExtendedKalmanFilter):
             self.R = np.array(((rr, 0.0), (0.0, rb)))
             self._log_likelihood = self._likelihood = self._mahalanobis = None
         self.x_post, self.P_post = self.x, self.P
+        return accepted
+
+    def update_walls(self, observations: Iterable[WallObservation]) -> int:
+        """Sequential scalar updates on rangefinder beams that hit a known wall; returns how many were used.
+
+        A corridor's side walls are lines in the map: a beam's range to one pins the robot's distance
+        from it and its heading, not where along the corridor it is. This is what keeps a robot centred in
+        smoke, where no beacon is in range. h = ((q − p)·n)/(u·n) for sensor position p, beam direction u,
+        wall point q and normal n; a beam whose innovation fails the χ²(1) gate (debris, an open doorway)
+        is dropped. Beacon fixes alone count as corroboration for the confidence (`_since_fix`).
+        """
+        gate, noise = self.config.wall_gate_chi2, self.config.wall_range_sigma_m ** 2
+        x, y, th = self.x.tolist()
+        P = self.P
+        accepted = 0
+        for ob in observations:
+            c, s = math.cos(th), math.sin(th)
+            ox, oy = ob.sensor_offset
+            px, py = x + c * ox - s * oy, y + s * ox + c * oy
+            a = th + ob.beam_angle
+            ux, uy = math.cos(a), math.sin(a)
+            nx, ny = ob.line_normal
+            un = ux * nx + uy * ny
+            if abs(un) < 0.2:  # grazing beam: the range is hypersensitive to heading
+                continue
+            expected = ((ob.line_point[0] - px) * nx + (ob.line_point[1] - py) * ny) / un
+            dp_dth = (-s * ox - c * oy, c * ox - s * oy)
+            du_dth_n = -uy * nx + ux * ny
+            H = np.array((-nx / un, -ny / un,
+                          -(dp_dth[0] * nx + dp_dth[1] * ny) / un - expected * du_dth_n / un))
+            PH = P @ H
+            S = float(H @ PH) + noise
+            innovation = ob.range - expected
+            if innovation * innovation / S > gate:
+                continue
+            K = PH / S
+            x, y, th = x + K[0] * innovation, y + K[1] * innovation, wrap_angle(th + K[2] * innovation)
+            P = P - np.outer(K, PH)
+            accepted += 1
+        if accepted:
+            self.x = np.array((x, y, th))
+            self.P = 0.5 * (P + P.T)
+            self.x_post, self.P_post = self.x, self.P
         return accepted
 
     # --- what the controller and the supervisor read ----------------------------------------------

@@ -26,10 +26,7 @@ import numpy as np
 from memoguard.errors import MemoGuardError
 from memoguard.sim.layout import Corridor, Layout
 from memoguard.sim.physics_config import PhysicsConfig
-
-
-def wrap_angle(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
+from memoguard.sim.sensing import wrap_angle
 
 
 def heading(corridor: Corridor, frm: str) -> float:

@@ -63,6 +63,9 @@ class _SlippingOdometry:
     def update(self, observations):
         return self.ekf.update(observations)
 
+    def update_walls(self, observations):
+        return self.ekf.update_walls(observations)
+
     def pose(self) -> tuple[float, float, float]:
         return self.ekf.pose()
 

@@ -15,7 +15,7 @@ from __future__ import annotations
 import hashlib
 import math
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import mujoco
@@ -99,6 +99,18 @@ class Scene:
     walls: tuple[Segment, ...]
     """Every wall panel's centre line, for drawing the map."""
     cfg: PhysicsConfig
+    wall_faces: np.ndarray = field(init=False, repr=False, compare=False)
+    """(M, 2, 2): both faces of every wall panel as segments — the map a rangefinder beam is matched
+    against for localization (`drive.py`)."""
+
+    def __post_init__(self) -> None:
+        faces = []
+        half = self.cfg.wall_thickness_m / 2
+        for (x0, y0), (x1, y1) in self.walls:
+            length = math.hypot(x1 - x0, y1 - y0)
+            nx, ny = -(y1 - y0) / length * half, (x1 - x0) / length * half
+            faces += [((x0 + nx, y0 + ny), (x1 + nx, y1 + ny)), ((x0 - nx, y0 - ny), (x1 - nx, y1 - ny))]
+        object.__setattr__(self, "wall_faces", np.array(faces, float).reshape(-1, 2, 2))
 
     def node_position(self, node: str) -> tuple[float, float]:
         try:

@@ -27,6 +27,20 @@ def wrap_angle(a):
 
 
 @dataclass(frozen=True, slots=True)
+class WallObservation:
+    """One rangefinder beam that hit a mapped wall: the range to a known line (a corridor's side wall)."""
+
+    sensor_offset: tuple[float, float]
+    """The beam's origin in the robot frame (m)."""
+    beam_angle: float
+    """Radians, relative to the robot's heading."""
+    line_point: tuple[float, float]
+    line_normal: tuple[float, float]
+    """A point of the wall's face and its unit normal, world frame."""
+    range: float
+
+
+@dataclass(frozen=True, slots=True)
 class Observation:
     """One beacon detection, with the noise the sensor reports for it (it knows its smoke level)."""
 

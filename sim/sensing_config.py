@@ -97,6 +97,12 @@ class LocalizationConfig:
     direction changes by > 0.6°) is re-linearized at the new estimate (iterated EKF)."""
     max_iterations: int = 5
     """Linearizations per detection at most; steady-state updates need one."""
+    wall_range_sigma_m: float = 0.03
+    """Range noise the filter assumes for a rangefinder beam on a corridor wall: the simulated ToF is
+    ideal, so this covers the beam's footprint on a wall seen obliquely and the estimate's own error."""
+    wall_gate_chi2: float = 6.635
+    """Chi-square (1 dof) gate at 99 % on a wall beam's innovation: a beam on debris, or past the
+    corridor's end, reads short or long and is dropped."""
     max_landmarks_per_tick: int = 3
     """The beacon receiver reports the nearest few detections; bounds the update's cost."""
 

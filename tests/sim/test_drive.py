@@ -110,6 +110,9 @@ class _BiasedTruth:
     def update(self, observations):
         self.updates += len(observations)
 
+    def update_walls(self, observations):
+        self.wall_beams = getattr(self, "wall_beams", 0) + len(observations)
+
     def pose(self):
         x, y, th = planar_pose(self.data, self.scene.handles)
         return x + self.offset[0], y + self.offset[1], th
@@ -125,6 +128,7 @@ def test_the_controller_steers_by_the_estimator_when_given():
                        landmark_sensor=lambda pose, now: [("beacon", pose)])
         assert t.success and est.ticks == t.physics_steps // CFG.control_substeps
         assert est.updates == est.ticks
+        assert est.wall_beams > est.ticks  # the ±90° beams see both side walls on most ticks
         assert est.wheel_rad * CFG.wheel_radius_m == pytest.approx(t.distance_m, rel=0.02)  # encoder deltas
         finals[bias] = planar_pose(data, scene.handles)[1]
     # the real robot ends off the centre line by the estimate's bias (a larger bias would also make

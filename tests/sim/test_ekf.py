@@ -16,7 +16,7 @@ from scipy.stats import chi2
 
 from memoguard.config import SimConfig
 from memoguard.sim.ekf import ConfidenceMap, LocalizationEKF
-from memoguard.sim.sensing import Observation, sense_landmarks, wheel_odometry, wrap_angle
+from memoguard.sim.sensing import Observation, WallObservation, sense_landmarks, wheel_odometry, wrap_angle
 from memoguard.sim.sensing_config import LocalizationConfig
 
 CFG = LocalizationConfig()
@@ -274,3 +274,38 @@ if __name__ == "__main__":
     for vis, c0 in (("high", 0.9), ("high", 0.6), ("low", 0.9), ("near_zero", 0.9)):
         print(f"{vis:9s} from {c0}: per-edge Δconfidence {np.round(per_edge_change(vis, c0), 3)}"
               f"  edge-end RMSE {np.round(edge_rmse(vis, c0), 3)} m")
+
+
+def _beam(true_pose, angle, wall_y):
+    """A side beam from the robot centre to the wall y = wall_y, as the rangefinder would read it."""
+    x, y, th = true_pose
+    normal = (0.0, 1.0 if wall_y > 0 else -1.0)
+    r = (wall_y - y) / math.sin(th + angle)
+    return WallObservation((0.0, 0.0), angle, (0.0, wall_y), normal, r)
+
+
+def test_wall_beams_pin_the_lateral_offset_and_heading_not_the_position_along():
+    true = (2.0, 0.12, 0.03)
+    ekf = LocalizationEKF((2.3, 0.0, 0.0), 0.5)
+    p_along = ekf.P[0, 0]
+    for _ in range(25):  # half a second of 50 Hz ticks
+        beams = [_beam(true, a, 0.75) for a in (math.radians(90), math.radians(60))]
+        beams += [_beam(true, -a, -0.75) for a in (math.radians(90), math.radians(60))]
+        assert ekf.update_walls(beams) == 4
+    x, y, th = ekf.pose()
+    assert y == pytest.approx(0.12, abs=0.01) and th == pytest.approx(0.03, abs=0.01)
+    assert x == pytest.approx(2.3, abs=0.02) and ekf.P[0, 0] == pytest.approx(p_along, rel=0.05)
+    assert ekf.P[1, 1] < 0.01 * p_along
+
+
+def test_a_beam_on_debris_is_gated_out():
+    true = (0.0, 0.0, 0.0)
+    ekf = LocalizationEKF(true, 0.95)
+    short = _beam(true, math.radians(90), 0.75)
+    short = WallObservation(short.sensor_offset, short.beam_angle, short.line_point, short.line_normal, 0.3)
+    before = ekf.pose()
+    assert ekf.update_walls([short]) == 0 and ekf.pose() == before
+
+
+def test_the_wall_gate_is_the_chi_square_quantile_it_says():
+    assert CFG.wall_gate_chi2 == pytest.approx(chi2.ppf(0.99, 1), abs=1e-3)

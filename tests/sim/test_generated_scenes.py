@@ -22,9 +22,10 @@ import pytest
 from memoguard.graph import Edge, Node
 from memoguard.sim.calibrate import calibrate
 from memoguard.sim.drive import drive_edge, start_sim
-from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures, heading, wrap_angle
+from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures, heading
 from memoguard.sim.scenario import Scenario
 from memoguard.sim.scene import build_scene
+from memoguard.sim.sensing import wrap_angle
 from memoguard.sim.world_configs import PhysicalWorldConfig
 
 from test_autolayout import topology  # same directory: pytest puts it on sys.path
