@@ -259,10 +259,15 @@ class PhysicalWorld:
         node = self._graph.nodes[here]
         step = self.step_cfg
         scan_s = step.scan_s * self.config.visibility_cost[node.visibility]  # smoke lengthens the scan
-        held_s, held_j = self._hold(scan_s)
-        energy_j = held_j + step.camera_power_w * held_s
-        seen = detect_target(planar_pose(self.data, self.scene.handles), self.ekf.pose(), self.target_marker(here),
-                             node.visibility, self.rng, self.loc)
+        held_s = energy_j = 0.0
+        seen = False
+        for _ in range(step.scan_attempts):  # a missed scan is re-aimed and repeated before giving up
+            s, j = self._hold(scan_s)
+            held_s, energy_j = held_s + s, energy_j + j + step.camera_power_w * s
+            seen = detect_target(planar_pose(self.data, self.scene.handles), self.ekf.pose(),
+                                 self.target_marker(here), node.visibility, self.rng, self.loc)
+            if seen:
+                break
         return self._effect(here, seen, rc, sim_time=held_s, energy_j=energy_j,
                             action_cost=to_units(energy_j, self.physics), to_node=here, inspected=seen,
                             failure_reason=None if seen else FailureReason.INSPECTION_FAILED)

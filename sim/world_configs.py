@@ -23,6 +23,9 @@ class PhysicalStepConfig:
     paper's inspect cost of 2) in clear air."""
     scan_s: float = 10.0
     """Base duration of an inspection scan; smoke lengthens it by the graph's visibility cost factor."""
+    scan_attempts: int = 2
+    """Scans of one inspect_target step at most: a scan that misses the marker (smoke, a poor aim) is
+    re-aimed and repeated once before the step reports inspection_failed; each scan costs its energy."""
     calibration_trials: int = 1
     calibration_seed: int = 0
     target_marker_inset: float = 0.8

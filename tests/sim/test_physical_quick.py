@@ -121,3 +121,17 @@ def test_a_barrier_sends_the_robot_back_and_is_then_known(tiny):
     assert not ex.success and ex.result_node == "Corridor_B" and ex.failure_reason == "blocked"
     assert 0 < ex.realized_cost and ex.battery_after == pytest.approx(trap.battery - ex.realized_cost)
     assert world.graph().edge("Corridor_B", "Alt_Viewpoint").obstacle == "blocked"
+
+
+@pytest.mark.parametrize("sees", [False, True])
+def test_a_missed_scan_is_repeated_once_before_the_inspection_fails(tiny, golden, monkeypatch, sees):
+    world, _, _ = tiny
+    target = golden.target_node
+    world.reset(golden.with_changes(start_node=target), 0)
+    looks = []
+    monkeypatch.setattr("memoguard.sim.physical_world.detect_target", lambda *a: looks.append(a) or sees)
+    ex = _do(world, Action.INSPECT_TARGET, target)
+    scans = 1 if sees else world.step_cfg.scan_attempts
+    assert len(looks) == scans and ex.success == sees and ex.target_inspected == sees
+    visibility = {n.id: n.visibility for n in golden.nodes}[target]
+    assert ex.physics.sim_time_s == pytest.approx(scans * world.step_cfg.scan_s * SimConfig().visibility_cost[visibility])
