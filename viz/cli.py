@@ -217,7 +217,59 @@ def cmd_run(args: argparse.Namespace) -> None:
         write_json_atomic(args.out, trial_json(result))
 
 
+def _eval_worlds(text: str) -> list[str]:
+    """`--world`'s comma list: registered worlds, each once (one world: the ordinary, unpaired eval)."""
+    from memoguard.sim.world import world_spec
+    worlds = [w.strip() for w in text.split(",")]
+    if any(not w for w in worlds):
+        raise MemoGuardError(f"--world: an empty name in {text!r}")
+    for w in worlds:
+        _flagged("--world", lambda w=w: world_spec(w))
+    repeated = sorted({w for w in worlds if worlds.count(w) > 1})
+    if repeated:
+        raise MemoGuardError(f"--world: {', '.join(repeated)} given twice; a paired eval compares different worlds")
+    return worlds
+
+
 def cmd_eval(args: argparse.Namespace) -> None:
+    """One world: the ordinary eval. Several (`--world graph,physical`): the same trials in each world into
+    --out/<world>/, then their paired comparison (--out/comparison.json, comparison.md)."""
+    worlds = _eval_worlds(args.world)
+    if len(worlds) == 1:
+        return _eval_one(argparse.Namespace(**{**vars(args), "world": worlds[0]}))
+    from memoguard.sim.world import world_spec
+    from memoguard.viz.compare import compare_folders, write_comparison
+    if args.learn_online:
+        raise MemoGuardError("--learn-online: not with several --world (a paired eval runs the ordinary evaluation)")
+    configured = None
+    if args.world_config:
+        settable = [w for w in worlds if world_spec(w).config_type is not None]
+        if len(settable) != 1:
+            raise MemoGuardError(f"--world-config: ambiguous with --world {args.world} ({len(settable)} of the worlds "
+                                 "have settings); run each world on its own and `memoguard compare` the folders")
+        configured = settable[0]
+    out = check_output_dir(args.out, "--out")
+    for world in worlds:  # every world's options are checked before any trial runs
+        _run_spec(argparse.Namespace(**{**vars(args), "world": world,
+                                        "world_config": args.world_config if world == configured else None}),
+                  args.memory)
+    folders = []
+    for world in worlds:
+        print(f"== {world} ==")
+        one = argparse.Namespace(**{**vars(args), "world": world, "out": str(out / world),
+                                    "world_config": args.world_config if world == configured else None,
+                                    "rrd_dir": str(Path(args.rrd_dir) / world) if args.rrd_dir else None})
+        _eval_one(one)
+        folders.append(out / world)
+    base = worlds[0]
+    for world, folder in zip(worlds[1:], folders[1:]):
+        stem = "comparison" if len(worlds) == 2 else f"comparison-{base}-{world}"
+        doc = compare_folders(folders[0], folder, labels=(base, world), bootstrap=args.bootstrap, seed=args.seed)
+        write_comparison(doc, out / f"{stem}.md", out / f"{stem}.json")
+        print(f"{base} vs {world}: {doc['pairs']} paired trials → {out / (stem + '.md')}, {out / (stem + '.json')}")
+
+
+def _eval_one(args: argparse.Namespace) -> None:
     from memoguard.sim.backends import make_backend
     from memoguard.sim.evaluate import evaluate
     from memoguard.sim.scenario import load_scenarios
@@ -259,6 +311,17 @@ def cmd_eval(args: argparse.Namespace) -> None:
         print(f"* {line}")
     print(f"{outcome.ran} trials run, {outcome.skipped} already done, {outcome.failed} failed, "
           f"{time.monotonic() - started:.1f} s → {args.out}")
+
+
+def cmd_compare(args: argparse.Namespace) -> None:
+    from memoguard.viz.compare import compare_folders, write_comparison
+    check_output_file(args.out, "--out")
+    if args.json:
+        check_output_file(args.json, "--json")
+    doc = compare_folders(args.dir_a, args.dir_b, bootstrap=args.bootstrap, seed=args.seed)
+    write_comparison(doc, args.out, args.json)
+    print(f"{doc['pairs']} paired trials ({doc['unpaired']['a']} unpaired in {doc['a']}, {doc['unpaired']['b']} in "
+          f"{doc['b']}) → {args.out}" + (f", {args.json}" if args.json else ""))
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
@@ -436,7 +499,25 @@ def build_parser() -> argparse.ArgumentParser:
     _add_fallback(p)
     add_guard_option(p)
     add_online_option(p)
+    p.add_argument("--bootstrap", type=_positive_int("--bootstrap"), default=2000,
+                   help="with several --world: bootstrap replicates of the comparison's intervals (default %(default)s)")
+    for action in p._actions:
+        if action.dest == "world":
+            action.help = ("graph or physical, or a comma list (graph,physical): the same trials in each world into "
+                           "--out/<world>/ and their paired comparison, --out/comparison.md and .json "
+                           "(default %(default)s)")
     p.set_defaults(func=cmd_eval)
+
+    p = sub.add_parser("compare", help="paired comparison of two eval folders (e.g. graph vs physical)")
+    p.add_argument("dir_a", metavar="DIR_A", help="an eval folder (holding results.jsonl): the reference, A")
+    p.add_argument("dir_b", metavar="DIR_B", help="an eval folder of the same scenarios and policies: B")
+    p.add_argument("--out", required=True, metavar="FILE.md", help="the Markdown table to write (required)")
+    p.add_argument("--json", default=None, metavar="FILE.json",
+                   help="also write the comparison as JSON (default: not written)")
+    p.add_argument("--bootstrap", type=_positive_int("--bootstrap"), default=2000,
+                   help="bootstrap replicates over scenarios (default %(default)s)")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the bootstrap (default %(default)s)")
+    p.set_defaults(func=cmd_compare)
 
     p = sub.add_parser("scene", help="write the MJCF scene a scenario becomes")
     p.add_argument("scenario", help="a scenario file")
@@ -468,7 +549,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"memoguard: error: {_one_line(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        kept = f"; finished trials are kept in {Path(args.out) / 'results.jsonl'}" if args.func is cmd_eval else ""
+        paired = args.func is cmd_eval and "," in args.world
+        kept = f"; finished trials are kept in {Path(args.out) / ('<world>' if paired else '') / 'results.jsonl'}" \
+            if args.func is cmd_eval else ""
         print(f"memoguard: interrupted{kept}", file=sys.stderr)
         return 130
     return 0
