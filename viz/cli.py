@@ -244,9 +244,11 @@ def cmd_eval(args: argparse.Namespace) -> None:
     configured = None
     if args.world_config:
         settable = [w for w in worlds if world_spec(w).config_type is not None]
-        if len(settable) != 1:
-            raise MemoGuardError(f"--world-config: ambiguous with --world {args.world} ({len(settable)} of the worlds "
-                                 "have settings); run each world on its own and `memoguard compare` the folders")
+        if not settable:
+            raise MemoGuardError(f"--world-config: none of the worlds {args.world} has settings to configure")
+        if len(settable) > 1:
+            raise MemoGuardError(f"--world-config: ambiguous with --world {args.world} ({', '.join(settable)} have "
+                                 "settings); run each world on its own and `memoguard compare` the two folders")
         configured = settable[0]
     out = check_output_dir(args.out, "--out")
     for world in worlds:  # every world's options are checked before any trial runs
