@@ -502,7 +502,8 @@ def build_parser() -> argparse.ArgumentParser:
     add_guard_option(p)
     add_online_option(p)
     p.add_argument("--bootstrap", type=_positive_int("--bootstrap"), default=2000,
-                   help="with several --world: bootstrap replicates of the comparison's intervals (default %(default)s)")
+                   help="with several --world: bootstrap replicates of the comparison's intervals "
+                        "(default %(default)s)")
     for action in p._actions:
         if action.dest == "world":
             action.help = ("graph or physical, or a comma list (graph,physical): the same trials in each world into "

@@ -10,7 +10,7 @@ import pytest
 from memoguard.sim.graph_world import GraphWorld
 from memoguard.sim.world import WORLDS, WorldSpec
 from memoguard.viz.cli import main
-from memoguard.viz.compare import METRICS, compare, render_markdown, run_from_lines
+from memoguard.viz.compare import METRICS, compare, compare_folders, render_markdown, run_from_lines
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURES = ROOT / "tests" / "fixtures"
@@ -50,7 +50,8 @@ def _compare(a: Path, b: Path, tmp_path: Path, *extra):
 def _one_error_line(r, cause: str) -> None:
     assert r.returncode == 2, r.stdout + r.stderr
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("memoguard") and "error: " in lines[0] and cause in lines[0], r.stderr
+    assert len(lines) == 1 and lines[0].startswith("memoguard") and "error: " in lines[0], r.stderr
+    assert cause in lines[0], r.stderr
 
 
 def test_the_key_embeds_world_and_profile_so_pairs_are_scenario_policy_trial(runs):
@@ -182,10 +183,7 @@ def test_paired_eval_runs_the_same_trials_in_each_world(tmp_path, twin_world, ca
     assert all(c["diff"] == 0 and c["ci"] == [0, 0] for cells in doc["by_policy"].values() for c in cells.values())
     assert (out / "comparison.md").read_text().startswith("# Paired comparison: graph → graph_twin")
     # the paired mode's comparison is the `compare` of the two folders
-    rerun = compare(*(run_from_lines(w, [json.loads(x) for x in (out / w / "results.jsonl").read_text().splitlines()],
-                                     POLICIES.split(","), json.loads((out / w / "summary.json").read_text())["failures"])
-                      for w in ("graph", "graph_twin")), bootstrap=200, seed=0)
-    assert rerun == doc
+    assert compare_folders(out / "graph", out / "graph_twin", labels=("graph", "graph_twin"), bootstrap=200) == doc
     capsys.readouterr()
     assert main(argv) == 0
     assert capsys.readouterr().out.count("0 trials run, 8 already done") == 2  # each world's folder resumes
