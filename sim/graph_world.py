@@ -1,7 +1,9 @@
 """The paper's stochastic topological executor (spec §8).
 
 A move succeeds with probability vis(source) · obstacle · localisation and costs the edge's battery
-cost scaled by source visibility and obstacle; each attempt draws exactly one number from the
+cost scaled by source visibility and obstacle — the world's transition model, `GraphWorldConfig`
+(the paper's `SimConfig` numbers unless a `--world-config` table or a measured graph-parameters file
+sets others; the supervisor keeps believing `SimConfig`, the localisation factor is always its); each attempt draws exactly one number from the
 episode's `random.Random(seed)`, so trajectories match the reference draw for draw. An attempt the
 battery cannot pay for is not made (no draw); `memoguard.step` books it as a depletion.
 """
@@ -17,13 +19,17 @@ from memoguard.state import Mission, RobotState
 from memoguard.step import Effect, FallbackCharge, StepKind, StepOutcome, affordable, classify, conclude
 from memoguard.vocabulary import FailureReason
 from memoguard.sim.scenario import Scenario
+from memoguard.sim.world_configs import GraphWorldConfig
 
 
 class GraphWorld:
     name = "graph"
 
-    def __init__(self, config: SimConfig, profile: Profile, world_config: None = None, max_steps: int | None = None):
+    def __init__(self, config: SimConfig, profile: Profile, world_config: GraphWorldConfig | None = None,
+                 max_steps: int | None = None):
         self.config, self.profile = config, profile
+        self.transitions = GraphWorldConfig.from_sim_config(config) if world_config is None else world_config
+        """The world's dynamics; `config` stays what the supervisor believes (and the localisation factor)."""
         self.max_steps = config.max_steps if max_steps is None else max_steps
         self._graph: TopoGraph | None = None
         self._graphs: dict[str, TopoGraph] = {}
@@ -65,11 +71,12 @@ class GraphWorld:
 
     # --- what happens ----------------------------------------------------------------------
     def _confidence_after(self, node: str) -> float:
-        change = self.config.confidence_change[self._graph.nodes[node].visibility]
+        change = self.transitions.confidence_change[self._graph.nodes[node].visibility]
         return min(1.0, max(0.0, self.state.confidence + change))
 
-    def _visibility_factor(self, node: str) -> float:
-        base = self.config.visibility_success[self._graph.nodes[node].visibility]
+    def _visibility_factor(self, node: str, table) -> float:
+        """`table`'s factor at `node`'s visibility, raised by a wait's bonus there."""
+        base = table[self._graph.nodes[node].visibility]
         bonus = self.bonus if self.bonus_node == node else 0.0
         return min(1.0, max(0.0, base + bonus))
 
@@ -80,13 +87,14 @@ class GraphWorld:
     def _move(self, there: str, rc: float) -> Effect:
         here = self.state.node
         edge = self._graph.edge(here, there)
-        c = self.config
-        cost = c.edge_cost(edge.battery_cost, self._graph.nodes[here].visibility, edge.obstacle)
+        t, visibility = self.transitions, self._graph.nodes[here].visibility
+        # the paper's formula and order of operations (SimConfig.edge_cost), so its floats are kept exactly
+        cost = edge.battery_cost * t.visibility_cost[visibility] * t.obstacle_cost[edge.obstacle][visibility]
         if not affordable(self.state.battery, cost, rc):  # not attempted: no draw, no corridor met
             return self._effect(here, False, action_cost=cost, reasoning_cost=rc, to_node=there,
                                 success_probability=0.0)
-        p = self._visibility_factor(here) * c.obstacle_success[edge.obstacle] * c.localization_factor(
-            self.state.confidence)
+        p = min(1.0, self._visibility_factor(here, t.visibility_success) * t.obstacle_success[edge.obstacle][visibility]
+                * self.config.localization_factor(self.state.confidence))
         success = self.rng.random() < p
         return self._effect(there if success else here, success, action_cost=cost, reasoning_cost=rc, to_node=there,
                             success_probability=p, failure_reason=None if success else FailureReason.MOVEMENT_FAILED,
@@ -94,12 +102,12 @@ class GraphWorld:
 
     def _inspect(self, rc: float) -> Effect:
         here = self.state.node
-        c = self.config
-        cost = c.inspection_cost(self.mission.inspect_cost, self._graph.nodes[here].visibility)
+        t = self.transitions
+        cost = self.mission.inspect_cost * t.inspection_cost[self._graph.nodes[here].visibility]
         if not affordable(self.state.battery, cost, rc):
             return self._effect(here, False, action_cost=cost, reasoning_cost=rc, to_node=here,
                                 success_probability=0.0)
-        p = self._visibility_factor(here) * c.localization_factor(self.state.confidence)
+        p = self._visibility_factor(here, t.inspection_success) * self.config.localization_factor(self.state.confidence)
         success = self.rng.random() < p
         return self._effect(here, success, action_cost=cost, reasoning_cost=rc, to_node=here, inspected=success,
                             success_probability=p, failure_reason=None if success else FailureReason.INSPECTION_FAILED)

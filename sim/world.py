@@ -27,7 +27,7 @@ from memoguard.registry import Registry
 from memoguard.state import RobotState
 from memoguard.step import FallbackCharge, StepOutcome
 from memoguard.sim.scenario import Scenario
-from memoguard.sim.world_configs import PhysicalWorldConfig
+from memoguard.sim.world_configs import GraphWorldConfig, PhysicalWorldConfig
 
 
 class World(Protocol):
@@ -55,9 +55,18 @@ class WorldSpec:
     costly_setup: bool = False
     """Building the world is expensive (e.g. calibration): the driver builds one before workers start."""
     description: str = ""
+    config_loader: str | None = None
+    """`module:function(table, where)` turning a settings file's table into the world's config, imported on
+    use (None: the table's values over the defaults, `memoguard.overrides.with_overrides`)."""
+
+    implicit_defaults: bool = False
+    """The world's defaults are the run's `SimConfig` (the graph world: the paper's constants): default_config()
+    is None and the world derives its settings from the SimConfig it is built with, so a run without
+    settings keeps its identity (the manifest's world_config hash); `config_type()` is what a settings file
+    applies over."""
 
     def default_config(self) -> Any:
-        return None if self.config_type is None else self.config_type()
+        return None if self.config_type is None or self.implicit_defaults else self.config_type()
 
 
 WORLDS: Registry[WorldSpec] = Registry("world")
@@ -67,7 +76,9 @@ def register_world(spec: WorldSpec) -> WorldSpec:
     return WORLDS.register(spec.name, spec)
 
 
-register_world(WorldSpec("graph", "memoguard.sim.graph_world:GraphWorld",
+register_world(WorldSpec("graph", "memoguard.sim.graph_world:GraphWorld", GraphWorldConfig,
+                         config_loader="memoguard.sim.graph_calibration:load_graph_world_config",
+                         implicit_defaults=True,
                          description="the paper's stochastic topological world"))
 register_world(WorldSpec("physical", "memoguard.sim.physical_world:PhysicalWorld", PhysicalWorldConfig,
                          measured=True, costly_setup=True,
@@ -91,4 +102,8 @@ def load_world_config(name: str, path: str | Path) -> Any:
     spec = world_spec(name)
     if spec.config_type is None:
         raise MemoGuardError(f"world {name!r} has no settings to configure")
-    return with_overrides(spec.default_config(), read_table(path, "world config"), Path(path).name)
+    table = read_table(path, "world config")
+    if spec.config_loader is not None:
+        module, _, attr = spec.config_loader.partition(":")
+        return getattr(importlib.import_module(module), attr)(table, Path(path).name)
+    return with_overrides(spec.config_type(), table, Path(path).name)

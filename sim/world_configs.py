@@ -1,6 +1,9 @@
 """Each world's own configuration — what a sweep can vary per world — importable without MuJoCo.
 
-The graph world has none beyond the paper's `SimConfig`. The physical world's is three frozen
+The graph world's is its transition model (`GraphWorldConfig`: success and energy per obstacle ×
+visibility, confidence change per visibility; the paper's `SimConfig` values by default), set by a
+TOML table of its fields or by a measured graph-parameters file (`sim.graph_calibration`). The
+physical world's is three frozen
 dataclasses: the physics (`PhysicsConfig`), the sensors and EKF (`LocalizationConfig`) and how
 graph-level step semantics become physical (`PhysicalStepConfig`). `--world-config FILE` sets any of
 them by a TOML table per part (`[physics]`, `[localization]`, `[step]`).
@@ -8,10 +11,16 @@ them by a TOML table per part (`[physics]`, `[localization]`, `[step]`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Mapping
 
 from memoguard.sim.physics_config import PhysicsConfig
 from memoguard.sim.sensing_config import LocalizationConfig
+
+if TYPE_CHECKING:
+    from memoguard.config import SimConfig
 
 
 @dataclass(frozen=True)
@@ -43,3 +52,79 @@ class PhysicalWorldConfig:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     localization: LocalizationConfig = field(default_factory=LocalizationConfig)
     step: PhysicalStepConfig = field(default_factory=PhysicalStepConfig)
+
+
+def _paper() -> "SimConfig":
+    from memoguard.config import SimConfig
+    return SimConfig()
+
+
+def _per_obstacle(table: Mapping[str, float]) -> Mapping[str, Mapping[str, float]]:
+    """A per-obstacle factor as the same factor at every visibility."""
+    from memoguard.config import OBSTACLES, VISIBILITIES
+    return MappingProxyType({o: MappingProxyType({v: table[o] for v in VISIBILITIES}) for o in OBSTACLES})
+
+
+@dataclass(frozen=True)
+class GraphWorldConfig:
+    """The graph world's transition model: what a move or an inspection does, per obstacle × visibility.
+
+    The defaults are the paper's (`SimConfig`), so a graph world without settings runs exactly as the
+    paper's. Only the world's dynamics read this; the supervisor (planner, contracts, memory scores)
+    keeps believing `SimConfig`, so a calibrated world is the *real* world the paper's beliefs meet.
+
+    A crossing of a corridor with obstacle state `o`, leaving a node of visibility `v`, succeeds with
+    probability `visibility_success[v] × obstacle_success[o][v] × SimConfig.localization_factor(confidence)`
+    and costs `battery_cost × visibility_cost[v] × obstacle_cost[o][v]`: the per-cell tables are
+    factored as the clear corridor's value at that visibility times the obstacle's factor at it (the
+    paper's factor does not depend on visibility). The factoring keeps the paper's arithmetic exactly
+    (same floats, same draws) and says what a wait's visibility bonus raises: `visibility_success[v]`
+    (capped at 1). The localization factor stays on top, from `SimConfig`: a calibrated cell is the
+    success of a well-localized robot. `confidence_change[v]` is added to the confidence after every
+    step ending at a node of visibility `v`. An inspection succeeds with `inspection_success[v]` × the
+    localization factor and costs `inspect_cost × inspection_cost[v]`. `source` names where the numbers
+    come from: "paper", or the graph-parameters file's model hash (`sim.graph_calibration`).
+    """
+
+    visibility_success: Mapping[str, float] = field(default_factory=lambda: _paper().visibility_success)
+    obstacle_success: Mapping[str, Mapping[str, float]] = field(
+        default_factory=lambda: _per_obstacle(_paper().obstacle_success))
+    visibility_cost: Mapping[str, float] = field(default_factory=lambda: _paper().visibility_cost)
+    obstacle_cost: Mapping[str, Mapping[str, float]] = field(
+        default_factory=lambda: _per_obstacle(_paper().obstacle_cost))
+    confidence_change: Mapping[str, float] = field(default_factory=lambda: _paper().confidence_change)
+    inspection_success: Mapping[str, float] = field(default_factory=lambda: _paper().visibility_success)
+    inspection_cost: Mapping[str, float] = field(default_factory=lambda: _paper().visibility_cost)
+    source: str = "paper"
+
+    def __post_init__(self) -> None:
+        from memoguard.config import OBSTACLES, VISIBILITIES
+        for name in ("visibility_success", "visibility_cost", "confidence_change", "inspection_success",
+                     "inspection_cost", "obstacle_success", "obstacle_cost"):
+            table = getattr(self, name)
+            rows = {o: table[o] for o in OBSTACLES} if name.startswith("obstacle") else {"": table}
+            for o, row in rows.items():
+                where = f"{name}.{o}" if o else name
+                missing = [v for v in VISIBILITIES if v not in row]
+                if missing:
+                    raise ValueError(f"{where}: no value for visibility {missing[0]!r}")
+                bad = [v for v in VISIBILITIES if not math.isfinite(row[v])
+                       or (name != "confidence_change" and row[v] < 0)]
+                if bad:
+                    raise ValueError(f"{where}.{bad[0]}: {row[bad[0]]!r} must be a finite number >= 0")
+
+    @classmethod
+    def from_sim_config(cls, config: "SimConfig", source: str = "paper") -> "GraphWorldConfig":
+        """The transition model `config` describes (the defaults: `SimConfig()`'s)."""
+        return cls(visibility_success=config.visibility_success, obstacle_success=_per_obstacle(config.obstacle_success),
+                   visibility_cost=config.visibility_cost, obstacle_cost=_per_obstacle(config.obstacle_cost),
+                   confidence_change=config.confidence_change, inspection_success=config.visibility_success,
+                   inspection_cost=config.visibility_cost, source=source)
+
+    def crossing_success(self, obstacle: str, visibility: str) -> float:
+        """P(a crossing succeeds | obstacle, source visibility) before the localization factor."""
+        return min(1.0, self.visibility_success[visibility] * self.obstacle_success[obstacle][visibility])
+
+    def energy_multiplier(self, obstacle: str, visibility: str) -> float:
+        """Units of one crossing attempt per unit of the edge's battery cost."""
+        return self.visibility_cost[visibility] * self.obstacle_cost[obstacle][visibility]

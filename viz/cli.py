@@ -55,7 +55,8 @@ def _add_common(p: argparse.ArgumentParser, world: bool = True) -> None:
         p.add_argument("--world", default="graph", help="graph or physical (default %(default)s)")
         p.add_argument("--world-config", default=None, metavar="FILE",
                        help="TOML (or .json) settings of the world, over its defaults: for the physical world "
-                            "tables [physics], [localization], [step] of sim/world_configs.py (default: none)")
+                            "tables [physics], [localization], [step] of sim/world_configs.py; for the graph world "
+                            "GraphWorldConfig's fields or a `memoguard calibrate-graph` file (default: none)")
 
 
 def _add_fallback(p: argparse.ArgumentParser) -> None:
@@ -246,9 +247,22 @@ def cmd_eval(args: argparse.Namespace) -> None:
         settable = [w for w in worlds if world_spec(w).config_type is not None]
         if not settable:
             raise MemoGuardError(f"--world-config: none of the worlds {args.world} has settings to configure")
-        if len(settable) > 1:
-            raise MemoGuardError(f"--world-config: ambiguous with --world {args.world} ({', '.join(settable)} have "
-                                 "settings); run each world on its own and `memoguard compare` the two folders")
+        if len(settable) > 1:  # the world whose settings the file holds (a graph-parameters file, [physics], …)
+            from memoguard.sim.world import load_world_config
+            refused = {}
+            for w in settable:
+                try:
+                    load_world_config(w, args.world_config)
+                except MemoGuardError as err:
+                    refused[w] = str(err)
+            taken = [w for w in settable if w not in refused]
+            if not taken:
+                raise MemoGuardError(f"--world-config: none of the worlds {args.world} takes it ("
+                                     + "; ".join(f"{w}: {e}" for w, e in refused.items()) + ")")
+            if len(taken) > 1:
+                raise MemoGuardError(f"--world-config: ambiguous with --world {args.world} ({', '.join(taken)} take "
+                                     "it); run each world on its own and `memoguard compare` the two folders")
+            settable = taken
         configured = settable[0]
     out = check_output_dir(args.out, "--out")
     for world in worlds:  # every world's options are checked before any trial runs
@@ -377,6 +391,19 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
     table = calibrate(args.trials, args.seed, cfg=PhysicsConfig())
     write_json_atomic(args.out, table)
     print(json.dumps(table["summary"], indent=2))
+
+
+def cmd_calibrate_graph(args: argparse.Namespace) -> None:
+    from memoguard.sim.graph_calibration import measure_graph_parameters
+    check_output_file(args.out, "--out")
+    table = measure_graph_parameters(args.trials, args.seed)
+    write_json_atomic(args.out, table)
+    for obstacle, row in table["cells"].items():
+        for visibility, c in row.items():
+            print(f"{obstacle:>16} {visibility:>9}: success {c['success_rate']:.2f} {c['success_ci95']}, energy ×"
+                  f"{c['energy_ratio']:.2f}, {c['time_s']:.1f} s, confidence {c['confidence_change']:+.3f}, "
+                  f"retry success {c['retry_success_rate']}")
+    print(f"→ {args.out}: use with `memoguard eval … --world graph --world-config {args.out}`")
 
 
 def cmd_view(args: argparse.Namespace) -> None:
@@ -536,6 +563,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="base seed (default %(default)s)")
     p.add_argument("--out", required=True, help="the calibration table to write, JSON (required)")
     p.set_defaults(func=cmd_calibrate)
+
+    p = sub.add_parser("calibrate-graph", help="the graph world's transition model measured in the physical world")
+    p.add_argument("--trials", type=_positive_int("--trials"), default=20,
+                   help="crossings per obstacle state × visibility (default %(default)s)")
+    p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="base seed (default %(default)s)")
+    p.add_argument("--out", required=True, help="the graph-parameters file to write, JSON (required)")
+    p.set_defaults(func=cmd_calibrate_graph)
 
     p = sub.add_parser("view", help="open a recording in the Rerun viewer")
     p.add_argument("file", help="a Rerun recording (.rrd)")

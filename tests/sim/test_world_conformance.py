@@ -105,4 +105,4 @@ def test_registered_world_builds_with_its_spec(world_name):
     world = _world(world_name)
     assert world.name == world_name
     assert world.max_steps == (spec.max_steps or SimConfig().max_steps)
-    assert (spec.default_config() is None) == (spec.config_type is None)
+    assert (spec.default_config() is None) == (spec.config_type is None or spec.implicit_defaults)

@@ -1,0 +1,209 @@
+"""A physics-calibrated graph world: the graph world's transition model measured in the physical world.
+
+`measure_graph_parameters(trials_per_cell, seed)` drives, for each obstacle state × visibility, that
+many crossings *as in missions*: the EKF-driven `PhysicalWorld` (slipping odometry, landmark and wall
+sensing in the node's smoke) is reset at a node of a uniform scenario (every corridor the same obstacle
+state, every node the same visibility, on the Linear_Corridor layout, corridors taken in turn in both
+directions, debris drawn per trial) and steps one FOLLOW_PLANNER move to a neighbour. Each cell reports
+the success rate (Wilson 95 % interval), the energy ratio (realized units of an attempt over the
+corridor's clear-air prediction, the edge's `battery_cost` in the induced graph: the graph world's
+energy multiplier), the sim time and the confidence change of an attempt, and whether attempts are
+independent: after a failure the same corridor is attempted again in the same trial, and
+`retry_success_rate` (P(success | the previous attempt failed)) is reported beside `success_rate`.
+
+The table is JSON {"format": "memoguard.graph_parameters", "version": 1, "model_hash", "cells":
+{obstacle: {visibility: {...}}}}, cached as `<default_cache_dir()>/graph-<model_hash>.json` (the hash
+of `sim.calibrate.model_hash`'s scenes and driving code, the physical world's settings, the plan and
+this measurement's code). `memoguard calibrate-graph --trials N --out FILE` writes one.
+
+Using it needs no new flag: the graph world's `--world-config FILE` takes either a TOML/JSON table of
+`GraphWorldConfig` fields or such a graph-parameters file, recognised by its "format"
+(`load_graph_world_config`): `memoguard eval … --world graph --world-config FILE`. `graph_world_config`
+turns the cells into a `GraphWorldConfig` (success per cell; energy multiplier = energy_ratio;
+confidence change per visibility pooled over the obstacles, weighted by attempts; cells the table does
+not hold keep the paper's values; inspections stay the paper's; `source` = the model hash). The
+supervisor keeps believing the paper's `SimConfig`; the paper profile is untouched.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import replace
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Iterable, Mapping
+
+from memoguard.config import OBSTACLES, VISIBILITIES, SimConfig
+from memoguard.errors import MemoGuardError
+from memoguard.overrides import with_overrides
+from memoguard.sim.world_configs import GraphWorldConfig, PhysicalWorldConfig
+from memoguard.vocabulary import Obstacle
+
+FORMAT = "memoguard.graph_parameters"
+VERSION = 1
+FAMILY = "Linear_Corridor"
+COST = 3.0
+"""Graph cost of the calibration corridors (the families use 1-7); the energy ratio is per unit of it."""
+CELL_FIELDS = ("attempts", "success_rate", "success_ci95", "energy_ratio", "time_s", "confidence_change",
+               "retry_success_rate")
+_SOURCES = ("graph_calibration.py", "physical_world.py", "ekf.py", "sensing.py", "sensing_config.py",
+            "world_configs.py", "scene.py", "drive.py")
+
+
+def wilson(successes: int, n: int, z: float = 1.96) -> list[float]:
+    """The Wilson score 95 % interval of a success rate."""
+    if n == 0:
+        return [0.0, 1.0]
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return [round(max(0.0, centre - half), 4), round(min(1.0, centre + half), 4)]
+
+
+def _cells(cells: Iterable[tuple[str, str]] | None) -> list[tuple[str, str]]:
+    out = [(o, v) for o in OBSTACLES for v in VISIBILITIES] if cells is None else [(str(o), str(v)) for o, v in cells]
+    for o, v in out:
+        if o not in OBSTACLES or v not in VISIBILITIES:
+            raise MemoGuardError(f"graph parameters: unknown cell {o}/{v}; obstacles {', '.join(OBSTACLES)}, "
+                                 f"visibilities {', '.join(VISIBILITIES)}")
+    return out
+
+
+def parameters_hash(trials_per_cell: int, seed: int, world_config: PhysicalWorldConfig,
+                    cells: list[tuple[str, str]]) -> str:
+    from memoguard.sim.calibrate import model_hash
+    h = hashlib.sha256()
+    h.update(model_hash(trials_per_cell, seed, (FAMILY,), (COST,), world_config.physics).encode())
+    h.update(json.dumps({"format": FORMAT, "version": VERSION, "cells": cells, "world": repr(world_config)}).encode())
+    here = Path(__file__).resolve().parent
+    for name in _SOURCES:
+        h.update((here / name).read_bytes())
+    return h.hexdigest()[:20]
+
+
+def _measure_cell(world, obstacle: str, visibility: str, trials: int, seed: int) -> dict[str, Any]:
+    from memoguard.actions import Action, Command
+    from memoguard.sim.calibrate import uniform_scenario
+    from memoguard.sim.layout import LAYOUTS
+    layout = LAYOUTS[FAMILY]
+    base = uniform_scenario(layout, COST, obstacle, visibility)
+    base = replace(base, id=f"{base.id}_{visibility}")  # the world caches its smoke field per scenario id
+    legs = [(c.a, c.b) for c in layout.corridors] + [(c.b, c.a) for c in layout.corridors]
+    first, retry = [], []
+    outcomes: dict[str, int] = {}
+    for i in range(trials):
+        here, there = legs[i % len(legs)]
+        world.reset(replace(base, start_node=here), seed + i)
+        clear_units = world.graph().edge(here, there).battery_cost
+        ex = world.step(Command(Action.FOLLOW_PLANNER, there), None).execution
+        reason = "success" if ex.success else str(ex.failure_reason)
+        outcomes[reason] = outcomes.get(reason, 0) + 1
+        first.append((ex.success, ex.action_cost / clear_units, ex.physics.sim_time_s,
+                      ex.confidence_after - ex.confidence_before))
+        if not ex.success and ex.result_node == here and ex.battery_after > 0:
+            again = world.step(Command(Action.FOLLOW_PLANNER, there), None).execution
+            retry.append(again.success)
+    n, wins = len(first), sum(s for s, *_ in first)
+    mean = lambda xs: round(sum(xs) / len(xs), 4) if xs else None  # noqa: E731
+    return {"attempts": n, "successes": wins, "success_rate": round(wins / n, 4), "success_ci95": wilson(wins, n),
+            "energy_ratio": mean([e for _, e, _, _ in first]), "time_s": mean([t for _, _, t, _ in first]),
+            "confidence_change": mean([c for *_, c in first]), "retry_attempts": len(retry),
+            "retry_success_rate": mean([float(s) for s in retry]), "outcomes": dict(sorted(outcomes.items()))}
+
+
+def measure_graph_parameters(trials_per_cell: int, seed: int, world_config: PhysicalWorldConfig | None = None, *,
+                             cells: Iterable[tuple[str, str]] | None = None, cache_dir: Path | None = None,
+                             progress: bool = True) -> dict[str, Any]:
+    """The graph-parameters table (module docstring) of `cells` (default: all nine), cached by model hash."""
+    from memoguard.config import DEFAULT
+    from memoguard.sim.calibrate import default_cache_dir
+    from memoguard.sim.progress import announce
+    from memoguard.sim.scenario import write_json_atomic
+    if trials_per_cell < 1:
+        raise MemoGuardError(f"--trials: {trials_per_cell} must be >= 1")
+    world_config = world_config if world_config is not None else PhysicalWorldConfig()
+    plan = _cells(cells)
+    key = parameters_hash(trials_per_cell, seed, world_config, plan)
+    path = (cache_dir or default_cache_dir()) / f"graph-{key}.json"
+    if path.is_file():
+        from memoguard.jsonfile import read_json
+        return read_json(path, "graph parameters")
+    from memoguard.sim.physical_world import PhysicalWorld
+    world = PhysicalWorld(SimConfig(), DEFAULT, world_config)
+    table: dict[str, Any] = {"format": FORMAT, "version": VERSION, "model_hash": key,
+                             "plan": {"family": FAMILY, "cost": COST, "trials_per_cell": trials_per_cell,
+                                      "seed": seed},
+                             "cells": {}}
+    for k, (obstacle, visibility) in enumerate(plan):
+        if progress:
+            announce(f"graph parameters: {obstacle} × {visibility} ({k + 1}/{len(plan)}, {trials_per_cell} crossings)")
+        table["cells"].setdefault(obstacle, {})[visibility] = _measure_cell(
+            world, obstacle, visibility, trials_per_cell, seed * 1_000_003 + 7919 * k)
+    write_json_atomic(path, table)
+    return table
+
+
+# --- the table as the graph world's transition model ---------------------------------------------
+def _number(cell: Mapping[str, Any], name: str, where: str, lo: float | None = 0.0) -> float:
+    value = cell.get(name)
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or (
+            lo is not None and value < lo):
+        raise MemoGuardError(f"{where}.{name}: expected a finite number{'' if lo is None else f' >= {lo:g}'}, "
+                             f"got {value!r}")
+    return float(value)
+
+
+def graph_world_config(table: Any, where: str = "graph parameters") -> GraphWorldConfig:
+    """The `GraphWorldConfig` a graph-parameters table describes (cells it lacks: the paper's values)."""
+    if not isinstance(table, Mapping) or table.get("format") != FORMAT:
+        raise MemoGuardError(f"{where}: not a graph-parameters table (format {FORMAT!r})")
+    if table.get("version") != VERSION:
+        raise MemoGuardError(f"{where}: graph-parameters version {table.get('version')!r}, this code reads {VERSION}")
+    cells = table.get("cells")
+    if not isinstance(cells, Mapping) or not cells:
+        raise MemoGuardError(f"{where}.cells: expected a table of obstacle → visibility → cell")
+    paper = SimConfig()
+    success = {(o, v): paper.visibility_success[v] * paper.obstacle_success[o] for o in OBSTACLES for v in VISIBILITIES}
+    energy = {(o, v): paper.visibility_cost[v] * paper.obstacle_cost[o] for o in OBSTACLES for v in VISIBILITIES}
+    change: dict[str, list[tuple[float, float]]] = {v: [] for v in VISIBILITIES}
+    for o, row in cells.items():
+        if o not in OBSTACLES or not isinstance(row, Mapping):
+            raise MemoGuardError(f"{where}.cells.{o}: unknown obstacle state; known: {', '.join(OBSTACLES)}")
+        for v, cell in row.items():
+            w = f"{where}.cells.{o}.{v}"
+            if v not in VISIBILITIES or not isinstance(cell, Mapping):
+                raise MemoGuardError(f"{w}: unknown visibility; known: {', '.join(VISIBILITIES)}")
+            attempts = _number(cell, "attempts", w, 1)
+            rate = _number(cell, "success_rate", w)
+            if rate > 1:
+                raise MemoGuardError(f"{w}.success_rate: {rate} is above 1")
+            success[o, v], energy[o, v] = rate, _number(cell, "energy_ratio", w)
+            change[v].append((attempts, _number(cell, "confidence_change", w, None)))
+    source = table.get("model_hash")
+    if not isinstance(source, str) or not source:
+        raise MemoGuardError(f"{where}.model_hash: expected the table's hash, got {source!r}")
+
+    def factored(values: dict[tuple[str, str], float]) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+        clear = {v: values[Obstacle.NONE, v] for v in VISIBILITIES}
+        factor = {o: {v: (values[o, v] / clear[v] if clear[v] > 0 else 0.0) for v in VISIBILITIES} for o in OBSTACLES}
+        return clear, factor
+
+    vis_success, obstacle_success = factored(success)
+    vis_cost, obstacle_cost = factored(energy)
+    confidence = {v: (sum(n * c for n, c in change[v]) / sum(n for n, _ in change[v]) if change[v]
+                      else paper.confidence_change[v]) for v in VISIBILITIES}
+    frozen = MappingProxyType
+    return GraphWorldConfig(visibility_success=frozen(vis_success),
+                            obstacle_success=frozen({o: frozen(r) for o, r in obstacle_success.items()}),
+                            visibility_cost=frozen(vis_cost),
+                            obstacle_cost=frozen({o: frozen(r) for o, r in obstacle_cost.items()}),
+                            confidence_change=frozen(confidence), source=source)
+
+
+def load_graph_world_config(table: Any, where: str) -> GraphWorldConfig:
+    """The graph world's `--world-config`: a graph-parameters file, or a table of `GraphWorldConfig` fields."""
+    if isinstance(table, Mapping) and "format" in table:
+        return graph_world_config(table, where)
+    return with_overrides(GraphWorldConfig(), table, where)
