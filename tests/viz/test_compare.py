@@ -191,7 +191,7 @@ def test_paired_eval_runs_the_same_trials_in_each_world(tmp_path, twin_world, ca
 
 def test_paired_eval_refuses_a_world_config_no_listed_world_takes(tmp_path, twin_world, capsys):
     cfg = tmp_path / "w.toml"
-    cfg.write_text("")
+    cfg.write_text("[physics]\n")  # a physical-world table: neither graph world takes it
     assert main([str(x) for x in ["eval", SCENARIOS[0], "--policies", "always_reasoning", "--world",
                                   "graph,graph_twin", "--world-config", cfg, "--out", tmp_path / "e"]]) == 2
     err = capsys.readouterr().err.strip().splitlines()
