@@ -195,7 +195,7 @@ def test_paired_eval_refuses_a_world_config_no_listed_world_takes(tmp_path, twin
     assert main([str(x) for x in ["eval", SCENARIOS[0], "--policies", "always_reasoning", "--world",
                                   "graph,graph_twin", "--world-config", cfg, "--out", tmp_path / "e"]]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--world-config: none of the worlds" in err[0]
+    assert len(err) == 1 and "--world-config" in err[0] and "physics" in err[0]  # names what neither takes
     assert not (tmp_path / "e").exists()
 
 
