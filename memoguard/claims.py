@@ -505,6 +505,13 @@ def _evaluate_term(term: Term, values: Mapping[Ref, np.ndarray]) -> np.ndarray:
     return (np.minimum if term.func == "min" else np.maximum).reduce(args)
 
 
+def scenario_resamples(k: int, bootstrap: int, seed: int) -> np.ndarray:
+    """counts[b, j]: how often bootstrap replicate b drew scenario j (k draws with replacement, seeded).
+    One draw per replicate, shared by every policy and world it is applied to, keeps paired data paired."""
+    rng = np.random.default_rng(seed)
+    return rng.multinomial(k, np.full(k, 1.0 / k), size=bootstrap).astype(float)
+
+
 def _values(claim: Claim, samples: ClaimData, bootstrap: int, seed: int) -> dict[Ref, np.ndarray]:
     """Each Ref's value at the point (index 0) and in each of the `bootstrap` replicates."""
     refs = sorted(claim.expr.refs(), key=str)
@@ -515,9 +522,8 @@ def _values(claim: Claim, samples: ClaimData, bootstrap: int, seed: int) -> dict
         raise MemoGuardError(f"claim {claim.name!r}: the results it compares cover different scenarios ({shown})")
     scenarios = next(iter(scenario_ids), ())
     # counts[b, k]: how often replicate b drew scenario k; row 0 is the sample itself.
-    rng = np.random.default_rng(seed)
     k = len(scenarios)
-    counts = np.vstack([np.ones((1, k)), rng.multinomial(k, np.full(k, 1.0 / k), size=bootstrap)]) if k else None
+    counts = np.vstack([np.ones((1, k)), scenario_resamples(k, bootstrap, seed)]) if k else None
     out: dict[Ref, np.ndarray] = {}
     for ref in refs:
         if ref.subject == AUDIT:

@@ -33,7 +33,7 @@ from memoguard.graph import Edge, Node
 from memoguard.jsonfile import read_json
 from memoguard.sim.autolayout import generate_layout
 from memoguard.sim.drive import drive_edge, start_sim
-from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures, heading
+from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures, arrival_heading, heading
 from memoguard.sim.layout import LAYOUTS, Layout
 from memoguard.sim.placement import LAYOUT_CONFIG
 from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
@@ -146,8 +146,7 @@ def raw_rate(scene: Scene, node: str, toward: tuple[float, float], steps: int = 
 def _arrival_heading(layout: Layout, node: str, rng: np.random.Generator) -> float:
     """The heading the robot has in `node`'s room having just arrived by one of its corridors (drawn at random)."""
     incident = [c for c in layout.corridors if node in c.key]
-    arrival = incident[int(rng.integers(len(incident)))]
-    return heading(arrival, arrival.b if arrival.a == node else arrival.a)
+    return arrival_heading(incident[int(rng.integers(len(incident)))], node)
 
 
 def _run(trials: int, seed: int, cfg: PhysicsConfig, layouts: list[Layout],

@@ -26,7 +26,7 @@ from memoguard.sim.layout import Corridor
 from memoguard.sim.physics_config import PhysicsConfig
 from memoguard.sim.robot import check_healthy, place_robot, planar_pose
 from memoguard.sim.scene import Scene, TerrainPatch
-from memoguard.sim.sensing import WallObservation
+from memoguard.sim.sensing import WallObservation, wrap_angle
 
 OUTCOMES = ("success", "blocked", "no_passage", "stuck", "timeout")
 """`blocked`: a full-width obstacle was seen across the corridor (a barrier: evidence it is closed);
@@ -106,10 +106,6 @@ def start_sim(scene: Scene, node: str, yaw: float = 0.0) -> mujoco.MjData:
     x, y = scene.node_position(node)
     place_robot(scene.model, data, scene.handles, x, y, yaw, scene.cfg)
     return data
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class _Leg:
@@ -313,28 +309,31 @@ class _Driver:
         px, py = x + c * ox - s * oy, y + s * ox + c * oy
         near = faces[np.abs(faces[:, :, 0] - px).min(axis=1) + np.abs(faces[:, :, 1] - py).min(axis=1)
                      < 2 * self.cfg.rangefinder_cutoff_m]
-        if not len(near):
+        beams = [k for k in range(len(h.range_dirs))
+                 if 0.0 <= sd[h.range_adr + k] < self.cfg.rangefinder_cutoff_m]
+        if not len(near) or not beams:
             return
         a, ab = near[:, 0], near[:, 1] - near[:, 0]
         ap = a - (px, py)
+        dirs = np.array([h.range_dirs[k] for k in beams])
+        ux, uy = (c * dirs[:, 0] - s * dirs[:, 1])[:, None], (s * dirs[:, 0] + c * dirs[:, 1])[:, None]
+        # every beam against every nearby face at once: (beams, faces)
+        denom = ux * ab[:, 1] - uy * ab[:, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dist = (ap[:, 0] * ab[:, 1] - ap[:, 1] * ab[:, 0]) / denom
+            t = (ap[:, 0] * uy - ap[:, 1] * ux) / denom
+        hit = (np.abs(denom) > 1e-9) & (dist > 0) & (t >= 0) & (t <= 1)
+        nearest = np.argmin(np.where(hit, dist, np.inf), axis=1)
         walls = []
-        for k, (cx, cy) in enumerate(h.range_dirs):
-            r = sd[h.range_adr + k]
-            if r < 0.0 or r >= self.cfg.rangefinder_cutoff_m:
+        for row, k in enumerate(beams):
+            if not hit[row].any():
                 continue
-            ux, uy = c * cx - s * cy, s * cx + c * cy
-            denom = ux * ab[:, 1] - uy * ab[:, 0]
-            ok = np.abs(denom) > 1e-9
-            with np.errstate(divide="ignore", invalid="ignore"):
-                dist = (ap[:, 0] * ab[:, 1] - ap[:, 1] * ab[:, 0]) / denom
-                t = (ap[:, 0] * uy - ap[:, 1] * ux) / denom
-            hit = ok & (dist > 0) & (t >= 0) & (t <= 1)
-            if not hit.any():
-                continue
-            j = int(np.argmin(np.where(hit, dist, np.inf)))
+            j = int(nearest[row])
             length = math.hypot(ab[j, 0], ab[j, 1])
             normal = (-ab[j, 1] / length, ab[j, 0] / length)
-            walls.append(WallObservation((ox, oy), math.atan2(cy, cx), (float(a[j, 0]), float(a[j, 1])), normal, r))
+            cx, cy = h.range_dirs[k]
+            walls.append(WallObservation((ox, oy), math.atan2(cy, cx), (float(a[j, 0]), float(a[j, 1])), normal,
+                                         sd[h.range_adr + k]))
         if walls:
             self.estimator.update_walls(walls)
 
@@ -394,7 +393,7 @@ class _Driver:
                 return "timeout"
             target_d, gap, near = leg.plan(s, d)
             aim = (remaining, -d) if remaining < cfg.lookahead_m else (cfg.lookahead_m, target_d - d)
-            err = _wrap(yaw_e + math.atan2(aim[1], aim[0]) - pose[2])  # of the leading end
+            err = wrap_angle(yaw_e + math.atan2(aim[1], aim[0]) - pose[2])  # of the leading end
             if aligning and abs(err) < cfg.align_tolerance_rad:
                 aligning = False
             w = max(-cfg.max_turn_rate_rps, min(cfg.max_turn_rate_rps, cfg.heading_gain * err))

@@ -60,12 +60,16 @@ class CrossingFeatures:
         return cls(float(row["length_m"]), float(row["terrain_work_j"]), float(row["turn_rad"]))
 
 
+def arrival_heading(corridor: Corridor, node: str) -> float:
+    """The robot's heading in `node`'s room having just arrived along `corridor` (from its far end)."""
+    return heading(corridor, corridor.b if corridor.a == node else corridor.a)
+
+
 def expected_turn_rad(layout: Layout, corridor: Corridor, frm: str) -> float:
     """Mean turn in place before leaving `frm` along `corridor`, over the corridors the robot may have
     arrived by (arriving along this corridor itself means turning round); 0 for an isolated room."""
     out = heading(corridor, frm)
-    # the heading on arrival by corridor c is c's direction of travel from its far end towards frm
-    arrivals = [heading(c, c.b if c.a == frm else c.a) for c in layout.corridors if frm in c.key]
+    arrivals = [arrival_heading(c, frm) for c in layout.corridors if frm in c.key]
     return sum(abs(wrap_angle(out - a)) for a in arrivals) / len(arrivals) if arrivals else 0.0
 
 

@@ -40,7 +40,7 @@ BARRIER_RGBA = [0.8, 0.1, 0.1, 1.0]
 RUBBLE_RGBA = [0.45, 0.33, 0.22, 1.0]
 ROOM_PANEL_MAX_RAD = math.radians(15.0)
 """A circular room's wall is a ring of flat panels, none spanning more than this: at the largest room
-(2.5 m) a panel's middle bows in by < 3 cm, far below the controller's wall tolerance."""
+(2.9 m) a panel's middle bows in by < 3 cm, far below the controller's wall tolerance."""
 
 
 @dataclass(frozen=True)

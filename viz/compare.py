@@ -22,7 +22,7 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
-from memoguard.claims import PERCENT_METRICS
+from memoguard.claims import PERCENT_METRICS, scenario_resamples
 from memoguard.errors import MemoGuardError, bounded
 
 MEAN_METRICS = ("fallback_calls", "execution_cost")
@@ -92,12 +92,6 @@ def load_run(folder: str | Path, label: str | None = None) -> Run:
         if isinstance(data, dict) and isinstance(data.get("failures"), dict):
             failures = data["failures"]
     return run_from_lines(label, read_results(results), policies, failures)
-
-
-def scenario_resamples(k: int, bootstrap: int, seed: int) -> np.ndarray:
-    """counts[b, j]: how often bootstrap replicate b drew scenario j (k draws with replacement, seeded)."""
-    rng = np.random.default_rng(seed)
-    return rng.multinomial(k, np.full(k, 1.0 / k), size=bootstrap).astype(float)
 
 
 def _check_same_design(a: Run, b: Run) -> None:

@@ -22,7 +22,7 @@ import pytest
 from memoguard.graph import Edge, Node
 from memoguard.sim.calibrate import calibrate
 from memoguard.sim.drive import drive_edge, start_sim
-from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures, heading
+from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures, arrival_heading, heading
 from memoguard.sim.scenario import Scenario
 from memoguard.sim.scene import build_scene
 from memoguard.sim.sensing import wrap_angle
@@ -72,8 +72,7 @@ def check_scene(seed: int, model: CrossingEnergyModel) -> SceneCheck:
     for c in layout.corridors:
         for u, v in ((c.a, c.b), (c.b, c.a)):
             incident = [k for k in layout.corridors if u in k.key]
-            arrival = incident[int(rng.integers(len(incident)))]
-            yaw = heading(arrival, arrival.b if arrival.a == u else arrival.a)
+            yaw = arrival_heading(incident[int(rng.integers(len(incident)))], u)
             data = start_sim(scene, u, yaw)
             mujoco.mj_forward(scene.model, data)
             t = drive_edge(scene, data, u, v)
