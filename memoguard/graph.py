@@ -11,13 +11,15 @@ from __future__ import annotations
 import heapq
 import math
 from dataclasses import dataclass, replace
-from typing import Iterable, Mapping
-
-import networkx as nx
+from functools import cached_property
+from typing import TYPE_CHECKING, Iterable, Mapping
 
 from memoguard.config import OBSTACLES, RECOVERY_NODES, VISIBILITIES, SimConfig
 from memoguard.errors import MemoGuardError, quoted
 from memoguard.vocabulary import ConfidenceLevel
+
+if TYPE_CHECKING:  # networkx (≈ 90 ms of imports) loads only for `nx` and `is_connected`, not per graph
+    import networkx as nx
 
 
 @dataclass(frozen=True)
@@ -100,15 +102,25 @@ class TopoGraph:
             if not (math.isfinite(edge.battery_cost) and edge.battery_cost >= 0):
                 raise MemoGuardError(f"map_configuration.edges[{i}].battery_cost: {quoted(edge.battery_cost)} must be >= 0")
             self._edge_by_pair[edge.key] = edge  # a later duplicate overwrites an earlier one
-        self.nx = nx.Graph()
-        self.nx.add_nodes_from(self.nodes)
-        self.nx.add_edges_from((tuple(sorted(k)) for k in self._edge_by_pair))
-        self._sorted_neighbors = {n: tuple(sorted(self.nx.neighbors(n))) for n in self.nodes}
+        adjacent: dict[str, set[str]] = {n: set() for n in self.nodes}
+        for u, v in (sorted(k) for k in self._edge_by_pair):
+            adjacent[u].add(v)
+            adjacent[v].add(u)
+        self._sorted_neighbors = {n: tuple(sorted(adjacent[n])) for n in self.nodes}
         self._plans: dict[tuple, Plan] = {}
         self._arcs: dict[str, dict[str, list[tuple[str, float]]]] = {}
         self.recovery_nodes: tuple[str, ...] = tuple(r for r in RECOVERY_NODES if r in self.nodes)
 
     # --- structure -------------------------------------------------------------------------
+    @cached_property
+    def nx(self) -> "nx.Graph":
+        """The graph as a networkx `Graph` (nodes in node order), built on first use."""
+        import networkx as nx
+        g = nx.Graph()
+        g.add_nodes_from(self.nodes)
+        g.add_edges_from((tuple(sorted(k)) for k in self._edge_by_pair))
+        return g
+
     def edge(self, u: str, v: str) -> Edge | None:
         return self._edge_by_pair.get(frozenset((u, v)))
 
@@ -117,6 +129,7 @@ class TopoGraph:
         return self._sorted_neighbors.get(node, ())
 
     def is_connected(self) -> bool:
+        import networkx as nx
         return nx.is_connected(self.nx) if self.nodes else False
 
     def with_edge_costs(self, costs: Mapping[frozenset[str], float]) -> "TopoGraph":

@@ -8,7 +8,6 @@ lookup, so a plug-in is found by the same `get` as a built-in and gets the same 
 
 from __future__ import annotations
 
-from importlib.metadata import entry_points
 from typing import Callable, Generic, Iterator, TypeVar
 
 from memoguard.errors import MemoGuardError, bounded
@@ -37,6 +36,7 @@ class Registry(Generic[T]):
         if self._plugins_loaded:
             return
         self._plugins_loaded = True
+        from importlib.metadata import entry_points  # ≈ 20 ms of imports, paid at the first lookup by name
         for ep in entry_points(group=self.group):
             if ep.name not in self._entries:
                 try:

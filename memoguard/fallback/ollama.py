@@ -15,8 +15,7 @@ import math
 import re
 import time
 from dataclasses import dataclass, replace
-
-import requests
+from typing import TYPE_CHECKING
 
 from memoguard.actions import ALL_ACTIONS, Action, Command, allowed_actions
 from memoguard.config import SAFE_WAYPOINT, SimConfig
@@ -24,6 +23,9 @@ from memoguard.errors import MemoGuardError
 from memoguard.fallback.base import FallbackRequest, FallbackResult
 from memoguard.fallback.planner import PlannerReasoner
 from memoguard.vocabulary import Visibility
+
+if TYPE_CHECKING:  # requests (≈ 60 ms of imports) loads with the first reasoner or server check, not with --help
+    import requests
 
 Details = dict[str, float | str | int | None]
 
@@ -264,6 +266,7 @@ class OllamaReasoner:
     def __init__(self, config: OllamaConfig, sim_config: SimConfig):
         self.config, self.sim_config = config, sim_config
         self.planner = PlannerReasoner(self.sim_config)
+        import requests
         self._session = requests.Session()
 
     def decide(self, request: FallbackRequest) -> FallbackResult:
@@ -300,6 +303,7 @@ class OllamaReasoner:
         return FallbackResult(options[action], self.name, action.value, charged_latency, energy, details=details)
 
     def _post(self, payload: dict) -> dict:
+        import requests
         c, url = self.config, self.config.endpoint("/api/chat")
         try:
             response = self._session.post(url, json=payload, timeout=(c.connect_timeout_s, c.read_timeout_s))
@@ -339,6 +343,7 @@ def check_server(url: str, timeout: float, model: str | None = None) -> None:
 
     A missing server or model would otherwise turn every fallback call of a run into a planner fallback.
     """
+    import requests
     base = url.rstrip("/")
     try:
         response = requests.get(f"{base}/api/version", timeout=timeout)
