@@ -10,9 +10,14 @@ corridor's clear-air prediction, the edge's `battery_cost` in the induced graph:
 energy multiplier), the sim time and the confidence change of an attempt, and whether attempts are
 independent: after a failure the same corridor is attempted again in the same trial, and
 `retry_success_rate` (P(success | the previous attempt failed)) is reported beside `success_rate`.
+The table's "fallback_call" is what one fallback call (the paper's `SimConfig.llm_call_latency_s` /
+`llm_call_energy_j`) costs the battery by the physical world's own accounting: the robot is reset at a
+node away from the charger and at the Safe_WP charger, makes the call on a step that drives nothing, and
+the step's `reasoning_cost` is read (the computer's energy plus the hotel load idling through the
+latency, less what the pad puts back meanwhile on the charger).
 
 The table is JSON {"format": "memoguard.graph_parameters", "version": 1, "model_hash", "cells":
-{obstacle: {visibility: {...}}}}, cached as `<default_cache_dir()>/graph-<model_hash>.json` (the hash
+{obstacle: {visibility: {...}}}, "fallback_call": {...}}, cached as `<default_cache_dir()>/graph-<model_hash>.json` (the hash
 of `sim.calibrate.model_hash`'s scenes and driving code, the physical world's settings, the plan and
 this measurement's code). `memoguard calibrate-graph --trials N --out FILE` writes one.
 
@@ -21,7 +26,9 @@ Using it needs no new flag: the graph world's `--world-config FILE` takes either
 (`load_graph_world_config`): `memoguard eval … --world graph --world-config FILE`. `graph_world_config`
 turns the cells into a `GraphWorldConfig` (success per cell; energy multiplier = energy_ratio;
 confidence change per visibility pooled over the obstacles, weighted by attempts; cells the table does
-not hold keep the paper's values; inspections stay the paper's; `source` = the model hash). The
+not hold keep the paper's values; inspections stay the paper's; a call costs the measured "fallback_call"
+units, `charger_units` at Safe_WP — a table without it keeps the paper's flat 1.0; `source` = the model
+hash). The
 supervisor keeps believing the paper's `SimConfig`; the paper profile is untouched.
 """
 
@@ -48,6 +55,7 @@ COST = 3.0
 """Graph cost of the calibration corridors (the families use 1-7); the energy ratio is per unit of it."""
 CELL_FIELDS = ("attempts", "success_rate", "success_ci95", "energy_ratio", "time_s", "confidence_change",
                "retry_success_rate")
+CALL_FIELDS = ("latency_s", "energy_j", "node", "units", "charger", "charger_units")
 _SOURCES = ("graph_calibration.py", "physical_world.py", "ekf.py", "sensing.py", "sensing_config.py",
             "world_configs.py", "scene.py", "drive.py")
 
@@ -113,6 +121,34 @@ def _measure_cell(world, obstacle: str, visibility: str, trials: int, seed: int)
             "retry_success_rate": mean([float(s) for s in retry]), "outcomes": dict(sorted(outcomes.items()))}
 
 
+def _measure_call(world, seed: int) -> dict[str, Any]:
+    """Battery units of one fallback call in the physical world, away from the charger and on it."""
+    from memoguard.actions import Action, Command
+    from memoguard.step import FallbackCharge
+    from memoguard.sim.calibrate import uniform_scenario
+    from memoguard.sim.layout import LAYOUTS
+    from memoguard.vocabulary import Visibility
+    layout, paper = LAYOUTS[FAMILY], SimConfig()
+    charge = FallbackCharge(paper.llm_call_latency_s, paper.llm_call_energy_j)
+    base = uniform_scenario(layout, COST, Obstacle.NONE, Visibility.HIGH)
+    base = replace(base, id=f"{base.id}_call")
+
+    def call_at(node: str) -> tuple[float, float]:
+        world.reset(replace(base, start_node=node), seed)
+        ex = world.step(Command(Action.FOLLOW_PLANNER, node), charge).execution  # drives nothing
+        assert ex.action_cost == 0.0 and ex.result_node == node
+        return ex.reasoning_cost, ex.physics.fallback_energy_j
+
+    away = next(n for n in layout.positions if n != layout.charger)
+    units, spent_j = call_at(away)
+    out: dict[str, Any] = {"latency_s": charge.latency_s, "energy_j": charge.energy_j, "node": away,
+                           "units": round(units, 6), "spent_j": round(spent_j, 4),
+                           "charger": layout.charger, "charger_units": None}
+    if layout.charger is not None:
+        out["charger_units"] = round(call_at(layout.charger)[0], 6)
+    return out
+
+
 def measure_graph_parameters(trials_per_cell: int, seed: int, world_config: PhysicalWorldConfig | None = None, *,
                              cells: Iterable[tuple[str, str]] | None = None, cache_dir: Path | None = None,
                              progress: bool = True) -> dict[str, Any]:
@@ -141,6 +177,7 @@ def measure_graph_parameters(trials_per_cell: int, seed: int, world_config: Phys
             announce(f"graph parameters: {obstacle} × {visibility} ({k + 1}/{len(plan)}, {trials_per_cell} crossings)")
         table["cells"].setdefault(obstacle, {})[visibility] = _measure_cell(
             world, obstacle, visibility, trials_per_cell, seed * 1_000_003 + 7919 * k)
+    table["fallback_call"] = _measure_call(world, seed)
     write_json_atomic(path, table)
     return table
 
@@ -184,6 +221,15 @@ def graph_world_config(table: Any, where: str = "graph parameters") -> GraphWorl
     source = table.get("model_hash")
     if not isinstance(source, str) or not source:
         raise MemoGuardError(f"{where}.model_hash: expected the table's hash, got {source!r}")
+    call = table.get("fallback_call")
+    calls: dict[str, float] = {}  # none measured (a table written before calls were): the paper's flat cost
+    if call is not None:
+        w = f"{where}.fallback_call"
+        if not isinstance(call, Mapping):
+            raise MemoGuardError(f"{w}: expected a table of the measured call cost")
+        calls["reasoning_cost"] = _number(call, "units", w)
+        if call.get("charger_units") is not None:
+            calls["charger_reasoning_cost"] = _number(call, "charger_units", w, None)
 
     def factored(values: dict[tuple[str, str], float]) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
         clear = {v: values[Obstacle.NONE, v] for v in VISIBILITIES}
@@ -199,7 +245,7 @@ def graph_world_config(table: Any, where: str = "graph parameters") -> GraphWorl
                             obstacle_success=frozen({o: frozen(r) for o, r in obstacle_success.items()}),
                             visibility_cost=frozen(vis_cost),
                             obstacle_cost=frozen({o: frozen(r) for o, r in obstacle_cost.items()}),
-                            confidence_change=frozen(confidence), source=source)
+                            confidence_change=frozen(confidence), source=source, **calls)
 
 
 def load_graph_world_config(table: Any, where: str) -> GraphWorldConfig:

@@ -5,7 +5,8 @@ cost scaled by source visibility and obstacle — the world's transition model, 
 (the paper's `SimConfig` numbers unless a `--world-config` table or a measured graph-parameters file
 sets others; the supervisor keeps believing `SimConfig`, the localisation factor is always its); each attempt draws exactly one number from the
 episode's `random.Random(seed)`, so trajectories match the reference draw for draw. An attempt the
-battery cannot pay for is not made (no draw); `memoguard.step` books it as a depletion.
+battery cannot pay for is not made (no draw); `memoguard.step` books it as a depletion. A fallback call
+draws `GraphWorldConfig.call_cost` units (the paper's flat `SimConfig.reasoning_cost` by default).
 """
 
 from __future__ import annotations
@@ -51,7 +52,7 @@ class GraphWorld:
         return self._graph
 
     def step(self, command: Command, charge: FallbackCharge | None) -> StepOutcome:
-        rc = self.config.reasoning_cost if charge is not None else 0.0
+        rc = self.transitions.call_cost(self.state.node) if charge is not None else 0.0
         here = self.state.node
         kind = classify(command, here, self._graph)
         if kind is StepKind.WAIT:

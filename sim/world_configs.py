@@ -82,8 +82,9 @@ class GraphWorldConfig:
     (capped at 1). The localization factor stays on top, from `SimConfig`: a calibrated cell is the
     success of a well-localized robot. `confidence_change[v]` is added to the confidence after every
     step ending at a node of visibility `v`. An inspection succeeds with `inspection_success[v]` × the
-    localization factor and costs `inspect_cost × inspection_cost[v]`. `source` names where the numbers
-    come from: "paper", or the graph-parameters file's model hash (`sim.graph_calibration`).
+    localization factor and costs `inspect_cost × inspection_cost[v]`. A fallback call draws
+    `reasoning_cost` units (`charger_reasoning_cost` at the Safe_WP charger, when set). `source` names
+    where the numbers come from: "paper", or the graph-parameters file's model hash (`sim.graph_calibration`).
     """
 
     visibility_success: Mapping[str, float] = field(default_factory=lambda: _paper().visibility_success)
@@ -95,6 +96,13 @@ class GraphWorldConfig:
     confidence_change: Mapping[str, float] = field(default_factory=lambda: _paper().confidence_change)
     inspection_success: Mapping[str, float] = field(default_factory=lambda: _paper().visibility_success)
     inspection_cost: Mapping[str, float] = field(default_factory=lambda: _paper().visibility_cost)
+    reasoning_cost: float = field(default_factory=lambda: _paper().reasoning_cost)
+    """Battery units one fallback call draws (the paper's flat 1.0; measured: the robot idling through
+    the call's latency while its computer spends the call's energy, `sim.graph_calibration`)."""
+    charger_reasoning_cost: float | None = None
+    """Battery units of a call made at the Safe_WP charger, where the pad charges through the call's
+    latency (negative: the call's idle time puts back more than the call spends); None: `reasoning_cost`
+    everywhere, as in the paper (whose graph has no pad)."""
     source: str = "paper"
 
     def __post_init__(self) -> None:
@@ -112,6 +120,13 @@ class GraphWorldConfig:
                        or (name != "confidence_change" and row[v] < 0)]
                 if bad:
                     raise ValueError(f"{where}.{bad[0]}: {row[bad[0]]!r} must be a finite number >= 0")
+        for name, value, lo in (("reasoning_cost", self.reasoning_cost, 0.0),
+                                ("charger_reasoning_cost", self.charger_reasoning_cost, None)):
+            if name == "charger_reasoning_cost" and value is None:
+                continue
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or (
+                    lo is not None and value < lo):
+                raise ValueError(f"{name}: {value!r} must be a finite number{'' if lo is None else ' >= 0'}")
 
     @classmethod
     def from_sim_config(cls, config: "SimConfig", source: str = "paper") -> "GraphWorldConfig":
@@ -119,7 +134,7 @@ class GraphWorldConfig:
         return cls(visibility_success=config.visibility_success, obstacle_success=_per_obstacle(config.obstacle_success),
                    visibility_cost=config.visibility_cost, obstacle_cost=_per_obstacle(config.obstacle_cost),
                    confidence_change=config.confidence_change, inspection_success=config.visibility_success,
-                   inspection_cost=config.visibility_cost, source=source)
+                   inspection_cost=config.visibility_cost, reasoning_cost=config.reasoning_cost, source=source)
 
     def crossing_success(self, obstacle: str, visibility: str) -> float:
         """P(a crossing succeeds | obstacle, source visibility) before the localization factor."""
@@ -128,3 +143,10 @@ class GraphWorldConfig:
     def energy_multiplier(self, obstacle: str, visibility: str) -> float:
         """Units of one crossing attempt per unit of the edge's battery cost."""
         return self.visibility_cost[visibility] * self.obstacle_cost[obstacle][visibility]
+
+    def call_cost(self, node: str) -> float:
+        """Battery units of one fallback call made at `node` (before the step's action)."""
+        from memoguard.config import SAFE_WAYPOINT
+        if node == SAFE_WAYPOINT and self.charger_reasoning_cost is not None:
+            return self.charger_reasoning_cost
+        return self.reasoning_cost

@@ -100,12 +100,38 @@ def test_a_table_becomes_a_config():
     assert load_graph_world_config(table, "t") == config
 
 
+def test_the_measured_call_cost_reaches_the_config_and_a_table_without_it_keeps_the_paper_unit(golden_scenario):
+    cells = {"none": {"low": _cell(0.9, 1.0, 0.0)}}
+    assert graph_world_config(_table(cells)).reasoning_cost == SimConfig().reasoning_cost == 1.0
+    assert graph_world_config(_table(cells)).charger_reasoning_cost is None
+    call = {"latency_s": 0.922, "energy_j": 9.288, "node": "Base", "units": 0.139, "charger": "Safe_WP",
+            "charger_units": -0.35}
+    config = graph_world_config({**_table(cells), "fallback_call": call})
+    assert config.reasoning_cost == 0.139 and config.charger_reasoning_cost == -0.35
+    assert config.call_cost("Hallway") == 0.139 and config.call_cost("Safe_WP") == -0.35
+    no_pad = graph_world_config({**_table(cells), "fallback_call": {**call, "charger_units": None}})
+    assert no_pad.call_cost("Safe_WP") == 0.139
+    # the calibrated world charges it: an always-reasoning episode pays 0.139 a call, 1.0 without the entry
+    from memoguard.sim.runner import fallback_charge
+    from memoguard.actions import Action, Command
+    from memoguard.policies import Decision
+    scenario = golden_scenario
+    for cfg, units in ((config, 0.139), (graph_world_config(_table(cells)), 1.0)):
+        world = GraphWorld(SimConfig(), profile_named("default"), cfg)
+        world.reset(scenario, 0)
+        decision = Decision(Command(Action.FOLLOW_PLANNER, world.state.node, True), "t", "t")
+        assert world.step(decision.command, fallback_charge(decision, SimConfig())).execution.reasoning_cost == units
+
+
 @pytest.mark.parametrize("change, cause", [
     ({"format": "other"}, "not a graph-parameters table"),
     ({"version": 2}, "version 2"),
     ({"cells": {"rubble": {}}}, "cells.rubble: unknown obstacle"),
     ({"cells": {"none": {"low": {**_cell(1.2, 1.0, 0.0)}}}}, "success_rate: 1.2 is above 1"),
     ({"cells": {"none": {"low": {**_cell(0.5, "x", 0.0)}}}}, "energy_ratio: expected a finite number"),
+    ({"fallback_call": {"units": -0.1}}, "fallback_call.units: expected a finite number >= 0"),
+    ({"fallback_call": {"units": 0.1, "charger_units": "x"}}, "fallback_call.charger_units: expected a finite"),
+    ({"fallback_call": 3}, "fallback_call: expected a table"),
 ])
 def test_a_bad_table_is_refused_naming_the_entry(change, cause):
     table = {**_table({"none": {"low": _cell(0.5, 1.0, 0.0)}}), **change}
@@ -152,3 +178,12 @@ def test_a_tiny_physical_measurement_has_the_schema(tmp_path, monkeypatch):
     assert list((cache / "calibration").glob("graph-*.json"))
     config = graph_world_config(table)
     assert config.crossing_success("none", "high") == table["cells"]["none"]["high"]["success_rate"]
+    # the call cost is the physical world's own accounting: compute energy + hotel load over the latency
+    from memoguard.sim.graph_calibration import CALL_FIELDS
+    from memoguard.sim.physics_config import PhysicsConfig
+    call, physics, paper = table["fallback_call"], PhysicsConfig(), SimConfig()
+    assert set(CALL_FIELDS) <= set(call) and call["charger"] == "Safe_WP"
+    assert call["units"] == pytest.approx(
+        (paper.llm_call_energy_j + physics.hotel_power_w * paper.llm_call_latency_s) / physics.joules_per_unit, abs=1e-6)
+    assert call["charger_units"] < 0 < call["units"] < SimConfig().reasoning_cost  # the pad out-charges the call
+    assert config.reasoning_cost == call["units"] and config.charger_reasoning_cost == call["charger_units"]

@@ -1,3 +1,5 @@
+import pytest
+
 from memoguard.actions import Action, Command
 from memoguard.config import DEFAULT, PAPER, SimConfig
 from memoguard.fallback import PlannerReasoner
@@ -80,3 +82,37 @@ def test_fallback_calls_cost_one_unit(golden_scenario):
     w = _world_at(golden_scenario, PAPER, "Base", 60.0)
     ex = _do(w, Action.WAIT_FOR_RECOVERY, "Base", charged=True)
     assert ex.reasoning_cost == 1.0 and ex.battery_after == 59.0
+
+
+def test_a_measured_call_cost_is_charged_instead_of_the_flat_unit(golden_scenario):
+    from dataclasses import replace as _replace
+    from memoguard.sim.world_configs import GraphWorldConfig
+    measured = _replace(GraphWorldConfig(), reasoning_cost=0.14, charger_reasoning_cost=-0.35)
+    results = {}
+    for node, battery in (("Hallway", 60.0), ("Safe_WP", 60.0), ("Base", 60.0)):
+        w = GraphWorld(SimConfig(), DEFAULT, measured)
+        w.reset(golden_scenario, 0)
+        from dataclasses import replace
+        w.state = replace(w.state, node=node, battery=battery)
+        charged = _do(w, Action.FOLLOW_PLANNER, node, charged=True)  # drives nothing: only the call is paid
+        w.state = replace(w.state, node=node, battery=battery)
+        free = _do(w, Action.FOLLOW_PLANNER, node)
+        results[node] = (charged.reasoning_cost, free.battery_after - charged.battery_after, free.reasoning_cost)
+    assert results["Hallway"] == (0.14, pytest.approx(0.14), 0.0)
+    assert results["Base"] == (0.14, pytest.approx(0.14), 0.0)
+    assert results["Safe_WP"] == (-0.35, pytest.approx(-0.35), 0.0)  # the pad charges through the call
+
+
+def test_a_cheaper_call_leaves_an_always_reasoning_episode_more_battery(golden_scenario):
+    from dataclasses import replace
+    from memoguard.sim.world_configs import GraphWorldConfig
+    config = SimConfig()
+    runtime = Runtime(config, DEFAULT, PlannerReasoner(config))
+    runs = {}
+    for cost in (1.0, 0.14):
+        world = GraphWorld(config, DEFAULT, replace(GraphWorldConfig(), reasoning_cost=cost))
+        runs[cost] = run_episode(world, make_policy("always_reasoning", runtime), golden_scenario, 1, profile="default")
+    paid = {c: sum(s.execution.reasoning_cost for s in r.steps) for c, r in runs.items()}
+    assert paid[1.0] == runs[1.0].metrics.fallback_calls
+    assert paid[0.14] == pytest.approx(0.14 * runs[0.14].metrics.fallback_calls)
+    assert all(s.execution.reasoning_cost in (0.0, 0.14) for s in runs[0.14].steps)
