@@ -49,7 +49,8 @@ MEAN_METRICS = ("fallback_calls", "execution_cost", "fallback_time_s", "fallback
 METRICS = PERCENT_METRICS + MEAN_METRICS
 
 AUDIT_FIELDS = ("median_abs_cost_error_pct", "p90_abs_cost_error_pct", "accepted_reuses", "false_accepts",
-                "false_accept_rate")
+                "false_accept_rate", "topology_violation_rate", "outcome_violation_rate", "outcome_success_gap",
+                "resource_violation_rate", "false_reject_rate")
 """audit.json's top-level numbers."""
 
 AUDIT = "audit"

@@ -172,3 +172,16 @@ def register_profile(profile: Profile) -> Profile:
 
 def profile_named(name: str) -> Profile:
     return PROFILES.get(name)
+
+
+@dataclass(frozen=True)
+class AuditConfig:
+    """How the physical contract audit (`sim.audit`) estimates what it cannot count directly."""
+
+    false_reject_samples: int = 20
+    """Rejected memories replayed counterfactually per audit: a physical trial is ~3–4 s, so the
+    false-reject estimate costs about this many trials."""
+    false_reject_seed: int = 0
+    """Seed of the sample of rejections to replay (same seed, same sample, same audit.json)."""
+    interval_z: float = 1.96
+    """Normal quantile of the audit's Wilson score intervals (1.96: 95 %)."""

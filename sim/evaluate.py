@@ -18,12 +18,14 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
 
 from memoguard.atomic import write_json_atomic, write_text_atomic
+from memoguard.config import AuditConfig
 from memoguard.errors import MemoGuardError, bounded
 from memoguard.jsonfile import parse_json
 from memoguard.memory import MemoryBank
 from memoguard.metrics import aggregate
 from memoguard.records import TrialResult, TrialSummary, sum_failures, trial_json, trial_key
 from memoguard.sim.audit import audit
+from memoguard.sim.counterfactual import estimate_false_rejects
 from memoguard.policies import POLICIES, uses_memory
 from memoguard.sim.backends import (DEFAULT_RETRIES, Backend, Done, Failed, Job, LocalBackend, TrialTask, fit_workers,
                                     run_tasks)
@@ -141,12 +143,14 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
              spec: RunSpec, out_dir: str | os.PathLike, workers: int = 1, with_steps: bool = True,
              progress: bool = True, render_table: Callable[[dict], str] | None = None, *,
              backend: Backend | None = None, retries: int = DEFAULT_RETRIES,
-             observe: Callable[[Scenario, TrialTask], Any] | None = None, force_new: bool = False) -> EvalOutcome:
+             observe: Callable[[Scenario, TrialTask], Any] | None = None, force_new: bool = False,
+             audit_config: AuditConfig = AuditConfig()) -> EvalOutcome:
     """Run the missing trials on `backend` (default: a local pool of `workers` processes) and summarise.
 
     A trial that raises or loses its worker is retried `retries` times, then written as a failed-trial
     line (`error`, `attempts`) that the summary leaves out and a rerun tries again. `observe` gives
-    each trial an observer (e.g. a recorder). A physical-world sweep also writes the contract audit.
+    each trial an observer (e.g. a recorder). A physical-world sweep also writes the contract audit,
+    replaying `audit_config.false_reject_samples` rejected memories to estimate false rejects.
     `out_dir` must hold nothing or this same run (`RunMismatch` otherwise) unless `force_new`, which
     moves the previous run's files aside. A failed append (a full disk) keeps every line before it."""
     out = Path(out_dir)
@@ -182,9 +186,10 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
                                  "written before it are kept and a rerun resumes from them") from None
     summary = {**_summarise(finished, policies), "run": identity.to_json()}
     write_json_atomic(out / "summary.json", summary)
-    if spec.world_spec.measured:
-        write_json_atomic(out / "audit.json", audit([r for r in read_results(results) if r.get("key") in asked],
-                                                    spec.config))
+    if spec.world_spec.measured:  # the counterfactual replays a sample of rejections in this process
+        rows = [r for r in read_results(results) if r.get("key") in asked and not r.get("error")]
+        replays = estimate_false_rejects(rows, scenarios, spec, audit_config)
+        write_json_atomic(out / "audit.json", audit(rows, spec.config, replays, audit_config))
     if render_table is not None:
         write_text_atomic(out / "table.md", render_table(summary))
     return EvalOutcome(out, len(tasks), len(done), failed, summary, moved)

@@ -96,7 +96,7 @@ def test_memory_and_seed_are_optional(tmp_path):
 def test_the_example_typo_is_named_with_a_suggestion(tmp_path):
     message = refused(tmp_path, GOOD.replace("audit.false_accept_rate", "audit.flase_accept_rate"))
     assert message.endswith('claim[2] "no false accepts": expr: unknown name \'audit.flase_accept_rate\'; '
-                            'did you mean false_accept_rate or false_accepts?')
+                            'did you mean false_accept_rate or false_accepts or false_reject_rate?')
 
 
 @pytest.mark.parametrize("edit, expected", [
