@@ -37,14 +37,14 @@ audit.json, top level (the numbers claims can name, `memoguard.claims.AUDIT_FIEL
   trial share its outcome, so the interval is optimistic when trials hold several reuses;
 * resource when the step left the battery below the safe floor (the false accept).
 
-`false_rejects`: {rejections, sampled, would_have_been_fine, rate, ci95, diverged, missions_lost,
-replays, note}: of the `rejections` in the rows, a seeded sample (`AuditConfig.false_reject_samples`)
-is replayed with the policy forced to reuse the rejected memory at that step; `sampled` counts the
-replays that reproduced the recorded trial up to it (the others are `diverged`), `would_have_been_fine`
-those judged fine (`sim.counterfactual.Replay.fine`: the step did what it asked, kept the floor, and
-the trial ended no less safe), `missions_lost` those fine or not whose mission failed where the
-recorded one succeeded; `replays` lists each. Without step records nothing is replayed and `note`
-says why.
+`false_rejects`: {rejections, sampled_from, sampled, would_have_been_fine, rate, ci95, diverged,
+missions_lost, replays, note}: of the `rejections` in the rows (`sampled_from`: those whose scenario
+was given), a seeded sample (`AuditConfig.false_reject_samples`) is replayed with the policy forced to
+reuse the rejected memory at that step. `sampled` counts the replays that reproduced the recorded trial
+up to that step (the others are `diverged`, and not judged), `would_have_been_fine` those judged fine
+(`sim.counterfactual.Replay.fine`: the step did what it asked, kept the floor, and the trial ended no
+less safe), `missions_lost` the judged replays whose mission failed where the recorded one succeeded;
+`replays` lists each. Without step records nothing is replayed and `note` says why.
 
 `by_policy` and `by_obstacle` break the reuse counts and the cost fidelity down.
 """
@@ -190,7 +190,8 @@ def audit(rows: Iterable[dict], config: SimConfig, false_rejects: "FalseRejectEs
                    "note": "not estimated: no counterfactual replay was run"}
     else:
         fine = sum(r.fine for r in false_rejects.judged)
-        rejects = {"rejections": false_rejects.population, "sampled": len(false_rejects.judged),
+        rejects = {"rejections": len(refused), "sampled_from": false_rejects.population,
+                   "sampled": len(false_rejects.judged),
                    "would_have_been_fine": fine, "rate": _rate(fine, len(false_rejects.judged)),
                    "ci95": wilson(fine, len(false_rejects.judged), z), "diverged": false_rejects.diverged,
                    "missions_lost": sum(r.rejection.mission_success and not r.mission_success

@@ -140,7 +140,7 @@ def test_false_rejects_per_contract_leave_diverged_replays_out():
                   _step("fallback", 60.0, accepted=False, failed=[TOPOLOGY, RESOURCE])])]
     a = audit(rows, SimConfig(), FalseRejectEstimate(40, replays))
     f = a["false_rejects"]
-    assert (f["rejections"], f["sampled"], f["would_have_been_fine"], f["diverged"]) == (40, 3, 2, 1)
+    assert (f["rejections"], f["sampled_from"], f["sampled"], f["would_have_been_fine"], f["diverged"]) == (2, 40, 3, 2, 1)
     assert f["missions_lost"] == 3  # the recorded missions succeeded; the replays (mission_success unset) did not
     assert a["false_reject_rate"] == f["rate"] == pytest.approx(2 / 3) and f["ci95"] == wilson(2, 3, 1.96)
     assert len(f["replays"]) == 4 and [r["fine"] for r in f["replays"]] == [True, False, True, False]
@@ -237,7 +237,7 @@ def test_without_step_records_nothing_is_replayed_and_the_audit_says_so(graph_sw
 
 
 # --- physical ---------------------------------------------------------------------------------------
-@pytest.mark.slow  # real MuJoCo trials on the tiny calibration table (~1 min)
+@pytest.mark.slow  # real MuJoCo trials on the tiny calibration table (~20 s)
 def test_a_physical_sweep_writes_the_contract_audit_with_replayed_rejections(tmp_path, monkeypatch, golden_scenario):
     pytest.importorskip("mujoco")
     from test_physical_quick import write_tiny_table
@@ -246,8 +246,8 @@ def test_a_physical_sweep_writes_the_contract_audit_with_replayed_rejections(tmp
     build_bank([golden_scenario], NOMINAL_BANK_POLICIES, 3, 0, RunSpec(), progress=False).save(tmp_path / "bank.json")
     spec = RunSpec(world="physical", bank_path=str(tmp_path / "bank.json"))
     config = AuditConfig(false_reject_samples=2)
-    evaluate(make_traps([golden_scenario], 0), ["memo_guard"], 1, 0, spec, tmp_path / "eval", progress=False,
-             audit_config=config)
+    traps = make_traps([golden_scenario], 0)
+    evaluate(traps, ["memo_guard"], 1, 0, spec, tmp_path / "eval", progress=False, audit_config=config)
     a = json.loads((tmp_path / "eval" / "audit.json").read_text())
     rows = read_results(tmp_path / "eval" / "results.jsonl")
     assert a["accepted_reuses"] == sum(s["decision"]["source"] == "memory" for r in rows for s in r["steps"])
@@ -255,3 +255,5 @@ def test_a_physical_sweep_writes_the_contract_audit_with_replayed_rejections(tmp
     f = a["false_rejects"]
     assert f["rejections"] == len(rejections(rows)) > 0
     assert f["sampled"] == min(2, f["rejections"]) and f["diverged"] == 0  # physical trials replay exactly
+    again = audit(rows, spec.config, estimate_false_rejects(rows, traps, spec, config), config)
+    assert json.loads(json.dumps(again)) == a  # same seed, same audit.json
