@@ -199,8 +199,8 @@ class PhysicalWorld:
         """What a recorder draws beyond the graph: walls, debris, barriers and beacons of this scene."""
         boxes = {kind: tuple(OrientedBox(b.center, b.half_size, b.yaw) for b in self.scene.obstacles if b.kind == kind)
                  for kind in ("debris", "barrier")}
-        return StaticScene(walls=self.scene.walls, debris=boxes["debris"], barriers=boxes["barrier"],
-                           landmarks=tuple(self.scene.layout.beacons))
+        return StaticScene.of_physics(self.physics, walls=self.scene.walls, debris=boxes["debris"],
+                                      barriers=boxes["barrier"], landmarks=tuple(self.scene.layout.beacons))
 
     def _hold(self, duration_s: float) -> tuple[float, float]:
         """The robot at rest for `duration_s`: (sim time, battery energy), negative while the pad charges.

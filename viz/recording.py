@@ -10,14 +10,21 @@ has no clock, so each of its steps lasts `NOMINAL_STEP_S`; a physical step lasts
 logged on `sim_time` only, thinned to ≤ `MAX_RATE_HZ` and sent as columns once per step. Step rows
 are queued and sent as columns too (a `log` call per row would cost more than a graph-world step).
 
-Every trial records `world/map` (node markers with labels, corridors coloured by obstacle state,
-and — from the physical scene — walls, debris, barriers, landmarks; static), `world/robot`,
-`world/trajectory/true` (one strip per step: the node hop in the graph world, the driven path in
-the physical world), `graph`, `metrics/battery`, `metrics/localization_confidence`, `decisions` and
-`trial` (start, end, crash). `world/robot_estimate`, `world/trajectory/estimate` and
-`metrics/power` exist only where the world supplies `PhysicsSamples` (`PHYSICAL_ONLY`). The graph
-world has no metric geometry: nodes are drawn at the family's layout (`models/maps/`) or, for a
-map without one, on a deterministic breadth-first grid.
+Every trial records `world/map` (node markers with labels, corridors coloured by obstacle state
+with their costs at the midpoints, and — from the physical scene — walls, debris, barriers,
+landmarks; static), `world/robot` (its position) with `world/robot/body` (a `Transform3D` carrying
+the true pose, under it a heading arrow in 2D and the chassis box in 3D), `world/trajectory/true`
+(one strip per step: the node hop in the graph world, the driven path in the physical world),
+`world/trajectory/direction` (one numbered arrow per step beside its leg), `world/failures` (every
+failed step so far, where it failed, labelled with the reason), `world/scene3d` (the scene as 3D
+boxes and points; static), `graph`, `metrics/battery`, `metrics/localization_confidence`,
+`metrics/cost`, `decisions` (one `TextLog` entry per step) with `decisions/step` (the same step as a
+markdown document), `legend` (what the colours mean; static) and `trial` (start, end, crash).
+`world/robot_estimate` (the EKF position and its covariance ellipse), `world/trajectory/estimate`
+and `metrics/power` (≤ `MAX_RATE_HZ` on `sim_time`, each step's mean on `decision`) exist only
+where the world supplies `PhysicsSamples` (`PHYSICAL_ONLY`). The graph world has no metric
+geometry: nodes are drawn at the family's layout (`models/maps/`) or, for a map without one, on a
+deterministic breadth-first grid.
 """
 
 from __future__ import annotations
@@ -37,7 +44,7 @@ import rerun.blueprint as rrb
 
 from memoguard.config import BASE_NODE
 from memoguard.errors import MemoGuardError
-from memoguard.graph import TopoGraph
+from memoguard.graph import Edge, TopoGraph
 from memoguard.records import PhysicsSamples, StepRecord, TrialResult, decision_json
 from memoguard.state import RobotState
 from memoguard.sim.layout import Layout
@@ -57,10 +64,24 @@ MAP_WALLS = f"{MAP}/walls"
 MAP_DEBRIS = f"{MAP}/debris"
 MAP_BARRIERS = f"{MAP}/barriers"
 MAP_LANDMARKS = f"{MAP}/landmarks"
+MAP_CORRIDOR_COSTS = f"{MAP}/corridor_costs"
+"""Each corridor's battery cost (and obstacle, if any) at its midpoint, clear of the node labels."""
 ROBOT = "world/robot"
+ROBOT_BODY = f"{ROBOT}/body"
+"""The true pose as a `Transform3D`: under it a heading arrow (2D) and the chassis box (3D)."""
 ROBOT_ESTIMATE = "world/robot_estimate"
 TRAJECTORY_TRUE = "world/trajectory/true"
 TRAJECTORY_ESTIMATE = "world/trajectory/estimate"
+TRAJECTORY_DIRECTION = "world/trajectory/direction"
+"""One arrow per step, to the right of travel and labelled with the step: a leg driven twice shows both ways."""
+FAILURES = "world/failures"
+SCENE_3D = "world/scene3d"
+SCENE_3D_WALLS = f"{SCENE_3D}/walls"
+SCENE_3D_DEBRIS = f"{SCENE_3D}/debris"
+SCENE_3D_BARRIERS = f"{SCENE_3D}/barriers"
+SCENE_3D_BEACONS = f"{SCENE_3D}/beacons"
+SCENE_3D_NODES = f"{SCENE_3D}/nodes"
+SCENE_3D_CORRIDORS = f"{SCENE_3D}/corridors"
 GRAPH = "graph"
 GRAPH_OBSTACLES = "graph/obstacles"
 """Edge-midpoint markers coloured by obstacle state (`GraphEdges` carry no colour)."""
@@ -71,11 +92,16 @@ COST = "metrics/cost"
 COST_PREDICTED = f"{COST}/predicted"
 COST_REALIZED = f"{COST}/realized"
 DECISIONS = "decisions"
+DECISION_STEP = f"{DECISIONS}/step"
+"""The step's whole decision as markdown (the log view shows an entry's first line only)."""
+LEGEND = "legend"
 TRIAL = "trial"
 
 ENTITY_PATHS = (MAP, ROBOT, ROBOT_ESTIMATE, TRAJECTORY_TRUE, TRAJECTORY_ESTIMATE, GRAPH, BATTERY, CONFIDENCE,
                 POWER, DECISIONS)
 """The stable paths of issue 6 (`world/map` is a subtree)."""
+DEBUG_PATHS = (ROBOT_BODY, TRAJECTORY_DIRECTION, SCENE_3D, MAP_CORRIDOR_COSTS, DECISION_STEP, LEGEND, COST)
+"""Paths of issue 14 in every recording (`world/scene3d` is a subtree); `FAILURES` only once a step fails."""
 PHYSICAL_ONLY = (ROBOT_ESTIMATE, TRAJECTORY_ESTIMATE, POWER)
 
 # --- constants -----------------------------------------------------------------------------------
@@ -83,32 +109,67 @@ APPLICATION_ID = "memoguard"
 NOMINAL_STEP_S = 1.0
 """Simulated duration of one graph-world step (the paper's world has no clock)."""
 MAX_RATE_HZ = 50.0
+ELLIPSE_RATE_HZ = 10.0
+"""The covariance changes slowly: its outline at 10 Hz is most of the saving on a physical trial."""
+TRAIL_RATE_HZ = 10.0
+"""A step's trail is a drawn line (points ≤ 5 cm apart at walking speed), not the pose series."""
 DRAIN_INTERVAL_S = 0.2
 """Queued step rows go out at least this often (wall time), so a hard kill loses little."""
 GRID_SPACING_M = 5.0
 """Fallback layout pitch; the family layouts use the same spacing."""
 ELLIPSE_SIGMA = 2.0
 """The covariance ellipse is drawn at 2σ (≈ 86 % of a 2-D Gaussian)."""
-ELLIPSE_POINTS = 33
-HEADING_ARROW_M = 0.4
-NODE_RADIUS_M = 0.35
-CORRIDOR_RADIUS_M = 0.08
+ELLIPSE_POINTS = 17
+HEADING_ARROW_M = 0.45
+NODE_RADIUS_M = 0.3
+CORRIDOR_RADIUS_M = 0.06
 ROBOT_RADIUS_M = 0.25
 TRAIL_RADIUS_M = 0.05
+THIN_LINE = rr.components.Radius.ui_points(1.5)
+"""Outlines (ellipse, walls, boxes) in screen points, so a small one still shows."""
+DIRECTION_ARROW_M = 0.9
+LANE_OFFSET_M = 0.3
+"""Direction arrows sit this far to the right of travel, so the two ways of a leg never overlap."""
+FAILURE_RADIUS_M = 0.3
+FAILURE_ALONG_HOP = 0.3
+"""A graph-world failure is marked this far along the attempted hop (the robot stayed at its node)."""
+GRAPH_PX_PER_M = 40.0
+"""The graph panel's scale: its positions are screen units, the layout's are metres."""
+GRAPH_NODE_PX = 9.0
+DRAW_ORDER = {"corridors": 5.0, "walls": 6.0, "boxes": 7.0, "nodes": 10.0, "costs": 11.0, "trail": 20.0,
+              "trail_estimate": 21.0, "direction": 22.0, "robot": 30.0, "heading": 31.0, "estimate": 32.0,
+              "ellipse": 33.0, "failure": 40.0}
+"""The robot and its estimate above everything on the map (they sit on node disks at decision points)."""
 
 Rgb = tuple[int, int, int]
-VISIBILITY_COLORS: dict[str, Rgb] = {Visibility.HIGH: (51, 191, 77), Visibility.LOW: (230, 191, 51),
-                                    Visibility.NEAR_ZERO: (217, 64, 51)}
-OBSTACLE_COLORS: dict[str, Rgb] = {Obstacle.NONE: (150, 150, 165), Obstacle.PARTIAL: (235, 140, 40),
-                                   Obstacle.BLOCKED: (210, 30, 30)}
+VISIBILITY_COLORS: dict[str, Rgb] = {Visibility.HIGH: (51, 191, 77), Visibility.LOW: (230, 200, 50),
+                                    Visibility.NEAR_ZERO: (150, 95, 55)}
+"""Node disks: green, yellow, brown. No hue is shared with the corridors, the robot or a failure."""
+OBSTACLE_COLORS: dict[str, Rgb] = {Obstacle.NONE: (190, 190, 200), Obstacle.PARTIAL: (240, 140, 30),
+                                   Obstacle.BLOCKED: (215, 35, 35)}
+"""Corridors: light grey, orange, red; debris pieces and barriers in the scene take the same colours."""
 TRUE_COLOR: Rgb = (40, 120, 255)
-ESTIMATE_COLOR: Rgb = (255, 120, 30)
-WALL_COLOR: Rgb = (160, 160, 170)
-DEBRIS_COLOR: Rgb = (140, 90, 50)
-BARRIER_COLOR: Rgb = (205, 25, 25)
+ESTIMATE_COLOR: Rgb = (0, 220, 230)
+DIRECTION_COLOR: Rgb = (130, 175, 255)
+WALL_COLOR: Rgb = (130, 130, 140)
+DEBRIS_COLOR: Rgb = OBSTACLE_COLORS[Obstacle.PARTIAL]
+BARRIER_COLOR: Rgb = OBSTACLE_COLORS[Obstacle.BLOCKED]
 LANDMARK_COLOR: Rgb = (250, 250, 250)
+FAILURE_COLOR: Rgb = (235, 50, 235)
 PREDICTED_COLOR: Rgb = (150, 150, 165)
 POWER_COLOR: Rgb = (180, 60, 200)
+LEGEND_TEXT = """\
+**Map (2D and 3D)**
+
+* **node disk** — visibility: green high · yellow low · brown near-zero
+* **corridor** — obstacle: light grey none · orange partial (debris) · red blocked (barrier); label: battery cost
+* **robot** — blue disk, arrow = heading; **EKF estimate** — cyan dot, cyan ring = 2σ covariance
+* **trail** — blue driven path, cyan estimate; numbered arrows = step *k*, to the right of travel
+* **magenta point** — a failed step, labelled with its reason
+* grey lines — walls; white dots — beacons
+
+**Decision** — the log lists one line per step; *step* shows the selected step in full.
+"""
 
 
 @runtime_checkable
@@ -145,10 +206,45 @@ def node_positions(graph: TopoGraph, layout: Layout | None) -> dict[str, Point]:
             for d, ns in layers.items() for i, n in enumerate(ns)}
 
 
-def thin(times_s: np.ndarray) -> np.ndarray:
-    """Indices of the first sample in each 1/`MAX_RATE_HZ` bin (the world may sample faster)."""
-    _, first = np.unique(np.floor(times_s * MAX_RATE_HZ + 1e-6), return_index=True)
+def thin(times_s: np.ndarray, rate_hz: float = MAX_RATE_HZ) -> np.ndarray:
+    """Indices of the first sample in each 1/`rate_hz` bin (the world may sample faster)."""
+    _, first = np.unique(np.floor(times_s * rate_hz + 1e-6), return_index=True)
     return first
+
+
+def thin_keeping_last(times_s: np.ndarray, rate_hz: float) -> np.ndarray:
+    """`thin` at `rate_hz`, and the last sample (so consecutive steps' lines join)."""
+    keep = thin(times_s, rate_hz)
+    return keep if keep[-1] == len(times_s) - 1 else np.append(keep, len(times_s) - 1)
+
+
+def run_ends(values: np.ndarray) -> np.ndarray:
+    """Indices of the first and last sample of each run of equal values: a series drawn through them is
+    the series drawn through every sample (the physical world's power is constant per drive segment)."""
+    change = values[1:] != values[:-1]
+    return np.flatnonzero(np.concatenate([[True], change]) | np.concatenate([change, [True]]))
+
+
+def yaw_quaternions(yaw: np.ndarray) -> np.ndarray:
+    """(N, 4) xyzw rotations about +z."""
+    half = np.asarray(yaw, np.float64) / 2
+    return np.column_stack([np.zeros_like(half), np.zeros_like(half), np.sin(half), np.cos(half)]).astype(np.float32)
+
+
+def direction_arrow(path: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """(origin, vector) of an arrow along `path` at half its length, `LANE_OFFSET_M` to the right of
+    travel; None for a path that does not move (a wait, a scan)."""
+    seg = np.diff(path, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    total = length.sum()
+    if total < 1e-6:
+        return None
+    k = int(np.searchsorted(np.cumsum(length), total / 2))
+    d = seg[k] / length[k]
+    mid = path[k] + d * (total / 2 - (np.cumsum(length)[k] - length[k]))
+    size = min(DIRECTION_ARROW_M, 0.8 * total)
+    right = np.array([d[1], -d[0]])
+    return mid + LANE_OFFSET_M * right - d * size / 2, d * size
 
 
 def covariance_ellipses(pose: np.ndarray, cov_xy: np.ndarray) -> np.ndarray:
@@ -210,6 +306,53 @@ def decision_text(record: StepRecord) -> str:
     return "\n".join(lines)
 
 
+def _cell(x: Any) -> str:
+    return _fmt(x).replace("|", "/")
+
+
+def decision_markdown(record: StepRecord) -> str:
+    """`decision_text` as a document: one field per line and the contracts as a table, all of it shown."""
+    d, e = record.decision, record.execution
+    why = decision_json(d)
+    out = [f"### step {record.step} · {d.command.action.value} → {d.command.to_node or '—'}",
+           f"**policy** {d.policy} · **source** {d.source}" + (" · **fallback call**" if d.fallback_call else ""),
+           "**outcome** ok, at " + e.result_node if e.success else
+           f"**outcome** ❌ FAILED: {e.failure_reason or 'refused, no reason in the paper profile'} "
+           f"(at {e.result_node})"]
+    r = why.get("retrieved")
+    out.append("**memory** none" if r is None else
+               f"**memory** {r['scenario_id']} @ {r['node']}: {r['action']} → {r['to_node'] or '—'} · "
+               f"**score {_fmt(r['score'])}** (one-step {_fmt(r['one_step'])}, agent {_fmt(r['agent_status'])}; "
+               f"{r['success_count']} successes, {r['failure_count']} failures)")
+    v = why.get("verdict")
+    if v is None:
+        out.append("**contracts** not checked")
+    else:
+        out.append("**contracts** accepted" if v["accepted"] else f"**contracts** rejected ({', '.join(v['failed'])})")
+        out.append("\n".join(["| contract | verdict | score | threshold | margin | reason |", "|---|---|---|---|---|---|",
+                              *(f"| {c['name']} | {'pass' if c['passed'] else '**FAIL**'} | {_cell(c['score'])} | "
+                                f"{_cell(c['threshold'])} | {_cell(c.get('margin', '—'))} | {_cell(c['reason'])}"
+                                f"{_cell(_details(c, (*CHECK_FIELDS, 'margin')))} |" for c in v["checks"])]))
+    f = why.get("fallback")
+    out.append("**fallback** none" if f is None else
+               f"**fallback** {f['reasoner']} → {f['decision']}, {_fmt(f['latency_s'])} s, {_fmt(f['energy_j'])} J"
+               + (f"; {f['note']}" if f["note"] else "") + _details(f.get("details", {}), ()))
+    out.append(f"**cost** predicted {_fmt(e.predicted_cost)}, realized {_fmt(e.realized_cost)} "
+               f"(realized − predicted {e.realized_cost - e.predicted_cost:+.3f})")
+    out.append(f"**battery** {e.battery_before:.3f} → {e.battery_after:.3f} · **confidence** "
+               f"{e.confidence_before:.3f} → {e.confidence_after:.3f}")
+    if e.physics is not None:
+        p = e.physics
+        out.append(f"**physics** {p.sim_time_s:.2f} s, {p.energy_j:.1f} J, {p.distance_m:.2f} m, "
+                   f"pose error {p.pose_error_m:.2f} m")
+    return "\n\n".join(out)
+
+
+def corridor_label(edge: Edge) -> str:
+    """Battery cost to two decimals, and the obstacle when there is one."""
+    return f"{edge.battery_cost:.2f}" + ("" if edge.obstacle == Obstacle.NONE else f" {edge.obstacle}")
+
+
 def _level(record: StepRecord) -> str:
     rejected = record.decision.verdict is not None and not record.decision.verdict.accepted
     return rr.TextLogLevel.WARN if rejected or not record.execution.success else rr.TextLogLevel.INFO
@@ -217,25 +360,39 @@ def _level(record: StepRecord) -> str:
 
 # --- blueprint -----------------------------------------------------------------------------------
 def default_blueprint() -> rrb.Blueprint:
-    """Map and graph on the left; metrics and the decision log on the right; trails accumulate."""
+    """Top: the 2D map, the 3D scene, the graph over the legend. Bottom: the time series, the decision
+    log and the selected step in full. Trails, step arrows and the decision log accumulate."""
     trail = rrb.VisibleTimeRanges([rrb.VisibleTimeRange(timeline, start=rrb.TimeRangeBoundary.infinite(),
                                                         end=rrb.TimeRangeBoundary.cursor_relative())
                                    for timeline in (SIM_TIME, DECISION)])
+    still = {"enabled": False}
     return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Vertical(
+        rrb.Vertical(
+            rrb.Horizontal(
                 rrb.Spatial2DView(name="map", origin="world",
-                                  overrides={TRAJECTORY_TRUE: trail, TRAJECTORY_ESTIMATE: trail}),
-                rrb.GraphView(name="induced graph", origin=GRAPH),
-                row_shares=[3, 2]),
-            rrb.Vertical(
+                                  contents=["+ $origin/**", f"- {SCENE_3D}/**"],
+                                  overrides={TRAJECTORY_TRUE: trail, TRAJECTORY_ESTIMATE: trail,
+                                             TRAJECTORY_DIRECTION: trail}),
+                rrb.Spatial3DView(name="3D scene", origin="world", contents=[f"+ {SCENE_3D}/**", f"+ {ROBOT_BODY}"]),
+                rrb.Vertical(
+                    rrb.GraphView(name="induced graph", origin=GRAPH,
+                                  force_link=rrb.archetypes.ForceLink(**still),
+                                  force_many_body=rrb.archetypes.ForceManyBody(**still),
+                                  force_position=rrb.archetypes.ForcePosition(**still),
+                                  force_collision_radius=rrb.archetypes.ForceCollisionRadius(**still),
+                                  force_center=rrb.archetypes.ForceCenter(**still)),
+                    rrb.TextDocumentView(name="legend", origin=LEGEND),
+                    row_shares=[3, 2]),
+                column_shares=[4, 3, 2]),
+            rrb.Horizontal(
                 rrb.Grid(rrb.TimeSeriesView(name="battery", origin=BATTERY),
                          rrb.TimeSeriesView(name="localization confidence", origin=CONFIDENCE),
                          rrb.TimeSeriesView(name="step cost: predicted vs realized", origin=COST),
                          rrb.TimeSeriesView(name="power (W)", origin=POWER)),
                 rrb.TextLogView(name="decisions", origin="/", contents=[DECISIONS, TRIAL]),
-                row_shares=[1, 1]),
-            column_shares=[3, 2]),
+                rrb.TextDocumentView(name="step", origin=DECISION_STEP),
+                column_shares=[3, 2, 2]),
+            row_shares=[3, 2]),
         rrb.TimePanel(timeline=DECISION))
 
 
@@ -245,7 +402,8 @@ class _Pending:
     """Step rows of one archetype on one entity, queued to go out as columns (one call, not one per row)."""
 
     decision: list[int] = field(default_factory=list)
-    sim_time: list[float] = field(default_factory=list)
+    sim_time: list[float] | None = field(default_factory=list)
+    """None: the rows are on `decision` only (a per-step summary of a series sampled on `sim_time`)."""
     fields: dict[str, list[Any]] = field(default_factory=dict)
 
 
@@ -276,9 +434,12 @@ class TrialRecorder:
         self._positions: dict[str, Point] = {}
         self._k, self._t = 0, 0.0
         """The current decision point and its sim time, where queued rows and direct logs land."""
-        self._pending: dict[tuple[str, type], _Pending] = {}
+        self._pending: dict[tuple[str, type, bool], _Pending] = {}
         self._next_drain = time.monotonic() + DRAIN_INTERVAL_S
         self._physical_styled = False
+        self._heading = 0.0
+        """The graph world's robot faces along its last hop."""
+        self._failures: list[tuple[np.ndarray, str]] = []
 
     # --- context manager -----------------------------------------------------------------
     def __enter__(self) -> "TrialRecorder":
@@ -311,15 +472,17 @@ class TrialRecorder:
             landmarks=self._layout.beacons if self._layout is not None else ())
         world_name = getattr(world, "name", "?")
         self._rec.send_recording_name(f"{scenario.id} · {self.policy} · {world_name} world")
-        self._log_styles()
+        self._heading, self._failures = 0.0, []
+        self._log_styles(scene)
         self._positions = node_positions(graph, self._layout)
         self._log_map(graph, scene)
+        self._log_scene_3d(graph, scene)
         self._log_graph(graph)
         self._log_now(TRIAL, rr.TextLog(
             f"{scenario.id} ({scenario.family}, {scenario.trap_type}) · policy {self.policy} · {world_name} world · "
             f"start {state.node}, battery {state.battery:.2f}, confidence {state.confidence:.3f}",
             level=rr.TextLogLevel.INFO))
-        self._row(ROBOT, rr.Points2D, positions=self._positions[state.node])
+        self._robot_row(np.asarray(self._positions[state.node]), self._heading)
         self._row(BATTERY, rr.Scalars, scalars=state.battery)
         self._row(CONFIDENCE, rr.Scalars, scalars=state.confidence)
 
@@ -330,6 +493,7 @@ class TrialRecorder:
         t1 = t0 + (e.physics.sim_time_s if e.physics is not None else NOMINAL_STEP_S)
         self._k = record.step
         self._row(DECISIONS, rr.TextLog, text=decision_text(record), level=_level(record))
+        self._row(DECISION_STEP, rr.TextDocument, text=decision_markdown(record), media_type=rr.MediaType.MARKDOWN)
         self._k, self._t = record.step + 1, t1
         self._row(BATTERY, rr.Scalars, scalars=e.battery_after)
         self._row(CONFIDENCE, rr.Scalars, scalars=e.confidence_after)
@@ -338,17 +502,31 @@ class TrialRecorder:
         if samples is not None and len(samples):
             keep = thin(samples.times_s)
             true, est, cov = samples.true_pose[keep], samples.est_pose[keep], samples.est_cov_xy[keep]
-            ellipses = self._log_samples(t0 + samples.times_s[keep], true, est, cov, samples.power_w[keep])
-            self._row(ROBOT, rr.Points2D, positions=true[-1, :2])
-            self._row(ROBOT, rr.Arrows2D, origins=true[-1, :2], vectors=headings(true[-1:])[0])
+            self._log_samples(t0 + samples.times_s[keep], true, est, cov, samples.power_w[keep])
+            path = true[:, :2]
+            self._robot_row(path[-1], true[-1, 2])
             self._row(ROBOT_ESTIMATE, rr.Points2D, positions=est[-1, :2])
-            self._row(ROBOT_ESTIMATE, rr.LineStrips2D, strips=ellipses[-1])
-            self._row(TRAJECTORY_TRUE, rr.LineStrips2D, strips=true[:, :2])
-            self._row(TRAJECTORY_ESTIMATE, rr.LineStrips2D, strips=est[:, :2])
+            self._row(ROBOT_ESTIMATE, rr.LineStrips2D, strips=covariance_ellipses(est[-1:], cov[-1:])[0])
+            line = thin_keeping_last(samples.times_s[keep], TRAIL_RATE_HZ)
+            self._row(TRAJECTORY_TRUE, rr.LineStrips2D, strips=path[line].astype(np.float32))
+            self._row(TRAJECTORY_ESTIMATE, rr.LineStrips2D, strips=est[line, :2].astype(np.float32))
+            self._decision_row(POWER, rr.Scalars, scalars=float(np.mean(samples.power_w)))
+            failed_at = path[np.argmax(np.linalg.norm(path - path[0], axis=1))]  # as far as it got
         else:
-            here = self._positions[e.result_node]
-            self._row(ROBOT, rr.Points2D, positions=here)
-            self._row(TRAJECTORY_TRUE, rr.LineStrips2D, strips=[self._positions[e.from_node], here])
+            start, here = np.asarray(self._positions[e.from_node]), np.asarray(self._positions[e.result_node])
+            if np.any(here != start):
+                self._heading = float(np.arctan2(*(here - start)[::-1]))
+            self._robot_row(here, self._heading)
+            path = np.array([start, here])
+            self._row(TRAJECTORY_TRUE, rr.LineStrips2D, strips=path)
+            aim = self._positions.get(e.attempted_to_node or e.to_node or e.result_node)
+            failed_at = here if aim is None else here + FAILURE_ALONG_HOP * (np.asarray(aim) - here)
+        arrow = direction_arrow(np.asarray(path, float))
+        if arrow is not None:
+            self._row(TRAJECTORY_DIRECTION, rr.Arrows2D, origins=arrow[0], vectors=arrow[1], labels=str(record.step),
+                      colors=DIRECTION_COLOR, draw_order=DRAW_ORDER["direction"])
+        if not e.success:
+            self._mark_failure(record.step, failed_at, e.failure_reason or "refused, no reason in the paper profile")
         graph = self._world.graph()
         if graph is not self._graph:
             self._log_graph(graph)
@@ -367,17 +545,27 @@ class TrialRecorder:
     # --- queue and clock -----------------------------------------------------------------
     def _row(self, path: str, archetype: type, **values: Any) -> None:
         """Queue one row of `archetype` at the current decision point."""
-        pending = self._pending.setdefault((path, archetype), _Pending())
+        self._queue(path, archetype, True, values)
+
+    def _decision_row(self, path: str, archetype: type, **values: Any) -> None:
+        """Queue one row on the `decision` timeline only (its `sim_time` rows are the samples)."""
+        self._queue(path, archetype, False, values)
+
+    def _queue(self, path: str, archetype: type, on_sim_time: bool, values: dict[str, Any]) -> None:
+        pending = self._pending.setdefault((path, archetype, on_sim_time),
+                                           _Pending(sim_time=[] if on_sim_time else None))
         pending.decision.append(self._k)
-        pending.sim_time.append(self._t)
+        if pending.sim_time is not None:
+            pending.sim_time.append(self._t)
         for name, value in values.items():
             pending.fields.setdefault(name, []).append(value)
 
     def _drain(self) -> None:
-        for (path, archetype), p in self._pending.items():
-            self._rec.send_columns(path, [rr.TimeColumn(DECISION, sequence=p.decision),
-                                          rr.TimeColumn(SIM_TIME, duration=p.sim_time)],
-                                   archetype.columns(**p.fields))
+        for (path, archetype, _), p in self._pending.items():
+            times = [rr.TimeColumn(DECISION, sequence=p.decision)]
+            if p.sim_time is not None:
+                times.append(rr.TimeColumn(SIM_TIME, duration=p.sim_time))
+            self._rec.send_columns(path, times, archetype.columns(**p.fields))
         self._pending.clear()
         self._next_drain = time.monotonic() + DRAIN_INTERVAL_S
 
@@ -388,24 +576,47 @@ class TrialRecorder:
         self._rec.log(path, *archetypes)
 
     # --- pieces --------------------------------------------------------------------------
-    def _log_styles(self) -> None:
-        """Colours and sizes once, static; the timed rows then carry only geometry and values."""
+    def _robot_row(self, xy: np.ndarray, yaw: float) -> None:
+        """The true pose at the current decision point: the position, and the body's transform."""
+        self._row(ROBOT, rr.Points2D, positions=xy)
+        self._row(ROBOT_BODY, rr.Transform3D, translation=[float(xy[0]), float(xy[1]), 0.0],
+                  quaternion=yaw_quaternions(np.array([yaw]))[0])
+
+    def _mark_failure(self, step: int, where: np.ndarray, reason: str) -> None:
+        """Every failure so far, at the decision point after this one (a marker stays on the map)."""
+        self._failures.append((np.asarray(where, float), f"step {step}: {reason}"))
+        self._log_now(FAILURES, rr.Points2D([w for w, _ in self._failures], labels=[r for _, r in self._failures],
+                                            colors=FAILURE_COLOR, radii=FAILURE_RADIUS_M, show_labels=True,
+                                            draw_order=DRAW_ORDER["failure"]))
+
+    def _log_styles(self, scene: StaticScene) -> None:
+        """Colours and sizes once, static; the timed rows then carry only geometry and values. Only
+        archetypes whose required data every world logs get a static style (a style alone makes the
+        viewer look for the rest, and report it missing)."""
         rec = self._rec
-        rec.log(ROBOT, rr.Points2D.from_fields(colors=[TRUE_COLOR], radii=[ROBOT_RADIUS_M]),
-                rr.Arrows2D.from_fields(colors=[TRUE_COLOR]), static=True)
-        rec.log(TRAJECTORY_TRUE, rr.LineStrips2D.from_fields(colors=[TRUE_COLOR], radii=[TRAIL_RADIUS_M]),
-                static=True)
+        rec.log(ROBOT, rr.Points2D.from_fields(colors=[TRUE_COLOR], radii=[ROBOT_RADIUS_M],
+                                               draw_order=DRAW_ORDER["robot"]), static=True)
+        rec.log(ROBOT_BODY, rr.Arrows2D(origins=[(0.0, 0.0)], vectors=[(HEADING_ARROW_M, 0.0)], colors=LANDMARK_COLOR,
+                                        radii=0.04, draw_order=DRAW_ORDER["heading"]),
+                rr.Boxes3D(centers=[scene.robot_offset_m], half_sizes=[scene.robot_half_m], colors=TRUE_COLOR,
+                           fill_mode=rr.components.FillMode.Solid), static=True)
+        rec.log(TRAJECTORY_TRUE, rr.LineStrips2D.from_fields(colors=[TRUE_COLOR], radii=[TRAIL_RADIUS_M],
+                                                             draw_order=DRAW_ORDER["trail"]), static=True)
         for path, name, color in ((BATTERY, "battery", TRUE_COLOR), (CONFIDENCE, "confidence", TRUE_COLOR),
                                   (COST_PREDICTED, "predicted", PREDICTED_COLOR),
                                   (COST_REALIZED, "realized", TRUE_COLOR)):
             rec.log(path, rr.SeriesLines(names=name, colors=color), static=True)
+        rec.log(LEGEND, rr.TextDocument(LEGEND_TEXT, media_type=rr.MediaType.MARKDOWN), static=True)
 
     def _log_physical_styles(self) -> None:
         """Styles of the PHYSICAL_ONLY entities, on the first samples (so graph-world files lack them)."""
         rec = self._rec
-        rec.log(ROBOT_ESTIMATE, rr.Points2D.from_fields(colors=[ESTIMATE_COLOR], radii=[ROBOT_RADIUS_M / 2]),
-                rr.LineStrips2D.from_fields(colors=[ESTIMATE_COLOR]), static=True)
-        rec.log(TRAJECTORY_ESTIMATE, rr.LineStrips2D.from_fields(colors=[ESTIMATE_COLOR], radii=[TRAIL_RADIUS_M]),
+        rec.log(ROBOT_ESTIMATE, rr.Points2D.from_fields(colors=[ESTIMATE_COLOR], radii=[ROBOT_RADIUS_M / 3],
+                                                        draw_order=DRAW_ORDER["estimate"]),
+                rr.LineStrips2D.from_fields(colors=[ESTIMATE_COLOR], radii=[THIN_LINE],
+                                            draw_order=DRAW_ORDER["ellipse"]), static=True)
+        rec.log(TRAJECTORY_ESTIMATE, rr.LineStrips2D.from_fields(colors=[ESTIMATE_COLOR], radii=[TRAIL_RADIUS_M / 2],
+                                                                 draw_order=DRAW_ORDER["trail_estimate"]),
                 static=True)
         rec.log(POWER, rr.SeriesLines(names="power", colors=POWER_COLOR), static=True)
         self._physical_styled = True
@@ -416,51 +627,98 @@ class TrialRecorder:
         rec.log(MAP_NODES, rr.Points2D([pos[n.id] for n in nodes], radii=NODE_RADIUS_M,
                                        colors=[VISIBILITY_COLORS[n.visibility] for n in nodes],
                                        labels=[n.id + (" (target)" if n.has_target else "")
-                                               + (" (alt viewpoint)" if n.has_alt_viewpoint else "") for n in nodes]),
+                                               + (" (alt viewpoint)" if n.has_alt_viewpoint else "") for n in nodes],
+                                       draw_order=DRAW_ORDER["nodes"]),
                 static=True)
+        colors = [OBSTACLE_COLORS[e.obstacle] for e in graph.edges]
         rec.log(MAP_CORRIDORS, rr.LineStrips2D([[pos[e.a], pos[e.b]] for e in graph.edges], radii=CORRIDOR_RADIUS_M,
-                                               colors=[OBSTACLE_COLORS[e.obstacle] for e in graph.edges],
-                                               labels=[f"{e.battery_cost:g} · {e.obstacle}" for e in graph.edges]),
-                static=True)
+                                               colors=colors, draw_order=DRAW_ORDER["corridors"]), static=True)
+        rec.log(MAP_CORRIDOR_COSTS, rr.Points2D(
+            [np.add(pos[e.a], pos[e.b]) / 2 for e in graph.edges], radii=CORRIDOR_RADIUS_M * 1.5, colors=colors,
+            labels=[corridor_label(e) for e in graph.edges], show_labels=True, draw_order=DRAW_ORDER["costs"]),
+            static=True)
         if scene.walls:
-            rec.log(MAP_WALLS, rr.LineStrips2D(scene.walls, colors=WALL_COLOR), static=True)
+            rec.log(MAP_WALLS, rr.LineStrips2D(scene.walls, colors=WALL_COLOR, radii=THIN_LINE,
+                                               draw_order=DRAW_ORDER["walls"]), static=True)
         for path, boxes, color in ((MAP_DEBRIS, scene.debris, DEBRIS_COLOR),
                                    (MAP_BARRIERS, scene.barriers, BARRIER_COLOR)):
             if boxes:
                 rec.log(path, rr.LineStrips2D([np.vstack([c, c[:1]]) for c in (b.corners() for b in boxes)],
-                                              colors=color), static=True)
+                                              colors=color, radii=THIN_LINE, draw_order=DRAW_ORDER["boxes"]),
+                        static=True)
         if scene.landmarks:
-            rec.log(MAP_LANDMARKS, rr.Points2D(scene.landmarks, colors=LANDMARK_COLOR, radii=0.1), static=True)
+            rec.log(MAP_LANDMARKS, rr.Points2D(scene.landmarks, colors=LANDMARK_COLOR, radii=0.1,
+                                               draw_order=DRAW_ORDER["boxes"]), static=True)
+
+    def _log_scene_3d(self, graph: TopoGraph, scene: StaticScene) -> None:
+        """The physical scene as solids (z up, the map's x and y): walls, debris, barriers as boxes,
+        beacons at their mounting height, nodes and corridors on the floor (static)."""
+        rec, pos = self._rec, self._positions
+        if scene.walls:
+            a, b = np.array([w[0] for w in scene.walls]), np.array([w[1] for w in scene.walls])
+            d = b - a
+            h = scene.wall_height_m / 2
+            rec.log(SCENE_3D_WALLS, rr.Boxes3D(
+                centers=np.column_stack([(a + b) / 2, np.full(len(a), h)]),
+                half_sizes=np.column_stack([np.linalg.norm(d, axis=1) / 2, np.full(len(a), scene.wall_thickness_m / 2),
+                                            np.full(len(a), h)]),
+                quaternions=yaw_quaternions(np.arctan2(d[:, 1], d[:, 0])), colors=WALL_COLOR,
+                fill_mode=rr.components.FillMode.Solid), static=True)
+        for path, boxes, height, color in ((SCENE_3D_DEBRIS, scene.debris, scene.debris_height_m, DEBRIS_COLOR),
+                                           (SCENE_3D_BARRIERS, scene.barriers, scene.wall_height_m, BARRIER_COLOR)):
+            if boxes:
+                rec.log(path, rr.Boxes3D(centers=[(*b.center, height / 2) for b in boxes],
+                                         half_sizes=[(*b.half_size, height / 2) for b in boxes],
+                                         quaternions=yaw_quaternions(np.array([b.yaw for b in boxes])), colors=color,
+                                         fill_mode=rr.components.FillMode.Solid), static=True)
+        if scene.landmarks:
+            rec.log(SCENE_3D_BEACONS, rr.Points3D([(*p, scene.beacon_height_m) for p in scene.landmarks],
+                                                  colors=LANDMARK_COLOR, radii=0.08), static=True)
+        nodes = list(graph.nodes.values())
+        rec.log(SCENE_3D_NODES, rr.Points3D([(*pos[n.id], 0.0) for n in nodes], radii=NODE_RADIUS_M / 2,
+                                            colors=[VISIBILITY_COLORS[n.visibility] for n in nodes],
+                                            labels=[n.id for n in nodes]), static=True)
+        rec.log(SCENE_3D_CORRIDORS, rr.LineStrips3D([[(*pos[e.a], 0.0), (*pos[e.b], 0.0)] for e in graph.edges],
+                                                    colors=[OBSTACLE_COLORS[e.obstacle] for e in graph.edges],
+                                                    radii=THIN_LINE), static=True)
 
     def _log_graph(self, graph: TopoGraph) -> None:
-        """The induced graph at the current time (re-logged whenever the world hands out a new one)."""
+        """The induced graph at the current time (re-logged whenever the world hands out a new one), at
+        the map's node positions in screen units (the panel's forces are off: the topology as laid out)."""
         self._graph = graph
         if set(graph.nodes) - set(self._positions):
             self._positions = node_positions(graph, self._layout)
-        pos, nodes = self._positions, list(graph.nodes.values())
-        self._log_now(GRAPH, rr.GraphNodes([n.id for n in nodes], positions=[pos[n.id] for n in nodes],
-                                           labels=[n.id for n in nodes],
+        px = {n: (x * GRAPH_PX_PER_M, y * GRAPH_PX_PER_M) for n, (x, y) in self._positions.items()}
+        nodes = list(graph.nodes.values())
+        self._log_now(GRAPH, rr.GraphNodes([n.id for n in nodes], positions=[px[n.id] for n in nodes],
+                                           labels=[n.id for n in nodes], radii=GRAPH_NODE_PX,
                                            colors=[VISIBILITY_COLORS[n.visibility] for n in nodes]),
                       rr.GraphEdges([(e.a, e.b) for e in graph.edges], graph_type="undirected"))
-        mid = [((pos[e.a][0] + pos[e.b][0]) / 2, (pos[e.a][1] + pos[e.b][1]) / 2) for e in graph.edges]
+        mid = [((px[e.a][0] + px[e.b][0]) / 2, (px[e.a][1] + px[e.b][1]) / 2) for e in graph.edges]
         self._log_now(GRAPH_OBSTACLES, rr.GraphNodes(
-            [f"{e.a}--{e.b}" for e in graph.edges], positions=mid, radii=NODE_RADIUS_M / 2,
-            labels=[f"{e.battery_cost:g}" + ("" if e.obstacle == Obstacle.NONE else f" {e.obstacle}") for e in graph.edges],
-            colors=[OBSTACLE_COLORS[e.obstacle] for e in graph.edges]))
+            [f"{e.a}--{e.b}" for e in graph.edges], positions=mid, radii=GRAPH_NODE_PX / 2,
+            labels=[corridor_label(e) for e in graph.edges], colors=[OBSTACLE_COLORS[e.obstacle] for e in graph.edges]))
 
     def _log_samples(self, t: np.ndarray, true: np.ndarray, est: np.ndarray, cov: np.ndarray,
-                     power: np.ndarray) -> np.ndarray:
-        """A step's (thinned) physics as columns on sim_time, one call per entity; returns the ellipses."""
+                     power: np.ndarray) -> None:
+        """A step's (thinned) physics as columns on sim_time, one call per entity and archetype: the
+        poses at the thinned rate, the covariance ellipse at `ELLIPSE_RATE_HZ`, power where it changes;
+        all as float32."""
         if not self._physical_styled:
             self._log_physical_styles()
-        ellipses = covariance_ellipses(est, cov)
+        f32 = np.float32
         times = [rr.TimeColumn(SIM_TIME, duration=t)]
-        self._rec.send_columns(ROBOT, times, [*rr.Points2D.columns(positions=true[:, :2]),
-                                              *rr.Arrows2D.columns(origins=true[:, :2], vectors=headings(true))])
-        self._rec.send_columns(ROBOT_ESTIMATE, times, [*rr.Points2D.columns(positions=est[:, :2]),
-                                                       *rr.LineStrips2D.columns(strips=ellipses)])
-        self._rec.send_columns(POWER, times, rr.Scalars.columns(scalars=power))
-        return ellipses
+        self._rec.send_columns(ROBOT, times, rr.Points2D.columns(positions=true[:, :2].astype(f32)))
+        self._rec.send_columns(ROBOT_BODY, times, rr.Transform3D.columns(
+            translation=np.column_stack([true[:, :2], np.zeros(len(true))]).astype(f32),
+            quaternion=yaw_quaternions(true[:, 2])))
+        self._rec.send_columns(ROBOT_ESTIMATE, times, rr.Points2D.columns(positions=est[:, :2].astype(f32)))
+        sparse = thin(t, ELLIPSE_RATE_HZ)
+        self._rec.send_columns(ROBOT_ESTIMATE, [rr.TimeColumn(SIM_TIME, duration=t[sparse])],
+                               rr.LineStrips2D.columns(strips=covariance_ellipses(est[sparse], cov[sparse]).astype(f32)))
+        ends = run_ends(power)
+        self._rec.send_columns(POWER, [rr.TimeColumn(SIM_TIME, duration=t[ends])],
+                               rr.Scalars.columns(scalars=power[ends].astype(f32)))
 
 
 @dataclass(frozen=True)

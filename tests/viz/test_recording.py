@@ -290,7 +290,8 @@ def test_physical_samples_and_scene_fill_every_entity_path(tmp_path, scenario, r
     assert len(true_trail) == len(est_trail) == n
     assert np.allclose(np.array(est_trail[0][1][0]) - np.array(true_trail[0][1][0]), [0.1, 0.0])
     ellipses = series(entities[R.ROBOT_ESTIMATE], "LineStrips2D:strips", R.SIM_TIME)
-    assert len(ellipses) >= n * per_step
+    assert len(ellipses) >= n * (int(world.STEP_S * R.ELLIPSE_RATE_HZ) + 1)  # the outline at a lower rate
+    assert len(series(entities[R.ROBOT_ESTIMATE], "Points2D:positions", R.SIM_TIME)) >= n * per_step
     assert "physics: 2.00 s, 40.0 J" in texts(entities[R.DECISIONS])[0]
 
 
