@@ -10,6 +10,11 @@ corridor's clear-air prediction, the edge's `battery_cost` in the induced graph:
 energy multiplier), the sim time and the confidence change of an attempt, and whether attempts are
 independent: after a failure the same corridor is attempted again in the same trial, and
 `retry_success_rate` (P(success | the previous attempt failed)) is reported beside `success_rate`.
+The cells' crossings start at confidence 1.0 (a well-localized robot), where the EKF's confidence
+cannot rise, so their confidence change is not the graph world's: the table's "confidence" holds, per
+visibility, that many clear crossings started from the scenarios' own start confidences (every
+family's `confidence_choices`, in turn), each followed by a wait and an inspection attempt, steps that
+drive nothing (`idle_confidence_change`; the EKF is not updated while the robot stands still).
 The table's "fallback_call" is what one fallback call (the paper's `SimConfig.llm_call_latency_s` /
 `llm_call_energy_j`) costs the battery by the physical world's own accounting: the robot is reset at a
 node away from the charger and at the Safe_WP charger, makes the call on a step that drives nothing, and
@@ -17,7 +22,7 @@ the step's `reasoning_cost` is read (the computer's energy plus the hotel load i
 latency, less what the pad puts back meanwhile on the charger).
 
 The table is JSON {"format": "memoguard.graph_parameters", "version": 1, "model_hash", "cells":
-{obstacle: {visibility: {...}}}, "fallback_call": {...}}, cached as `<default_cache_dir()>/graph-<model_hash>.json` (the hash
+{obstacle: {visibility: {...}}}, "confidence": {visibility: {...}}, "fallback_call": {...}}, cached as `<default_cache_dir()>/graph-<model_hash>.json` (the hash
 of `sim.calibrate.model_hash`'s scenes and driving code, the physical world's settings, the plan and
 this measurement's code). `memoguard calibrate-graph --trials N --out FILE` writes one.
 
@@ -26,7 +31,8 @@ Using it needs no new flag: the graph world's `--world-config FILE` takes either
 (`load_graph_world_config`): `memoguard eval … --world graph --world-config FILE`. `graph_world_config`
 turns the cells into a `GraphWorldConfig` (success per cell; energy multiplier = energy_ratio;
 confidence change per visibility pooled over the obstacles, weighted by attempts; cells the table does
-not hold keep the paper's values; inspections stay the paper's; a call costs the measured "fallback_call"
+not hold keep the paper's values; the table's "confidence", when present, sets the confidence change
+per visibility instead, and that of steps that drive nothing; inspections stay the paper's; a call costs the measured "fallback_call"
 units, `charger_units` at Safe_WP — a table without it keeps the paper's flat 1.0; `source` = the model
 hash). The
 supervisor keeps believing the paper's `SimConfig`; the paper profile is untouched.
@@ -55,6 +61,7 @@ COST = 3.0
 """Graph cost of the calibration corridors (the families use 1-7); the energy ratio is per unit of it."""
 CELL_FIELDS = ("attempts", "success_rate", "success_ci95", "energy_ratio", "time_s", "confidence_change",
                "retry_success_rate")
+CONFIDENCE_FIELDS = ("attempts", "start_confidences", "confidence_change", "idle_steps", "idle_confidence_change")
 CALL_FIELDS = ("latency_s", "energy_j", "node", "units", "charger", "charger_units")
 _SOURCES = ("graph_calibration.py", "physical_world.py", "ekf.py", "sensing.py", "sensing_config.py",
             "world_configs.py", "scene.py", "drive.py")
@@ -84,7 +91,8 @@ def parameters_hash(trials_per_cell: int, seed: int, world_config: PhysicalWorld
     from memoguard.sim.calibrate import model_hash
     h = hashlib.sha256()
     h.update(model_hash(trials_per_cell, seed, (FAMILY,), (COST,), world_config.physics).encode())
-    h.update(json.dumps({"format": FORMAT, "version": VERSION, "cells": cells, "world": repr(world_config)}).encode())
+    h.update(json.dumps({"format": FORMAT, "version": VERSION, "cells": cells, "world": repr(world_config),
+                         "start_confidences": start_confidences()}).encode())
     here = Path(__file__).resolve().parent
     for name in _SOURCES:
         h.update((here / name).read_bytes())
@@ -119,6 +127,36 @@ def _measure_cell(world, obstacle: str, visibility: str, trials: int, seed: int)
             "energy_ratio": mean([e for _, e, _, _ in first]), "time_s": mean([t for _, _, t, _ in first]),
             "confidence_change": mean([c for *_, c in first]), "retry_attempts": len(retry),
             "retry_success_rate": mean([float(s) for s in retry]), "outcomes": dict(sorted(outcomes.items()))}
+
+
+def start_confidences() -> tuple[float, ...]:
+    """The confidences scenarios start from: every family's `confidence_choices`."""
+    from memoguard.sim.families import FAMILIES
+    return tuple(sorted({float(c) for f in FAMILIES.values() for c in f.confidence_choices}))
+
+
+def _measure_confidence(world, visibility: str, trials: int, seed: int) -> dict[str, Any]:
+    """Confidence change of clear crossings from the scenarios' start confidences, and of standing still."""
+    from memoguard.actions import Action, Command
+    from memoguard.sim.calibrate import uniform_scenario
+    from memoguard.sim.layout import LAYOUTS
+    layout = LAYOUTS[FAMILY]
+    base = uniform_scenario(layout, COST, Obstacle.NONE, visibility)
+    base = replace(base, id=f"{base.id}_{visibility}")  # the same scene and smoke as the none × visibility cell
+    legs = [(c.a, c.b) for c in layout.corridors] + [(c.b, c.a) for c in layout.corridors]
+    starts = start_confidences()
+    moved, idle = [], []
+    for i in range(trials):
+        here, there = legs[i % len(legs)]
+        world.reset(replace(base, start_node=here, confidence=starts[i % len(starts)]), seed + i)
+        ex = world.step(Command(Action.FOLLOW_PLANNER, there), None).execution
+        moved.append(ex.confidence_after - ex.confidence_before)
+        for action in (Action.WAIT_FOR_RECOVERY, Action.INSPECT_TARGET):  # drive nothing
+            still = world.step(Command(action, ex.result_node), None).execution
+            idle.append(still.confidence_after - still.confidence_before)
+    mean = lambda xs: round(sum(xs) / len(xs), 6)  # noqa: E731
+    return {"attempts": len(moved), "start_confidences": list(starts), "confidence_change": mean(moved),
+            "idle_steps": len(idle), "idle_confidence_change": mean(idle)}
 
 
 def _measure_call(world, seed: int) -> dict[str, Any]:
@@ -177,6 +215,13 @@ def measure_graph_parameters(trials_per_cell: int, seed: int, world_config: Phys
             announce(f"graph parameters: {obstacle} × {visibility} ({k + 1}/{len(plan)}, {trials_per_cell} crossings)")
         table["cells"].setdefault(obstacle, {})[visibility] = _measure_cell(
             world, obstacle, visibility, trials_per_cell, seed * 1_000_003 + 7919 * k)
+    table["confidence"] = {}
+    for j, visibility in enumerate(VISIBILITIES):
+        if progress:
+            announce(f"graph parameters: confidence × {visibility} ({trials_per_cell} crossings from "
+                     f"{', '.join(f'{c:g}' for c in start_confidences())})")
+        table["confidence"][str(visibility)] = _measure_confidence(
+            world, visibility, trials_per_cell, seed * 1_000_003 + 7919 * (len(plan) + j))
     table["fallback_call"] = _measure_call(world, seed)
     write_json_atomic(path, table)
     return table
@@ -221,6 +266,19 @@ def graph_world_config(table: Any, where: str = "graph parameters") -> GraphWorl
     source = table.get("model_hash")
     if not isinstance(source, str) or not source:
         raise MemoGuardError(f"{where}.model_hash: expected the table's hash, got {source!r}")
+    measured = table.get("confidence")
+    idle = None  # none measured (a table written before it was): the paper's, every step
+    if measured is not None:
+        if not isinstance(measured, Mapping) or any(v not in measured for v in VISIBILITIES):
+            raise MemoGuardError(f"{where}.confidence: expected a table per visibility "
+                                 f"({', '.join(VISIBILITIES)})")
+        for v in VISIBILITIES:
+            if not isinstance(measured[v], Mapping):
+                raise MemoGuardError(f"{where}.confidence.{v}: expected a table")
+        change = {v: [(1.0, _number(measured[v], "confidence_change", f"{where}.confidence.{v}", None))]
+                  for v in VISIBILITIES}
+        idle = {v: _number(measured[v], "idle_confidence_change", f"{where}.confidence.{v}", None)
+                for v in VISIBILITIES}
     call = table.get("fallback_call")
     calls: dict[str, float] = {}  # none measured (a table written before calls were): the paper's flat cost
     if call is not None:
@@ -245,7 +303,8 @@ def graph_world_config(table: Any, where: str = "graph parameters") -> GraphWorl
                             obstacle_success=frozen({o: frozen(r) for o, r in obstacle_success.items()}),
                             visibility_cost=frozen(vis_cost),
                             obstacle_cost=frozen({o: frozen(r) for o, r in obstacle_cost.items()}),
-                            confidence_change=frozen(confidence), source=source, **calls)
+                            confidence_change=frozen(confidence), source=source,
+                            idle_confidence_change=None if idle is None else frozen(idle), **calls)
 
 
 def load_graph_world_config(table: Any, where: str) -> GraphWorldConfig:

@@ -55,6 +55,7 @@ class GraphWorld:
         rc = self.transitions.call_cost(self.state.node) if charge is not None else 0.0
         here = self.state.node
         kind = classify(command, here, self._graph)
+        self._drives = kind is StepKind.MOVE
         if kind is StepKind.WAIT:
             effect = self._wait(rc)
         elif kind is StepKind.INSPECT:
@@ -72,7 +73,7 @@ class GraphWorld:
 
     # --- what happens ----------------------------------------------------------------------
     def _confidence_after(self, node: str) -> float:
-        change = self.transitions.confidence_change[self._graph.nodes[node].visibility]
+        change = self.transitions.confidence_change_after(self._graph.nodes[node].visibility, self._drives)
         return min(1.0, max(0.0, self.state.confidence + change))
 
     def _visibility_factor(self, node: str, table) -> float:

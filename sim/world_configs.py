@@ -81,7 +81,8 @@ class GraphWorldConfig:
     (same floats, same draws) and says what a wait's visibility bonus raises: `visibility_success[v]`
     (capped at 1). The localization factor stays on top, from `SimConfig`: a calibrated cell is the
     success of a well-localized robot. `confidence_change[v]` is added to the confidence after every
-    step ending at a node of visibility `v`. An inspection succeeds with `inspection_success[v]` × the
+    step ending at a node of visibility `v` (`idle_confidence_change[v]` instead after a step that drives
+    nothing, when set). An inspection succeeds with `inspection_success[v]` × the
     localization factor and costs `inspect_cost × inspection_cost[v]`. A fallback call draws
     `reasoning_cost` units (`charger_reasoning_cost` at the Safe_WP charger, when set). `source` names
     where the numbers come from: "paper", or the graph-parameters file's model hash (`sim.graph_calibration`).
@@ -99,6 +100,10 @@ class GraphWorldConfig:
     reasoning_cost: float = field(default_factory=lambda: _paper().reasoning_cost)
     """Battery units one fallback call draws (the paper's flat 1.0; measured: the robot idling through
     the call's latency while its computer spends the call's energy, `sim.graph_calibration`)."""
+    idle_confidence_change: Mapping[str, float] | None = None
+    """Confidence change of a step that drives nothing (wait, inspection, a refused command), per
+    visibility of the node; None: `confidence_change`, as the paper (which changes it after every
+    step). The physical EKF only moves while the robot drives: measured, it is 0."""
     charger_reasoning_cost: float | None = None
     """Battery units of a call made at the Safe_WP charger, where the pad charges through the call's
     latency (negative: the call's idle time puts back more than the call spends); None: `reasoning_cost`
@@ -120,6 +125,14 @@ class GraphWorldConfig:
                        or (name != "confidence_change" and row[v] < 0)]
                 if bad:
                     raise ValueError(f"{where}.{bad[0]}: {row[bad[0]]!r} must be a finite number >= 0")
+        if self.idle_confidence_change is not None:
+            row = self.idle_confidence_change
+            if not isinstance(row, Mapping) or any(v not in row for v in VISIBILITIES):
+                raise ValueError(f"idle_confidence_change: expected a number per visibility, got {row!r}")
+            bad = [v for v in VISIBILITIES if isinstance(row[v], bool) or not isinstance(row[v], (int, float))
+                   or not math.isfinite(row[v])]
+            if bad:
+                raise ValueError(f"idle_confidence_change.{bad[0]}: {row[bad[0]]!r} must be a finite number")
         for name, value, lo in (("reasoning_cost", self.reasoning_cost, 0.0),
                                 ("charger_reasoning_cost", self.charger_reasoning_cost, None)):
             if name == "charger_reasoning_cost" and value is None:
@@ -143,6 +156,12 @@ class GraphWorldConfig:
     def energy_multiplier(self, obstacle: str, visibility: str) -> float:
         """Units of one crossing attempt per unit of the edge's battery cost."""
         return self.visibility_cost[visibility] * self.obstacle_cost[obstacle][visibility]
+
+    def confidence_change_after(self, visibility: str, drove: bool) -> float:
+        """Confidence change of a step ending at a node of `visibility`; `drove`: it attempted a crossing."""
+        if drove or self.idle_confidence_change is None:
+            return self.confidence_change[visibility]
+        return self.idle_confidence_change[visibility]
 
     def call_cost(self, node: str) -> float:
         """Battery units of one fallback call made at `node` (before the step's action)."""
