@@ -123,6 +123,25 @@ def test_the_measured_call_cost_reaches_the_config_and_a_table_without_it_keeps_
         assert world.step(decision.command, fallback_charge(decision, SimConfig())).execution.reasoning_cost == units
 
 
+def test_the_measured_confidence_replaces_the_saturated_cells_and_sets_standing_still():
+    cells = {o: {v: _cell(1.0, 1.0, -0.01) for v in VISIBILITIES} for o in OBSTACLES}
+    saturated = graph_world_config(_table(cells))
+    assert all(saturated.confidence_change[v] == pytest.approx(-0.01) for v in VISIBILITIES)
+    assert saturated.idle_confidence_change is None  # a table without "confidence": every step, as the paper
+    assert saturated.confidence_change_after("high", drove=False) == pytest.approx(-0.01)
+    measured = {v: {"attempts": 20, "start_confidences": [0.7, 0.8], "confidence_change": c, "idle_steps": 40,
+                    "idle_confidence_change": 0.0} for v, c in zip(VISIBILITIES, (0.057, 0.009, -0.077))}
+    config = graph_world_config({**_table(cells), "confidence": measured})
+    assert [config.confidence_change[v] for v in VISIBILITIES] == [0.057, 0.009, -0.077]
+    assert [config.confidence_change_after(v, drove=False) for v in VISIBILITIES] == [0.0, 0.0, 0.0]
+    assert config.confidence_change_after("near_zero", drove=True) == -0.077
+    with pytest.raises(MemoGuardError, match="confidence: expected a table per visibility"):
+        graph_world_config({**_table(cells), "confidence": {"high": measured["high"]}})
+    with pytest.raises(MemoGuardError, match="confidence.low.idle_confidence_change: expected a finite"):
+        graph_world_config({**_table(cells), "confidence": {**measured, "low": {**measured["low"],
+                                                                              "idle_confidence_change": None}}})
+
+
 @pytest.mark.parametrize("change, cause", [
     ({"format": "other"}, "not a graph-parameters table"),
     ({"version": 2}, "version 2"),
@@ -187,3 +206,12 @@ def test_a_tiny_physical_measurement_has_the_schema(tmp_path, monkeypatch):
         (paper.llm_call_energy_j + physics.hotel_power_w * paper.llm_call_latency_s) / physics.joules_per_unit, abs=1e-6)
     assert call["charger_units"] < 0 < call["units"] < SimConfig().reasoning_cost  # the pad out-charges the call
     assert config.reasoning_cost == call["units"] and config.charger_reasoning_cost == call["charger_units"]
+    # confidence: crossings from the scenarios' start confidences, and none while standing still
+    from memoguard.sim.graph_calibration import CONFIDENCE_FIELDS, start_confidences
+    for v in VISIBILITIES:
+        row = table["confidence"][v]
+        assert set(CONFIDENCE_FIELDS) <= set(row) and row["attempts"] == 2 and row["idle_steps"] == 4
+        assert row["start_confidences"] == list(start_confidences()) and max(start_confidences()) < 1.0
+        assert row["idle_confidence_change"] == 0.0 == config.idle_confidence_change[v]
+        assert config.confidence_change[v] == row["confidence_change"]
+    assert table["confidence"]["high"]["confidence_change"] > 0 > table["confidence"]["near_zero"]["confidence_change"]

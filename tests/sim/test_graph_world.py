@@ -116,3 +116,21 @@ def test_a_cheaper_call_leaves_an_always_reasoning_episode_more_battery(golden_s
     assert paid[1.0] == runs[1.0].metrics.fallback_calls
     assert paid[0.14] == pytest.approx(0.14 * runs[0.14].metrics.fallback_calls)
     assert all(s.execution.reasoning_cost in (0.0, 0.14) for s in runs[0.14].steps)
+
+
+def test_a_measured_idle_confidence_change_leaves_standing_steps_alone(golden_scenario):
+    from dataclasses import replace
+    from types import MappingProxyType
+    from memoguard.config import VISIBILITIES
+    from memoguard.sim.world_configs import GraphWorldConfig
+    still = replace(GraphWorldConfig(), idle_confidence_change=MappingProxyType({v: 0.0 for v in VISIBILITIES}))
+    for config, idle_expected in ((GraphWorldConfig(), 0.05), (still, 0.0)):  # Base is a high-visibility node
+        w = GraphWorld(SimConfig(), DEFAULT, config)
+        w.reset(golden_scenario, 0)
+        w.state = replace(w.state, node="Base", battery=60.0, confidence=0.7)
+        waited = _do(w, Action.WAIT_FOR_RECOVERY, "Base")
+        assert waited.confidence_after == pytest.approx(0.7 + idle_expected)
+        inspected = _do(w, Action.INSPECT_TARGET, "Base")  # not the target: refused, drives nothing
+        assert inspected.confidence_after == pytest.approx(0.7 + 2 * idle_expected)
+        moved = _do(w, Action.FOLLOW_PLANNER, "Hallway")  # a crossing attempt: the crossing's change
+        assert moved.confidence_after == pytest.approx(inspected.confidence_after + 0.05)
