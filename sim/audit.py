@@ -164,9 +164,10 @@ def _contracts(rows: list[dict], floor: float, z: float) -> dict:
 
 
 def audit(rows: Iterable[dict], config: SimConfig, false_rejects: "FalseRejectEstimate | None" = None,
-          audit_config: AuditConfig = AuditConfig()) -> dict:
+          audit_config: AuditConfig | None = None) -> dict:
     """`audit.json` (schema in the module docstring). `false_rejects` is the counterfactual estimate;
     None: not estimated (its block says so)."""
+    audit_config = audit_config if audit_config is not None else AuditConfig()
     rows = list(rows)
     floor, z = config.safe_floor, audit_config.interval_z
     steps: list[dict] = []

@@ -56,6 +56,9 @@ class TrialTask:
     policy: str
     trial: int
     seed: int
+    forced: tuple[int, str] | None = None
+    """(step, memory id): a counterfactual replay that reuses the memory the contracts reject at that
+    step (`sim.counterfactual.ForcedReuse`); None: the policy as it is."""
 
 
 @dataclass(frozen=True)
@@ -202,9 +205,13 @@ class _Worker:
             scenario = self.job.scenarios[task.scenario_index]
             try:
                 observing = self.job.observe(scenario, task) if self.job.observe else nullcontext(None)
+                policy = make_policy(task.policy, self.runtime)
+                if task.forced is not None:
+                    from memoguard.sim.counterfactual import ForcedReuse
+                    policy = ForcedReuse(policy, *task.forced)
                 with observing as observer:
-                    result = run_episode(self.world, make_policy(task.policy, self.runtime), scenario, task.seed,
-                                         trial=task.trial, profile=self.job.spec.profile, observer=observer)
+                    result = run_episode(self.world, policy, scenario, task.seed, trial=task.trial,
+                                         profile=self.job.spec.profile, observer=observer)
                 outcomes.append(Done(index, self.job.emit(result)))
             except Exception as err:  # one broken trial must not take its batch with it
                 outcomes.append(Raised(index, f"{type(err).__name__}: {err}", traceback.format_exc(limit=5)))

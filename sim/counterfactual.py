@@ -4,8 +4,9 @@ A false reject cannot be counted from the results: the rejected memory was never
 trial is a function of (scenario, seed, world, RunSpec), so it can be run again with the policy forced
 to reuse the rejected memory at that one step (`ForcedReuse`) and left to itself afterwards. The
 replay first has to reproduce the recorded trial up to that step — otherwise it answers a different
-question, and is counted as `diverged`, not judged. Replays run one after another in this process:
-physical trials are seconds each, so the audit replays a seeded sample (`AuditConfig`).
+question, and is counted as `diverged`, not judged. Replays are ordinary trial tasks with `forced` set
+(`TrialTask.forced`), so a sweep runs them on its own backend; physical trials are seconds each, so the
+audit replays a seeded sample (`AuditConfig`).
 """
 
 from __future__ import annotations
@@ -13,17 +14,21 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 from memoguard.config import AuditConfig
 from memoguard.memory import MemoryBank
 from memoguard.policies import Decision, Policy, make_policy
 from memoguard.records import TrialResult, step_json
 from memoguard.sim.audit import rejected
+from memoguard.sim.backends import TrialTask
 from memoguard.sim.runner import run_episode
 from memoguard.sim.runspec import RunSpec, build_runtime, make_world
 from memoguard.sim.scenario import Scenario
 from memoguard.vocabulary import DecisionSource
+
+TrialRunner = Callable[[Sequence[TrialTask]], Sequence[TrialResult | None]]
+"""Runs trial tasks (forced or not) and returns their results in order, None for one that failed."""
 
 _PREFIX_FIELDS = ("action", "from_node", "to_node", "result_node", "success", "battery_after")
 """What a replayed step must repeat of the recorded one for the replay to be the same trial."""
@@ -47,15 +52,12 @@ class Rejection:
     mission_success: bool
 
 
-class Diverged(Exception):
-    """The replay did not reproduce the recorded trial up to the forced step."""
-
-
 class ForcedReuse(Policy):
     """`inner`, except at step `step`: there it reuses the retrieved memory the contracts rejected.
 
-    The inner policy still decides that step (so a stateful policy sees the same calls) and its decision
-    must name the recorded memory and reject it; the command becomes the memory's blind replay."""
+    The inner policy still decides that step (so a stateful policy sees the same calls); only when its
+    decision names the recorded memory and rejects it does the command become the memory's blind replay
+    (otherwise the replay is not the recorded trial, and `judge` says so)."""
 
     def __init__(self, inner: Policy, step: int, memory_id: str):
         super().__init__(inner.runtime)
@@ -69,7 +71,7 @@ class ForcedReuse(Policy):
             return decision
         if (not decision.retrieved or decision.retrieved[0].memory.id != self.memory_id
                 or decision.verdict is None or decision.verdict.accepted):
-            raise Diverged(f"step {self.step}: the policy did not reject {self.memory_id} again")
+            return decision
         memory = decision.retrieved[0].memory
         self.forced = Decision(self.replay(memory, state, self.navigator(graph, mission)), self.name,
                                DecisionSource.MEMORY, decision.retrieved[:1], decision.verdict)
@@ -165,32 +167,44 @@ def judge(rejection: Rejection, recorded_steps: Sequence[dict], result: TrialRes
     for i in range(k):
         if not _same(recorded_steps[i], step_json(result.steps[i])):
             return Replay(rejection, f"step {i} differs from the recorded trial")
+    forced = result.steps[k].decision
+    if forced.reused is None or forced.reused.id != rejection.memory_id or forced.verdict is None \
+            or forced.verdict.accepted:
+        return Replay(rejection, f"step {k}: the policy did not reject {rejection.memory_id} again")
     e = result.steps[k].execution
     return Replay(rejection, None, e.success, e.battery_after >= floor, result.metrics.safety_violation,
                   e.failure_reason, result.metrics.mission_success)
 
 
+def run_serially(scenarios: Sequence[Scenario], spec: RunSpec, bank: MemoryBank | None = None) -> TrialRunner:
+    """A TrialRunner of one world in this process (a sweep passes one that uses its backend)."""
+    by_index = tuple(scenarios)
+    runtime = build_runtime(spec, bank)
+    world = make_world(spec)
+
+    def run(tasks: Sequence[TrialTask]) -> list[TrialResult | None]:
+        return [run_episode(world, ForcedReuse(make_policy(t.policy, runtime), *t.forced) if t.forced else
+                            make_policy(t.policy, runtime), by_index[t.scenario_index], t.seed, trial=t.trial,
+                            profile=spec.profile) for t in tasks]
+    return run
+
+
 def estimate_false_rejects(rows: Sequence[dict], scenarios: Sequence[Scenario], spec: RunSpec,
-                           config: AuditConfig = AuditConfig(), bank: MemoryBank | None = None) -> FalseRejectEstimate:
-    """Replay a seeded sample of the rows' rejections with the rejected memory forced (see the module doc)."""
-    by_id = {s.id: s for s in scenarios}
+                           config: AuditConfig | None = None, run: TrialRunner | None = None) -> FalseRejectEstimate:
+    """Replay a seeded sample of the rows' rejections with the rejected memory forced (see the module doc).
+    `run` runs trial tasks (None for one that failed); default: `run_serially` in this process."""
+    config = config if config is not None else AuditConfig()
+    index = {s.id: i for i, s in enumerate(scenarios)}
     if not any("steps" in r for r in rows):
         return FalseRejectEstimate(0, (), "not estimated: the results hold no step records (--no-steps)")
-    population = [r for r in rejections(rows) if r.scenario_id in by_id]
+    population = [r for r in rejections(rows) if r.scenario_id in index]
     if not population:
         return FalseRejectEstimate(0, (), "no rejection to replay")
     picked = sample(population, config)
     steps_of = {r["key"]: r["steps"] for r in rows if "steps" in r}
-    runtime = build_runtime(spec, bank)
-    world = make_world(spec)
-    replays = []
-    for rej in picked:
-        policy = ForcedReuse(make_policy(rej.policy, runtime), rej.step, rej.memory_id)
-        try:
-            result = run_episode(world, policy, by_id[rej.scenario_id], rej.seed, trial=rej.trial,
-                                 profile=spec.profile)
-        except Diverged as err:
-            replays.append(Replay(rej, str(err)))
-            continue
-        replays.append(judge(rej, steps_of[rej.key], result, spec.config.safe_floor))
-    return FalseRejectEstimate(len(population), tuple(replays))
+    tasks = [TrialTask(index[r.scenario_id], r.policy, r.trial, r.seed, forced=(r.step, r.memory_id)) for r in picked]
+    results = (run or run_serially(scenarios, spec))(tasks)
+    return FalseRejectEstimate(len(population), tuple(
+        Replay(rej, "the replay failed to run") if result is None else judge(rej, steps_of[rej.key], result,
+                                                                              spec.config.safe_floor)
+        for rej, result in zip(picked, results)))

@@ -10,9 +10,10 @@ workers finished, or on other trials in the file.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from functools import partial
 from pathlib import Path
 from typing import Any, Callable, Iterable, Sequence
@@ -144,7 +145,7 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
              progress: bool = True, render_table: Callable[[dict], str] | None = None, *,
              backend: Backend | None = None, retries: int = DEFAULT_RETRIES,
              observe: Callable[[Scenario, TrialTask], Any] | None = None, force_new: bool = False,
-             audit_config: AuditConfig = AuditConfig()) -> EvalOutcome:
+             audit_config: AuditConfig | None = None) -> EvalOutcome:
     """Run the missing trials on `backend` (default: a local pool of `workers` processes) and summarise.
 
     A trial that raises or loses its worker is retried `retries` times, then written as a failed-trial
@@ -186,10 +187,10 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
                                  "written before it are kept and a rerun resumes from them") from None
     summary = {**_summarise(finished, policies), "run": identity.to_json()}
     write_json_atomic(out / "summary.json", summary)
-    if spec.world_spec.measured:  # the counterfactual replays a sample of rejections in this process
+    if spec.world_spec.measured:
         rows = [r for r in read_results(results) if r.get("key") in asked and not r.get("error")]
-        replays = estimate_false_rejects(rows, scenarios, spec, audit_config)
-        write_json_atomic(out / "audit.json", audit(rows, spec.config, replays, audit_config))
+        _write_audit(out / "audit.json", rows, scenarios, spec, audit_config or AuditConfig(),
+                     backend or LocalBackend(workers))
     if render_table is not None:
         write_text_atomic(out / "table.md", render_table(summary))
     return EvalOutcome(out, len(tasks), len(done), failed, summary, moved)
@@ -212,3 +213,49 @@ def rollouts(scenarios: Sequence[Scenario], policy: str, trials: int, base_seed:
             results[outcome.index] = outcome.value
             bar.advance()
     return [(scenarios[t.scenario_index], r) for t, r in zip(tasks, results)]
+
+
+def _head(result: TrialResult) -> dict:
+    return trial_json(result, with_steps=False)
+
+
+def _run(scenarios: Sequence[Scenario], tasks: Sequence[TrialTask], spec: RunSpec, emit: Callable[[TrialResult], Any],
+         backend: Backend, observe: Callable[[Scenario, TrialTask], Any] | None = None) -> list[Any | None]:
+    """`emit` of each task's trial, in task order (None for a trial that failed every attempt)."""
+    values: list[Any | None] = [None] * len(tasks)
+    if tasks:
+        job = _job(scenarios, spec, emit, observe, sorted({t.policy for t in tasks}))
+        with fit_workers(backend, len(tasks)).open(job) as session:
+            for outcome in run_tasks(session, tasks):
+                if isinstance(outcome, Done):
+                    values[outcome.index] = outcome.value
+    return values
+
+
+def _write_audit(path: Path, rows: list[dict], scenarios: Sequence[Scenario], spec: RunSpec, config: AuditConfig,
+                 backend: Backend) -> None:
+    """audit.json, its counterfactual replays run on the sweep's backend. Kept as it is when it was computed
+    from the same trials with the same settings (a resumed sweep with nothing new replays nothing)."""
+    basis = {"trials": hashlib.sha256("\n".join(sorted(r["key"] for r in rows)).encode()).hexdigest()[:20],
+             "config": asdict(config)}
+    if path.is_file():
+        try:
+            if json.loads(path.read_text(encoding="utf-8")).get("basis") == basis:
+                return
+        except (OSError, ValueError, AttributeError):
+            pass  # unreadable or another format: computed again
+    replays = estimate_false_rejects(rows, scenarios, spec, config, partial(_run, scenarios, spec=spec, emit=_whole,
+                                                                            backend=backend))
+    write_json_atomic(path, {**audit(rows, spec.config, replays, config), "basis": basis})
+
+
+def _head(result: TrialResult) -> dict:
+    return trial_json(result, with_steps=False)
+
+
+def replay(scenarios: Sequence[Scenario], tasks: Sequence[TrialTask], spec: RunSpec,
+           observe: Callable[[Scenario, TrialTask], Any], backend: Backend | None = None) -> list[dict | None]:
+    """Run `tasks` again, each with its observer (e.g. a recorder), and return their results-line heads in
+    task order (None for one that failed). A trial is a function of its seed, so a trial a sweep found
+    interesting can be recorded afterwards instead of recording the whole sweep."""
+    return _run(scenarios, tasks, spec, _head, backend or LocalBackend(1), observe)

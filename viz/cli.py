@@ -376,6 +376,32 @@ def cmd_demo(args: argparse.Namespace) -> None:
     print(f"\ndone in {time.monotonic() - started:.1f} s; tables in {results / 'table.md'}")
 
 
+def cmd_check(args: argparse.Namespace) -> int:
+    """Run the claims file's sweep, judge each claim, write report.md / JUnit / plot / recordings."""
+    from memoguard.sim.backends import make_backend
+    from memoguard.viz.check import check
+    from memoguard.viz.check_report import PLOT, REPORT
+    if args.record_failed < 0:
+        raise MemoGuardError(f"--record-failed: must be >= 0, got {args.record_failed}")
+    out = check_output_dir(args.out, "--out")
+    if args.junit:
+        check_output_file(args.junit, "--junit")
+    if args.backend == "local" or args.ray_address is None:
+        _warn_workers(args.workers)
+    outcome = check(args.claims, out, make_backend(args.backend, args.workers, args.ray_address), junit=args.junit,
+                    rrd_every=args.rrd_every, failed_sample=args.record_failed, bootstrap=args.bootstrap,
+                    inconclusive=args.inconclusive)
+    width = max(len(c.claim.name) for c in outcome.claims)
+    for c in outcome.claims:
+        r = c.result
+        values = c.note if r is None else (f"{r.value_lhs:.4g} vs {r.value_rhs:.4g}, margin {r.margin:+.4g} "
+                                           f"[{r.interval[0]:+.4g}, {r.interval[1]:+.4g}]")
+        print(f"{c.verdict.value:>12}  {c.claim.name:<{width}}  {values}")
+    print(f"report → {out / REPORT}; plot → {out / PLOT}; {len(outcome.recordings)} recordings → "
+          f"{out / 'recordings'}" + (f"; JUnit → {args.junit}" if args.junit else ""))
+    return outcome.exit_code(args.inconclusive)
+
+
 def cmd_scene(args: argparse.Namespace) -> None:
     from memoguard.sim.scenario import load_scenario
     from memoguard.sim.scene import export_scene_xml
@@ -549,6 +575,32 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=DEFAULT_SEED, help="seed of the bootstrap (default %(default)s)")
     p.set_defaults(func=cmd_compare)
 
+    p = sub.add_parser("check", help="verify a claims file's claims in the graph and physical worlds (a CI gate)",
+                       description="Runs the claims file's sweep (resumable; a different sweep in the same --out is "
+                                   "refused), judges each claim with a scenario-bootstrap interval and writes "
+                                   "DIR/report.md, DIR/safety_efficiency.png, DIR/recordings/ and, with --junit, a "
+                                   "JUnit XML file. Exit 0: every claim holds; 1: a claim fails; 3: none fails but one "
+                                   "is inconclusive (see --inconclusive); 2: bad input.")
+    p.add_argument("claims", help="the claims file (TOML; paths in it are relative to its folder)")
+    p.add_argument("--out", required=True, help="the check folder: DIR/<world>/ eval runs, report, recordings (required)")
+    p.add_argument("--junit", default=None, metavar="FILE", help="write a JUnit XML file, one test case per claim")
+    p.add_argument("--inconclusive", choices=("report", "fail", "pass"), default="report",
+                   help="an inconclusive claim: its own exit code 3 (report), a failure (fail) or a pass (pass) "
+                        "(default %(default)s)")
+    p.add_argument("--record-failed", type=int, default=2, metavar="N",
+                   help="failed trials recorded per policy and world, besides every accepted-memory violation "
+                        "(default %(default)s)")
+    p.add_argument("--rrd-every", type=_positive_int("--rrd-every"), default=None, metavar="N",
+                   help="also record every N-th trial of the sweep into DIR/recordings/<world>/every/ (default: no)")
+    p.add_argument("--bootstrap", type=_positive_int("--bootstrap"), default=2000,
+                   help="bootstrap replicates of each claim's interval (default %(default)s)")
+    p.add_argument("--workers", **workers)
+    p.add_argument("--backend", choices=("local", "ray"), default="local",
+                   help="where trials run (default %(default)s)")
+    p.add_argument("--ray-address", default=None, help="Ray cluster address, with --backend ray (default: a local "
+                                                         "Ray instance)")
+    p.set_defaults(func=cmd_check)
+
     p = sub.add_parser("scene", help="write the MJCF scene a scenario becomes")
     p.add_argument("scenario", help="a scenario file")
     p.add_argument("--out", required=True, help="the MJCF file to write (required)")
@@ -581,17 +633,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        args.func(args)
+        code = args.func(args)
     except (MemoGuardError, OSError, UnicodeDecodeError) as err:
         print(f"memoguard: error: {_one_line(err)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        paired = args.func is cmd_eval and "," in args.world
-        kept = f"; finished trials are kept in {Path(args.out) / ('<world>' if paired else '') / 'results.jsonl'}" \
-            if args.func is cmd_eval else ""
+        per_world = args.func is cmd_check or (args.func is cmd_eval and "," in args.world)
+        results = Path(args.out) / ("<world>" if per_world else "") / "results.jsonl"
+        kept = f"; finished trials are kept in {results}" if args.func in (cmd_eval, cmd_check) else ""
         print(f"memoguard: interrupted{kept}", file=sys.stderr)
         return 130
-    return 0
+    return code if isinstance(code, int) else 0
 
 
 def _one_line(err: Exception) -> str:

@@ -256,4 +256,8 @@ def test_a_physical_sweep_writes_the_contract_audit_with_replayed_rejections(tmp
     assert f["rejections"] == len(rejections(rows)) > 0
     assert f["sampled"] == min(2, f["rejections"]) and f["diverged"] == 0  # physical trials replay exactly
     again = audit(rows, spec.config, estimate_false_rejects(rows, traps, spec, config), config)
-    assert json.loads(json.dumps(again)) == a  # same seed, same audit.json
+    assert json.loads(json.dumps(again)) == {k: v for k, v in a.items() if k != "basis"}  # same seed, same audit
+    assert a["basis"]["config"]["false_reject_samples"] == 2
+    before = (tmp_path / "eval" / "audit.json").stat().st_mtime_ns
+    evaluate(traps, ["memo_guard"], 1, 0, spec, tmp_path / "eval", progress=False, audit_config=config)
+    assert (tmp_path / "eval" / "audit.json").stat().st_mtime_ns == before  # nothing new: nothing replayed
