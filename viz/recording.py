@@ -13,7 +13,7 @@ are queued and sent as columns too (a `log` call per row would cost more than a 
 Every trial records `world/map` (node markers with labels, corridors coloured by obstacle state
 with their costs at the midpoints, and — from the physical scene — walls, debris, barriers,
 landmarks; static), `world/robot` (its position) with `world/robot/body` (a `Transform3D` carrying
-the true pose, under it a heading arrow in 2D and the chassis box in 3D), `world/trajectory/true`
+the true pose, with a heading arrow in 2D and, under it, `…/chassis`, a box in 3D), `world/trajectory/true`
 (one strip per step: the node hop in the graph world, the driven path in the physical world),
 `world/trajectory/direction` (one numbered arrow per step beside its leg), `world/failures` (every
 failed step so far, where it failed, labelled with the reason), `world/scene3d` (the scene as 3D
@@ -57,7 +57,8 @@ from memoguard.vocabulary import Obstacle, Visibility
 SIM_TIME = "sim_time"
 DECISION = "decision"
 
-MAP = "world/map"
+WORLD = "world"
+MAP = f"{WORLD}/map"
 MAP_NODES = f"{MAP}/nodes"
 MAP_CORRIDORS = f"{MAP}/corridors"
 MAP_WALLS = f"{MAP}/walls"
@@ -68,12 +69,15 @@ MAP_CORRIDOR_COSTS = f"{MAP}/corridor_costs"
 """Each corridor's battery cost (and obstacle, if any) at its midpoint, clear of the node labels."""
 ROBOT = "world/robot"
 ROBOT_BODY = f"{ROBOT}/body"
-"""The true pose as a `Transform3D`: under it a heading arrow (2D) and the chassis box (3D)."""
+"""The true pose as a `Transform3D`, with a heading arrow (2D) on it."""
+ROBOT_CHASSIS = f"{ROBOT_BODY}/chassis"
+"""The chassis box (3D), on its own entity: a 2D view cannot draw it, a 3D view cannot draw the arrow."""
 ROBOT_ESTIMATE = "world/robot_estimate"
 TRAJECTORY_TRUE = "world/trajectory/true"
 TRAJECTORY_ESTIMATE = "world/trajectory/estimate"
 TRAJECTORY_DIRECTION = "world/trajectory/direction"
-"""One arrow per step, to the right of travel and labelled with the step: a leg driven twice shows both ways."""
+"""One arrow per step, to the right of travel, coloured by step (labelled, on hover): a leg driven twice
+shows both ways."""
 FAILURES = "world/failures"
 SCENE_3D = "world/scene3d"
 SCENE_3D_WALLS = f"{SCENE_3D}/walls"
@@ -100,7 +104,7 @@ TRIAL = "trial"
 ENTITY_PATHS = (MAP, ROBOT, ROBOT_ESTIMATE, TRAJECTORY_TRUE, TRAJECTORY_ESTIMATE, GRAPH, BATTERY, CONFIDENCE,
                 POWER, DECISIONS)
 """The stable paths of issue 6 (`world/map` is a subtree)."""
-DEBUG_PATHS = (ROBOT_BODY, TRAJECTORY_DIRECTION, SCENE_3D, MAP_CORRIDOR_COSTS, DECISION_STEP, LEGEND, COST)
+DEBUG_PATHS = (ROBOT_BODY, ROBOT_CHASSIS, TRAJECTORY_DIRECTION, SCENE_3D, MAP_CORRIDOR_COSTS, DECISION_STEP, LEGEND, COST)
 """Paths of issue 14 in every recording (`world/scene3d` is a subtree); `FAILURES` only once a step fails."""
 PHYSICAL_ONLY = (ROBOT_ESTIMATE, TRAJECTORY_ESTIMATE, POWER)
 
@@ -150,7 +154,9 @@ OBSTACLE_COLORS: dict[str, Rgb] = {Obstacle.NONE: (190, 190, 200), Obstacle.PART
 """Corridors: light grey, orange, red; debris pieces and barriers in the scene take the same colours."""
 TRUE_COLOR: Rgb = (40, 120, 255)
 ESTIMATE_COLOR: Rgb = (0, 220, 230)
-DIRECTION_COLOR: Rgb = (130, 175, 255)
+DIRECTION_RAMP: tuple[Rgb, Rgb] = ((200, 225, 255), (30, 70, 210))
+"""Step arrows go from pale (step 0) to deep blue (step `DIRECTION_RAMP_STEPS` and later): the order reads at a glance."""
+DIRECTION_RAMP_STEPS = 24
 WALL_COLOR: Rgb = (130, 130, 140)
 DEBRIS_COLOR: Rgb = OBSTACLE_COLORS[Obstacle.PARTIAL]
 BARRIER_COLOR: Rgb = OBSTACLE_COLORS[Obstacle.BLOCKED]
@@ -164,7 +170,7 @@ LEGEND_TEXT = """\
 * **node disk** — visibility: green high · yellow low · brown near-zero
 * **corridor** — obstacle: light grey none · orange partial (debris) · red blocked (barrier); label: battery cost
 * **robot** — blue disk, arrow = heading; **EKF estimate** — cyan dot, cyan ring = 2σ covariance
-* **trail** — blue driven path, cyan estimate; numbered arrows = step *k*, to the right of travel
+* **trail** — blue driven path, cyan estimate; arrows = each step's direction, to the right of travel, pale (early) to deep blue (late); hover one for its step
 * **magenta point** — a failed step, labelled with its reason
 * grey lines — walls; white dots — beacons
 
@@ -229,6 +235,12 @@ def yaw_quaternions(yaw: np.ndarray) -> np.ndarray:
     """(N, 4) xyzw rotations about +z."""
     half = np.asarray(yaw, np.float64) / 2
     return np.column_stack([np.zeros_like(half), np.zeros_like(half), np.sin(half), np.cos(half)]).astype(np.float32)
+
+
+def step_color(step: int) -> Rgb:
+    a, b = DIRECTION_RAMP
+    f = min(step / DIRECTION_RAMP_STEPS, 1.0)
+    return tuple(round(x + (y - x) * f) for x, y in zip(a, b))  # type: ignore[return-value]
 
 
 def direction_arrow(path: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -370,10 +382,10 @@ def default_blueprint() -> rrb.Blueprint:
         rrb.Vertical(
             rrb.Horizontal(
                 rrb.Spatial2DView(name="map", origin="world",
-                                  contents=["+ $origin/**", f"- {SCENE_3D}/**"],
+                                  contents=["+ $origin/**", f"- {SCENE_3D}/**", f"- {ROBOT_CHASSIS}"],
                                   overrides={TRAJECTORY_TRUE: trail, TRAJECTORY_ESTIMATE: trail,
                                              TRAJECTORY_DIRECTION: trail}),
-                rrb.Spatial3DView(name="3D scene", origin="world", contents=[f"+ {SCENE_3D}/**", f"+ {ROBOT_BODY}"]),
+                rrb.Spatial3DView(name="3D scene", origin="world", contents=[f"+ {SCENE_3D}/**", f"+ {ROBOT_CHASSIS}"]),
                 rrb.Vertical(
                     rrb.GraphView(name="induced graph", origin=GRAPH,
                                   force_link=rrb.archetypes.ForceLink(**still),
@@ -383,7 +395,7 @@ def default_blueprint() -> rrb.Blueprint:
                                   force_center=rrb.archetypes.ForceCenter(**still)),
                     rrb.TextDocumentView(name="legend", origin=LEGEND),
                     row_shares=[3, 2]),
-                column_shares=[4, 3, 2]),
+                column_shares=[4, 3, 3]),
             rrb.Horizontal(
                 rrb.Grid(rrb.TimeSeriesView(name="battery", origin=BATTERY),
                          rrb.TimeSeriesView(name="localization confidence", origin=CONFIDENCE),
@@ -393,7 +405,8 @@ def default_blueprint() -> rrb.Blueprint:
                 rrb.TextDocumentView(name="step", origin=DECISION_STEP),
                 column_shares=[3, 2, 2]),
             row_shares=[3, 2]),
-        rrb.TimePanel(timeline=DECISION))
+        rrb.TimePanel(timeline=DECISION, state="collapsed"),
+        rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"))
 
 
 # --- the recorder --------------------------------------------------------------------------------
@@ -523,8 +536,9 @@ class TrialRecorder:
             failed_at = here if aim is None else here + FAILURE_ALONG_HOP * (np.asarray(aim) - here)
         arrow = direction_arrow(np.asarray(path, float))
         if arrow is not None:
-            self._row(TRAJECTORY_DIRECTION, rr.Arrows2D, origins=arrow[0], vectors=arrow[1], labels=str(record.step),
-                      colors=DIRECTION_COLOR, draw_order=DRAW_ORDER["direction"])
+            self._row(TRAJECTORY_DIRECTION, rr.Arrows2D, origins=arrow[0], vectors=arrow[1],
+                      labels=f"step {record.step}", show_labels=False, colors=step_color(record.step),
+                      draw_order=DRAW_ORDER["direction"])
         if not e.success:
             self._mark_failure(record.step, failed_at, e.failure_reason or "refused, no reason in the paper profile")
         graph = self._world.graph()
@@ -597,8 +611,8 @@ class TrialRecorder:
         rec.log(ROBOT, rr.Points2D.from_fields(colors=[TRUE_COLOR], radii=[ROBOT_RADIUS_M],
                                                draw_order=DRAW_ORDER["robot"]), static=True)
         rec.log(ROBOT_BODY, rr.Arrows2D(origins=[(0.0, 0.0)], vectors=[(HEADING_ARROW_M, 0.0)], colors=LANDMARK_COLOR,
-                                        radii=0.04, draw_order=DRAW_ORDER["heading"]),
-                rr.Boxes3D(centers=[scene.robot_offset_m], half_sizes=[scene.robot_half_m], colors=TRUE_COLOR,
+                                        radii=0.04, draw_order=DRAW_ORDER["heading"]), static=True)
+        rec.log(ROBOT_CHASSIS, rr.Boxes3D(centers=[scene.robot_offset_m], half_sizes=[scene.robot_half_m], colors=TRUE_COLOR,
                            fill_mode=rr.components.FillMode.Solid), static=True)
         rec.log(TRAJECTORY_TRUE, rr.LineStrips2D.from_fields(colors=[TRUE_COLOR], radii=[TRAIL_RADIUS_M],
                                                              draw_order=DRAW_ORDER["trail"]), static=True)
@@ -607,6 +621,8 @@ class TrialRecorder:
                                   (COST_REALIZED, "realized", TRUE_COLOR)):
             rec.log(path, rr.SeriesLines(names=name, colors=color), static=True)
         rec.log(LEGEND, rr.TextDocument(LEGEND_TEXT, media_type=rr.MediaType.MARKDOWN), static=True)
+        # The 2D view draws +y down; a left-handed z-up 3D view then shows the scene as the map does.
+        rec.log(WORLD, rr.ViewCoordinates.LEFT_HAND_Z_UP, static=True)
 
     def _log_physical_styles(self) -> None:
         """Styles of the PHYSICAL_ONLY entities, on the first samples (so graph-world files lack them)."""

@@ -29,13 +29,18 @@ from memoguard.sim.runner import run_episode
 from memoguard.sim.scenario import save_scenario
 from memoguard.sim.runspec import RunSpec, build_runtime
 from memoguard.viz import recording as R
-from memoguard.viz.recording import TrialRecorder, covariance_ellipses, decision_text, node_positions, thin
+from memoguard.viz.recording import (TrialRecorder, covariance_ellipses, decision_markdown, decision_text,
+                                     direction_arrow, node_positions, run_ends, thin)
 from memoguard.records import PhysicsSamples
 from memoguard.sim.static_scene import OrientedBox, StaticScene
 
 ROOT = Path(__file__).resolve().parents[2]
 RERUN = Path(sys.executable).with_name("rerun")
 GRAPH_WORLD_PATHS = [p for p in R.ENTITY_PATHS if p not in R.PHYSICAL_ONLY]
+REQUIRED = {"Arrows2D": "vectors", "Points2D": "positions", "LineStrips2D": "strips", "Points3D": "positions",
+            "LineStrips3D": "strips", "Boxes3D": "half_sizes", "GraphNodes": "node_ids", "TextLog": "text",
+            "TextDocument": "text", "Scalars": "scalars"}
+"""Each archetype's required component: the viewer reports an entity with the others but not this one."""
 
 
 # --- helpers -------------------------------------------------------------------------------------
@@ -93,6 +98,43 @@ def present(entities: dict, path: str) -> bool:
     return any(e == path or e.startswith(path + "/") for e in entities)
 
 
+def statics(chunks: list, component: str) -> list:
+    return [v for c in chunks if c.is_static and component in c.to_record_batch().schema.names
+            for v in c.to_record_batch().column(component).to_pylist() if v is not None]
+
+
+def blueprint_views(path: Path) -> dict[str, dict]:
+    """The default blueprint's views by name: class, origin and contents query, read back from the file."""
+    reader = RrdReader(path)
+    (store,) = reader.blueprints()
+    props: dict[str, dict] = defaultdict(dict)
+    for chunk in reader.stream(store=store).to_chunks():
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            if name.startswith(("ViewBlueprint:", "ViewContents:query")):
+                props[chunk.entity_path.lstrip("/").removesuffix("/ViewContents")][name] = batch.column(name)[0].as_py()
+    return {v["ViewBlueprint:display_name"][0]: {"class": v["ViewBlueprint:class_identifier"][0],
+                                                 "origin": v["ViewBlueprint:space_origin"][0],
+                                                 "query": v["ViewContents:query"]}
+            for v in props.values() if "ViewBlueprint:display_name" in v}
+
+
+def shown(view: dict, entities) -> set[str]:
+    """The entities a view's contents query selects: the most specific matching rule wins, an exclusion on a tie."""
+    rules = []
+    for rule in view["query"]:
+        sign, expr = (rule[0], rule[2:]) if rule[:2] in ("+ ", "- ") else ("+", rule)
+        expr = expr.replace("$origin", view["origin"]).strip("/")
+        subtree = expr.endswith("/**") or expr == "**"
+        rules.append((sign, expr.removesuffix("**").rstrip("/"), subtree))
+
+    def picked(e: str) -> bool:
+        hits = [(len(root) + (0 if sub else 0.5), sign == "+") for sign, root, sub in rules
+                if e == root or (sub and (not root or e.startswith(root + "/")))]
+        return bool(hits) and min(hits, key=lambda h: (-h[0], h[1]))[1]
+    return {e for e in entities if picked(e)}
+
+
 def verify(path: Path) -> subprocess.CompletedProcess:
     assert RERUN.is_file(), f"the rerun CLI is not next to {sys.executable}"
     return subprocess.run([str(RERUN), "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
@@ -129,7 +171,12 @@ def test_graph_world_trial_records_every_non_physical_path_and_the_battery_serie
     robot = [v[0] for _, v in series(entities[R.ROBOT], "Points2D:positions", R.DECISION)]
     assert robot == [list(positions[scenario.start_node])] + [list(positions[s.execution.result_node])
                                                               for s in result.steps]
+    body = [v[0] for _, v in series(entities[R.ROBOT_BODY], "Transform3D:translation", R.DECISION)]
+    assert [b[:2] for b in body] == robot and all(b[2] == 0.0 for b in body)  # the body goes where the robot is
     assert RrdReader(path).blueprints(), "the default blueprint is not in the file"
+    (labels,) = statics(entities[R.MAP_CORRIDOR_COSTS], "Points2D:labels")
+    assert labels == [f"{e.battery_cost:.2f}" + ("" if e.obstacle == "none" else f" {e.obstacle}")
+                      for e in scenario.edges]
     trial = texts(entities[R.TRIAL])
     assert scenario.id in trial[0] and trial[-1].startswith(result.termination)
 
@@ -170,6 +217,14 @@ def test_decision_log_explains_memory_contracts_fallback_and_cost(tmp_path, scen
     assert f"fallback: {step.decision.fallback.reasoner}" in text
     assert (f"predicted {step.execution.predicted_cost:.3f}, realized {step.execution.realized_cost:.3f}"
             in text)
+    # the same step in full, as the document beside the log shows it: a table row per contract, with its margin
+    docs = [v[0] for _, v in series(read(path)[R.DECISION_STEP], "TextDocument:text", R.DECISION)]
+    assert docs == [decision_markdown(s) for s in result.steps]
+    doc = docs[step.step]
+    assert f"**score {memory.score:.3f}**" in doc and f"**fallback** {step.decision.fallback.reasoner}" in doc
+    for check in step.decision.verdict.checks:
+        assert (f"| {check.name} | {'pass' if check.passed else '**FAIL**'} | {check.score:.3f} | {check.threshold:.3f} | "
+                f"{check.signed_margin:.3f} | {check.reason}") in doc
 
 
 def test_trials_in_one_process_do_not_mix(tmp_path, scenario, runtime):
@@ -181,6 +236,87 @@ def test_trials_in_one_process_do_not_mix(tmp_path, scenario, runtime):
         entities = read(path)
         assert scalars(entities[R.BATTERY]) == [scenario.battery] + [s.execution.battery_after for s in result.steps]
         assert all(f" · {result.policy} · " in t for t in texts(entities[R.DECISIONS]))
+
+
+class _FailedStepRecorder(TrialRecorder):
+    """Sees step 2 fail where it started, as the world reports a move that did not get through."""
+
+    def on_step(self, record, state):
+        if record.step == 2:
+            e = record.execution
+            record = replace(record, execution=replace(e, success=False, failure_reason="movement_failed",
+                                                       result_node=e.from_node, attempted_to_node=e.result_node))
+        super().on_step(record, state)
+
+
+def test_a_failed_step_is_marked_on_the_map_with_its_reason(tmp_path, scenario, runtime):
+    path = tmp_path / "failed.rrd"
+    result = record(path, scenario, runtime, recorder=_FailedStepRecorder)
+    entities = read(path)
+    reasons = {s.step: s.execution.failure_reason for s in result.steps if not s.execution.success}
+    reasons[2] = "movement_failed"
+    failed = sorted(reasons)
+    markers = series(entities[R.FAILURES], "Points2D:positions", R.DECISION)
+    assert [t for t, _ in markers] == [k + 1 for k in failed]  # from the decision point after each failure on
+    labels = series(entities[R.FAILURES], "Points2D:labels", R.DECISION)
+    assert labels[-1][1] == [f"step {k}: {reasons[k]}" for k in failed]  # every failure so far stays on the map
+    e = result.steps[2].execution
+    positions = layout_for(scenario.map_class).positions
+    a, b = np.array(positions[e.from_node]), np.array(positions[e.result_node])
+    assert np.allclose(markers[-1][1][failed.index(2)], a + R.FAILURE_ALONG_HOP * (b - a))
+    doc = [v[0] for _, v in series(entities[R.DECISION_STEP], "TextDocument:text", R.DECISION)][2]
+    assert "FAILED: movement_failed" in doc
+
+
+@pytest.mark.parametrize("world", ["graph", "physical"])
+def test_every_drawn_archetype_has_its_required_data(tmp_path, scenario, runtime, world):
+    """A style logged without the data (Arrows2D colours and no vectors) is an error in the viewer."""
+    path = tmp_path / f"{world}.rrd"
+    stand_in = _StandInPhysicalWorld(SimConfig(), profile_named("default"), scenario.map_class) if world == "physical" else None
+    record(path, scenario, runtime, world=stand_in, recorder=_FailedStepRecorder)
+    missing = []
+    for entity, chunks in read(path).items():
+        names = {n for c in chunks for n in c.to_record_batch().schema.names}
+        missing += [f"{entity}: {a} without {req}" for a, req in REQUIRED.items()
+                    if any(n.startswith(f"{a}:") for n in names) and f"{a}:{req}" not in names]
+    assert not missing
+
+
+def test_the_default_layout_shows_map_3d_scene_graph_series_and_decisions(tmp_path, scenario, runtime):
+    world = _StandInPhysicalWorld(SimConfig(), profile_named("default"), scenario.map_class)
+    path = tmp_path / "layout.rrd"
+    record(path, scenario, runtime, world=world)
+    views, entities = blueprint_views(path), set(read(path))
+    assert {name: v["class"] for name, v in views.items()} == {
+        "map": "2D", "3D scene": "3D", "induced graph": "Graph", "legend": "TextDocument", "battery": "TimeSeries",
+        "localization confidence": "TimeSeries", "step cost: predicted vs realized": "TimeSeries",
+        "power (W)": "TimeSeries", "decisions": "TextLog", "step": "TextDocument"}
+    on_map = shown(views["map"], entities)
+    assert {R.ROBOT, R.ROBOT_BODY, R.ROBOT_ESTIMATE, R.TRAJECTORY_TRUE, R.TRAJECTORY_ESTIMATE, R.TRAJECTORY_DIRECTION,
+            R.MAP_NODES, R.MAP_CORRIDORS, R.MAP_CORRIDOR_COSTS, R.MAP_WALLS, R.MAP_DEBRIS, R.MAP_BARRIERS,
+            R.MAP_LANDMARKS} <= on_map
+    assert not any(e.startswith(R.SCENE_3D) for e in on_map) and R.ROBOT_CHASSIS not in on_map, "3D content in 2D"
+    assert shown(views["3D scene"], entities) == {R.ROBOT_CHASSIS, R.SCENE_3D_WALLS, R.SCENE_3D_DEBRIS,
+                                                  R.SCENE_3D_BARRIERS, R.SCENE_3D_BEACONS, R.SCENE_3D_NODES,
+                                                  R.SCENE_3D_CORRIDORS}
+    assert shown(views["induced graph"], entities) == {R.GRAPH, R.GRAPH_OBSTACLES}
+    assert shown(views["legend"], entities) == {R.LEGEND}
+    assert shown(views["decisions"], entities) == {R.DECISIONS, R.TRIAL}
+    assert shown(views["step"], entities) == {R.DECISION_STEP}
+    assert shown(views["power (W)"], entities) == {R.POWER}
+    assert shown(views["step cost: predicted vs realized"], entities) == {R.COST_PREDICTED, R.COST_REALIZED}
+    assert all(present(entities, p) for p in R.DEBUG_PATHS), sorted(entities)
+
+
+def test_legend_names_colours_that_mean_one_thing_each(tmp_path, scenario, runtime):
+    path = tmp_path / "legend.rrd"
+    record(path, scenario, runtime)
+    ((legend,),) = statics(read(path)[R.LEGEND], "TextDocument:text")
+    for word in ("green", "yellow", "brown", "light grey", "orange", "red", "blue", "cyan", "magenta", "beacons"):
+        assert word in legend
+    meanings = [*R.VISIBILITY_COLORS.values(), *R.OBSTACLE_COLORS.values(), R.TRUE_COLOR, R.ESTIMATE_COLOR,
+                R.FAILURE_COLOR, R.WALL_COLOR, R.LANDMARK_COLOR]
+    assert len(set(meanings)) == len(meanings)
 
 
 def test_rows_drained_mid_trial_read_back_the_same(tmp_path, scenario, runtime, monkeypatch):
@@ -293,6 +429,31 @@ def test_physical_samples_and_scene_fill_every_entity_path(tmp_path, scenario, r
     assert len(ellipses) >= n * (int(world.STEP_S * R.ELLIPSE_RATE_HZ) + 1)  # the outline at a lower rate
     assert len(series(entities[R.ROBOT_ESTIMATE], "Points2D:positions", R.SIM_TIME)) >= n * per_step
     assert "physics: 2.00 s, 40.0 J" in texts(entities[R.DECISIONS])[0]
+    # power on the default timeline too: each step's mean (the stand-in's 20 + t W over 2 s)
+    assert [t for t, _ in series(entities[R.POWER], "Scalars:scalars", R.DECISION)] == list(range(1, n + 1))
+    assert scalars(entities[R.POWER]) == pytest.approx([21.0] * n)
+    # the body's pose at the thinned rate on sim_time, where the robot's position is
+    body = series(entities[R.ROBOT_BODY], "Transform3D:translation", R.SIM_TIME)
+    robot = series(entities[R.ROBOT], "Points2D:positions", R.SIM_TIME)
+    assert len(body) >= n * per_step and [t for t, _ in body] == [t for t, _ in robot]
+    assert np.allclose([v[0][:2] for _, v in body], [v[0] for _, v in robot])
+    # the robot and its estimate at every decision point, drawn above the node disks they sit on
+    assert [t for t, _ in series(entities[R.ROBOT], "Points2D:positions", R.DECISION)] == list(range(n + 1))
+    assert [t for t, _ in series(entities[R.ROBOT_ESTIMATE], "Points2D:positions", R.DECISION)] == list(range(1, n + 1))
+    (nodes,) = statics(entities[R.MAP_NODES], "Points2D:draw_order")
+    (robot_order,) = statics(entities[R.ROBOT], "Points2D:draw_order")
+    (estimate_order,) = statics(entities[R.ROBOT_ESTIMATE], "Points2D:draw_order")
+    (ellipse_order,) = statics(entities[R.ROBOT_ESTIMATE], "LineStrips2D:draw_order")
+    assert nodes < robot_order < estimate_order < ellipse_order
+    # the scene in 3D: a wall-high box per wall, the debris and barrier boxes, beacons at their height
+    scene = world.static_scene()
+    (halves,) = statics(entities[R.SCENE_3D_WALLS], "Boxes3D:half_sizes")
+    assert np.allclose(halves, [[10.0, scene.wall_thickness_m / 2, scene.wall_height_m / 2]] * 2)
+    (centers,) = statics(entities[R.SCENE_3D_BARRIERS], "Boxes3D:centers")
+    assert np.allclose(centers, [[17.5, 0.0, scene.wall_height_m / 2]])
+    (beacons,) = statics(entities[R.SCENE_3D_BEACONS], "Points3D:positions")
+    assert np.allclose(beacons, [[0.95, 0.95, scene.beacon_height_m], [9.05, -0.95, scene.beacon_height_m]])
+    assert np.allclose(statics(entities[R.ROBOT_CHASSIS], "Boxes3D:half_sizes"), [[scene.robot_half_m]])
 
 
 # --- pieces --------------------------------------------------------------------------------------
@@ -302,6 +463,20 @@ def test_thin_keeps_at_most_max_rate():
     assert len(kept) == int(R.MAX_RATE_HZ) + 1 and np.diff(kept).min() >= 1 / R.MAX_RATE_HZ - 1e-9
     exact = np.arange(0, 51) / R.MAX_RATE_HZ
     assert len(thin(exact)) == len(exact)  # already at 50 Hz: nothing dropped to rounding
+
+
+def test_a_leg_driven_both_ways_gets_two_arrows_side_by_side():
+    there = direction_arrow(np.array([[0.0, 0.0], [2.0, 0.0], [4.0, 0.0]]))
+    back = direction_arrow(np.array([[4.0, 0.0], [0.0, 0.0]]))
+    assert np.allclose(there[1], [R.DIRECTION_ARROW_M, 0.0]) and np.allclose(back[1], [-R.DIRECTION_ARROW_M, 0.0])
+    assert np.allclose(there[0] + there[1] / 2, [2.0, -R.LANE_OFFSET_M])  # centred beside the midpoint, to the right
+    assert np.allclose(back[0] + back[1] / 2, [2.0, R.LANE_OFFSET_M])
+    assert direction_arrow(np.array([[1.0, 1.0], [1.0, 1.0]])) is None  # a wait or a scan draws no arrow
+
+
+def test_run_ends_keep_a_piecewise_constant_series_drawn_the_same():
+    assert run_ends(np.array([5.0, 5.0, 5.0, 7.0, 7.0, 3.0])).tolist() == [0, 2, 3, 4, 5]
+    assert run_ends(np.array([1.0, 2.0, 3.0])).tolist() == [0, 1, 2]
 
 
 def test_covariance_ellipse_has_the_sigma_semi_axes():
