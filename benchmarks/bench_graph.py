@@ -1,9 +1,14 @@
 """Graph-world throughput per policy and retrieval latency vs bank size, each against a naive baseline
 measured in the same run.
 
-    python benchmarks/bench_graph.py [--trials N] [--sizes 12000,100000,1000000]
+    python benchmarks/bench_graph.py [--trials N] [--sizes 12000,100000,1000000] [--bank BANK] [--retrieval-only]
 
-Reads the reference's 179 filtered scenarios (../shared/reference) when present, else generates 180.
+Reads the reference's 179 filtered scenarios (../shared/reference) when present, else generates 180;
+`--bank` reads a saved bank (JSON or columnar) instead of building the nominal one. Retrieval is timed
+three ways per bank size: *first* — the first queries of a freshly built index (nothing cached);
+*cold* — the first query on a graph the retriever has never seen (what a new trial pays; caches that
+do not depend on the graph, e.g. the agent part per battery range, may be warm); *warm* — the same
+query again (a cache hit). The naive per-memory loop is timed on the cold queries.
 One core: everything runs in this process.
 """
 
@@ -77,34 +82,51 @@ def queries(traps, n, rng):
     out = []
     for _ in range(n):
         s = rng.choice(traps)
-        g = s.graph()
+        g = s.graph(SimConfig())
         state = RobotState(rng.choice(list(g.nodes)), rng.uniform(20, 100), rng.uniform(0.5, 1.0))
         out.append((state, g, s.mission))
     return out
 
 
-def time_per_call(fn, items, repeat=3):
+def time_per_call(fn, items, repeat=3, clock=time.perf_counter):
     best = float("inf")
     for _ in range(repeat):
-        t = time.perf_counter()
+        t = clock()
         for item in items:
             fn(*item)
-        best = min(best, (time.perf_counter() - t) / len(items))
+        best = min(best, (clock() - t) / len(items))
     return best
+
+
+def cpu_per_call(fn, items, repeat=3):
+    """Seconds of this process's CPU per call: other load on shared cores does not inflate it."""
+    return time_per_call(fn, items, repeat, time.process_time)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--trials", type=int, default=5, help="trials per trap scenario for the throughput test")
     ap.add_argument("--sizes", default="12000,100000,1000000")
+    ap.add_argument("--bank", default=None, help="a saved bank to use (default: build the nominal one)")
+    ap.add_argument("--retrieval-only", action="store_true", help="skip the throughput sweeps")
     args = ap.parse_args()
     config = SimConfig()
     clean = clean_scenarios()
     traps = make_traps(clean, 0)
     spec = RunSpec()
-    bank = build_bank(clean, NOMINAL_BANK_POLICIES, 50, 0, spec, progress=False)
+    if args.bank:
+        bank = MemoryBank.load(args.bank)
+        print(f"bank: {len(bank)} memories ({args.bank})\n")
+    else:
+        bank = build_bank(clean, NOMINAL_BANK_POLICIES, 50, 0, spec, progress=False)
+        print(f"bank: {len(bank)} memories (nominal recipe, 50 trials × {len(clean)} scenarios)\n")
+    if not args.retrieval_only:
+        throughput(bank, traps, spec, config, args.trials)
+    retrieval_latency(bank, traps, config, [int(n) for n in args.sizes.split(",")])
+
+
+def throughput(bank: MemoryBank, traps, spec: RunSpec, config: SimConfig, trials: int) -> None:
     runtime = build_runtime(spec, bank)
-    print(f"bank: {len(bank)} memories (nominal recipe, 50 trials × {len(clean)} scenarios)\n")
 
     print("graph-world throughput, one core, full bank:")
     retriever, spent = runtime.retriever, [0.0, 0]
@@ -122,31 +144,37 @@ def main() -> None:
         policy, world = make_policy(name, runtime), GraphWorld(config, DEFAULT)
         steps, t = 0, time.perf_counter()
         for s in traps:
-            for k in range(args.trials):
+            for k in range(trials):
                 steps += len(run_episode(world, policy, s, trial_seed(0, s.id, k)).steps)
         dt = time.perf_counter() - t
-        n = len(traps) * args.trials
+        n = len(traps) * trials
         print(f"  {name:18s} {n / dt:8.0f} trials/s  {1e6 * dt / steps:6.1f} µs/step")
     retriever.retrieve = plain_retrieve
     print(f"  retrieval inside these sweeps: {1e6 * spent[0] / max(spent[1], 1):.1f} µs per decision "
           f"over {spent[1]} decisions ({len(bank)} memories)")
 
-    print("\nretrieval latency per decision (top-1, phase mask), columnar vs naive loop:")
+
+
+def retrieval_latency(bank: MemoryBank, traps, config: SimConfig, sizes: list[int]) -> None:
+    print("\nretrieval CPU time per decision (top-1, phase mask), columnar vs naive loop on the cold queries:")
     rng = random.Random(1)
-    for size in map(int, args.sizes.split(",")):
+    allowed = allowed_actions(False)
+    for size in sizes:
         big = scaled_bank(bank, size)
+        big.columns  # the bank's arrays: read from a columnar file, else built once per bank, not per index
         t = time.perf_counter()
         retriever = Retriever(big, config)
         build = time.perf_counter() - t
-        qs = queries(traps, 300, rng)
-        allowed = allowed_actions(False)
-        cold_qs = [(st, replace_graph(g), m) for st, g, m in qs]  # graphs the retriever has not cached yet
-        ours_cold = time_per_call(lambda st, g, m: retriever.retrieve(st, g, m, allowed), cold_qs, repeat=1)
-        ours = time_per_call(lambda st, g, m: retriever.retrieve(st, g, m, allowed), qs)
+        call = lambda st, g, m: retriever.retrieve(st, g, m, allowed)  # noqa: E731
+        qs = queries(traps, 1000, rng)
+        first = cpu_per_call(call, [(st, replace_graph(g), m) for st, g, m in qs], repeat=1)
+        cold = min(cpu_per_call(call, [(st, replace_graph(g), m) for st, g, m in qs], repeat=1) for _ in range(3))
+        warm = cpu_per_call(call, qs)
         naive_qs = qs[: max(3, 3000000 // size)]
-        naive = time_per_call(lambda st, g, m: naive_retrieve(big.memories, st, g, m, allowed, config), naive_qs, 1)
-        print(f"  {size:>9,d} memories: {1e6 * ours:8.1f} µs warm, {1e6 * ours_cold:8.1f} µs cold graph, "
-              f"naive {1e6 * naive:10.1f} µs  → {naive / ours:7.0f}× (index build {build:.1f} s)")
+        naive = cpu_per_call(lambda st, g, m: naive_retrieve(big.memories, st, g, m, allowed, config), naive_qs, 1)
+        print(f"  {size:>9,d} memories: first {1e6 * first:6.1f} µs, cold {1e6 * cold:6.1f} µs, "
+              f"warm {1e6 * warm:5.1f} µs; naive {1e6 * naive:10.1f} µs = {naive / cold:6.0f}× cold "
+              f"(index build {build:.2f} s)")
 
 
 def replace_graph(g):

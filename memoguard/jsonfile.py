@@ -31,7 +31,7 @@ def parse_json(text: str, where: str) -> Any:
 def read_json(path: str | os.PathLike, what: str) -> Any:
     """The JSON document in `path` (`what` it is, e.g. "scenario", names it in the error)."""
     path = Path(path)
-    return decode_json(_read_bytes(path, what), str(path), what)
+    return decode_json(read_bytes(path, what), str(path), what)
 
 
 def read_table(path: str | os.PathLike, what: str) -> Any:
@@ -39,7 +39,7 @@ def read_table(path: str | os.PathLike, what: str) -> Any:
     path = Path(path)
     if path.suffix.lower() != ".toml":
         return read_json(path, what)
-    text = _utf8(_read_bytes(path, what), str(path), what)
+    text = _utf8(read_bytes(path, what), str(path), what)
     try:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
@@ -51,9 +51,10 @@ def decode_json(raw: bytes, where: str, what: str) -> Any:
     return parse_json(_utf8(raw, where, what), where)
 
 
-def _read_bytes(path: Path, what: str) -> bytes:
+def read_bytes(path: str | os.PathLike, what: str) -> bytes:
+    """The bytes of an input file (`what` it is names it in the error), for formats chosen by content."""
     try:
-        return path.read_bytes()
+        return Path(path).read_bytes()
     except OSError as err:
         raise MemoGuardError(f"{path}: cannot read {what} ({err.strerror or err})") from None
 

@@ -9,7 +9,8 @@
 
 The bank file is versioned JSON written atomically; it is validated on load. Version 2 adds the
 reuse records and the bank's provenance (how it was built, then every update); version 1 files and
-the reference's list format (spec §14.1) load too.
+the reference's list format (spec §14.1) load too. The same bank saved as `.npz` is columnar binary
+(memoguard/columns.py: ~10× faster to load); the loader tells the two apart by content.
 """
 
 from __future__ import annotations
@@ -18,19 +19,26 @@ import math
 import os
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 from memoguard.actions import Action
-from memoguard.atomic import write_json_atomic
+from memoguard.atomic import write_bytes_atomic, write_json_atomic
 from memoguard.config import CONFIDENCE_LEVELS, OBSTACLES, VISIBILITIES
 from memoguard.errors import MemoGuardError
-from memoguard.jsonfile import read_json
+from memoguard.jsonfile import decode_json, read_bytes
 from memoguard.pathrisk import PathRiskProfile
 from memoguard.vocabulary import Obstacle, Visibility
+
+if TYPE_CHECKING:
+    from memoguard.columns import MemoryColumns
 
 BANK_FORMAT = "memoguard.memory_bank"
 BANK_VERSION = 2
 READABLE_VERSIONS = (1, 2)
+COLUMNAR_SUFFIX = ".npz"
+"""`MemoryBank.save` writes the columnar binary layout to a path with this suffix, JSON to any other."""
+COLUMNAR_MAGIC = b"PK\x03\x04"
+"""How a columnar bank file starts (an .npz is a zip archive); a JSON bank starts with text."""
 
 
 @dataclass(frozen=True)
@@ -233,8 +241,9 @@ class MemoryBank:
     """An ordered, immutable collection of memories; order matters for retrieval ties."""
 
     def __init__(self, memories: Iterable[EpisodicMemory], recipe: dict[str, Any] | None = None,
-                 provenance: Sequence[dict[str, Any]] = ()):
+                 provenance: Sequence[dict[str, Any]] = (), columns: "MemoryColumns | None" = None):
         self.memories: tuple[EpisodicMemory, ...] = tuple(memories)
+        self._columns = columns
         self.recipe = dict(recipe or {})
         """How the bank was built (policy, trials, seed, profile, world), stored in the file."""
         self.provenance: tuple[dict[str, Any], ...] = tuple(provenance)
@@ -246,32 +255,56 @@ class MemoryBank:
     def __iter__(self):
         return iter(self.memories)
 
-    def to_json(self) -> dict[str, Any]:
+    @property
+    def columns(self) -> "MemoryColumns":
+        """The memories as arrays (what retrieval indexes), read from a columnar file or built once."""
+        if self._columns is None:
+            from memoguard.columns import columns_of
+            self._columns = columns_of(self.memories)
+        return self._columns
+
+    def _header(self) -> dict[str, Any]:
         return {"format": BANK_FORMAT, "version": BANK_VERSION, "recipe": self.recipe,
-                "provenance": list(self.provenance), "memories": [memory_to_json(m) for m in self.memories]}
+                "provenance": list(self.provenance)}
+
+    def to_json(self) -> dict[str, Any]:
+        return {**self._header(), "memories": [memory_to_json(m) for m in self.memories]}
 
     def save(self, path: str | os.PathLike) -> None:
-        write_json_atomic(path, self.to_json(), indent=None)
+        """Atomically, as columnar binary to a `.npz` path, else as JSON."""
+        if Path(path).suffix.lower() == COLUMNAR_SUFFIX:
+            from memoguard.columns import encode
+            write_bytes_atomic(path, encode(self.memories, self._header()))
+        else:
+            write_json_atomic(path, self.to_json(), indent=None)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "MemoryBank":
-        path = Path(path)
-        data = read_json(path, "memory bank")
+        """A JSON or columnar bank file (told apart by its first bytes), validated."""
+        raw = read_bytes(path, "memory bank")
+        columnar = raw.startswith(COLUMNAR_MAGIC)
+        data = None if columnar else decode_json(raw, str(path), "memory bank")
         try:
-            return cls.from_json(data)
+            return cls.from_columnar(raw) if columnar else cls.from_json(data)
         except MemoGuardError as err:
             raise MemoGuardError(f"{path}: {err}") from None
+
+    @classmethod
+    def from_columnar(cls, raw: bytes) -> "MemoryBank":
+        from memoguard.columns import decode
+        header, memories, columns = decode(raw)
+        _check_header(header)
+        provenance = header.get("provenance", [])
+        if not isinstance(provenance, list):
+            raise MemoGuardError("provenance: expected a list")
+        return cls(memories, header.get("recipe", {}), provenance, columns)
 
     @classmethod
     def from_json(cls, data: Any) -> "MemoryBank":
         if isinstance(data, list):  # the reference's plain list of records
             records, recipe = data, {"source": "reference-format list"}
         elif isinstance(data, dict):
-            if data.get("format") != BANK_FORMAT:
-                raise MemoGuardError(f"format: expected {BANK_FORMAT!r}, got {data.get('format')!r}")
-            if data.get("version") not in READABLE_VERSIONS:
-                raise MemoGuardError(f"version: unsupported bank version {data.get('version')!r} "
-                                     f"(this build reads {', '.join(map(str, READABLE_VERSIONS))})")
+            _check_header(data)
             records, recipe = _field(data, "memories", "bank"), data.get("recipe", {})
             provenance = data.get("provenance", [])
             if not isinstance(records, list):
@@ -282,3 +315,11 @@ class MemoryBank:
             raise MemoGuardError("expected a memory bank object or a list of memory records")
         return cls((memory_from_json(r, f"memories[{i}]") for i, r in enumerate(records)), recipe,
                    provenance if isinstance(data, dict) else ())
+
+
+def _check_header(data: dict[str, Any]) -> None:
+    if data.get("format") != BANK_FORMAT:
+        raise MemoGuardError(f"format: expected {BANK_FORMAT!r}, got {data.get('format')!r}")
+    if data.get("version") not in READABLE_VERSIONS:
+        raise MemoGuardError(f"version: unsupported bank version {data.get('version')!r} "
+                             f"(this build reads {', '.join(map(str, READABLE_VERSIONS))})")

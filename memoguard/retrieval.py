@@ -3,9 +3,16 @@
 S_ret = λ_env·S_env + λ_agent·S_agent. S_env ("one step") compares the current node's visibility
 and the current state of the remembered hop's edge (obstacle, cost) with what the memory saw;
 S_agent compares battery range and localisation level. Only memories of the same target and the
-same current node are eligible, so the bank is grouped by (target, node) once. The environment part
-depends only on (graph, node), so it is cached per graph; the agent part per (battery range,
-confidence level). A decision then costs a mask and an argmax.
+same current node are eligible, so the bank is grouped by (target, node) once, from its columns.
+
+Inside a group a memory's score depends only on its environment key (visibility, obstacle, edge
+cost, hop) and agent key (battery range, confidence level), and its place among equal scores only
+on its action, success rate, successes and bank order. Memories sharing both keys and the action
+form a *cell* whose best member is known in advance, and cells are stored best member first. A
+first query on a new graph therefore scores the group's few distinct environment keys (the
+graph's part: the node's visibility, each remembered hop's edge), adds the agent part (cached
+per battery range and level, it does not depend on the graph), and takes the first best allowed
+cell: work in the number of distinct situations, not of memories. Answers are cached per graph.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from memoguard.actions import ALL_ACTIONS, Action
+from memoguard.columns import NO_STRING, MemoryColumns
 from memoguard.config import SimConfig
 from memoguard.graph import TopoGraph
 from memoguard.memory import EpisodicMemory, MemoryBank, battery_range
@@ -27,6 +35,9 @@ VISIBILITY_RANK = {Visibility.NEAR_ZERO: 0, Visibility.LOW: 1, Visibility.HIGH: 
 OBSTACLE_RANK = {Obstacle.NONE: 0, Obstacle.PARTIAL: 1, Obstacle.BLOCKED: 2}
 CONFIDENCE_RANK = {ConfidenceLevel.LOW: 0, ConfidenceLevel.MEDIUM: 1, ConfidenceLevel.HIGH: 2}
 ACTION_CODE = {a: i for i, a in enumerate(ALL_ACTIONS)}
+NO_COST = -1.0
+"""Edge cost of a memory or hop without an edge. With it the cost similarity's formula itself gives 1
+when neither side has an edge and 0 when one side has (costs are >= 0), so no case split is needed."""
 
 
 @dataclass(frozen=True)
@@ -35,35 +46,6 @@ class Retrieved:
     score: float
     one_step: float
     agent_status: float
-
-
-class _Group:
-    """Columns of the memories eligible at one (target, node), in bank order.
-
-    Similarity depends on a memory only through a few small keys — (visibility, obstacle, edge cost,
-    hop destination) for the environment part and (battery range, confidence level) for the agent
-    part — so each distinct pair of keys is scored once and gathered back to the memories.
-    """
-
-    def __init__(self, indices: list[int], memories: tuple[EpisodicMemory, ...], vocab: dict[str, int]):
-        ms = [memories[i] for i in indices]
-        self.indices = np.asarray(indices)
-        env_rows = np.array([(VISIBILITY_RANK[m.key.visibility], OBSTACLE_RANK[m.key.obstacle],
-                              -1.0 if m.key.edge_cost is None else m.key.edge_cost,
-                              vocab[m.to_node] if m.to_node is not None else len(vocab)) for m in ms], dtype=float)
-        agent_rows = np.array([((m.key.battery_low + m.key.battery_high) / 2, m.key.battery_high,
-                                CONFIDENCE_RANK[m.key.confidence_level]) for m in ms], dtype=float)
-        env_keys, env_of = np.unique(env_rows, axis=0, return_inverse=True)
-        agent_keys, agent_of = np.unique(agent_rows, axis=0, return_inverse=True)
-        self.visibility, self.obstacle = env_keys[:, 0], env_keys[:, 1]
-        self.edge_cost = np.where(env_keys[:, 2] < 0, np.nan, env_keys[:, 2])
-        self.to_code = env_keys[:, 3].astype(int)
-        self.battery_mid, self.battery_high, self.confidence = agent_keys.T
-        pairs, self.pair_of = np.unique(env_of.ravel() * len(agent_keys) + agent_of.ravel(), return_inverse=True)
-        self.pair_env, self.pair_agent = np.divmod(pairs, len(agent_keys))
-        self.action = np.array([ACTION_CODE[m.action] for m in ms])
-        self.success_rate = np.array([m.outcome.success_rate for m in ms])
-        self.successes = np.array([m.outcome.successes for m in ms], dtype=float)
 
 
 def _unit(x: np.ndarray) -> np.ndarray:
@@ -75,74 +57,129 @@ def _rank_similarity(a: np.ndarray, b: float) -> np.ndarray:
     return 1.0 - np.abs(a - b) / 2.0
 
 
+def _lut(strings: tuple[str, ...], table: dict) -> np.ndarray:
+    """Per string code, its value in `table` (by string), -1 elsewhere."""
+    by_value = {str(k.value if isinstance(k, Action) else k): v for k, v in table.items()}
+    return np.array([by_value.get(s, -1) for s in strings], dtype=float)
+
+
+class _Group:
+    """The memories eligible at one (target, node), as environment keys, agent keys and ranked cells."""
+
+    def __init__(self, node: str, rows: np.ndarray, c: MemoryColumns, strings: tuple[str, ...],
+                 luts: dict[str, np.ndarray]):
+        self.node, self.indices = node, rows
+        to = c.to_node[rows]
+        env_rows = np.column_stack((luts["visibility"][c.visibility[rows]], luts["obstacle"][c.obstacle[rows]],
+                                    np.where(np.isnan(c.edge_cost[rows]), NO_COST, c.edge_cost[rows]), to))
+        battery = c.battery[rows]
+        agent_rows = np.column_stack(((battery[:, 0] + battery[:, 1]) / 2, battery[:, 1],
+                                      luts["confidence"][c.confidence[rows]]))
+        env_keys, env_of = np.unique(env_rows, axis=0, return_inverse=True)
+        agent_keys, agent_of = np.unique(agent_rows, axis=0, return_inverse=True)
+        action = luts["action"][c.action[rows]].astype(np.int64)
+        successes, trials = c.outcome[rows, 0], c.outcome[rows].sum(axis=1)
+        self.successes = successes.astype(float)
+        self.success_rate = np.where(trials > 0, successes / np.maximum(trials, 1), 0.0)
+        # Cells, each represented by its best member; cells ordered by that member, best first.
+        cell = (env_of.ravel() * len(agent_keys) + agent_of.ravel()) * len(ALL_ACTIONS) + action
+        best_first = np.lexsort((np.arange(len(rows)), -self.successes, -self.success_rate))
+        codes, first = np.unique(cell[best_first], return_index=True)
+        ranked = np.argsort(first)
+        self.cell_rep = best_first[first[ranked]]
+        relabel = np.empty(len(codes), dtype=np.int64)
+        relabel[ranked] = np.arange(len(codes))
+        self.cell_of = relabel[np.searchsorted(codes, cell)]
+        pair, self.cell_action = np.divmod(codes[ranked], len(ALL_ACTIONS))
+        self.cell_env, self.cell_agent = np.divmod(pair, len(agent_keys))
+        # Environment keys: the graph-independent parts of their similarity, precomputed.
+        vis, obs, self.edge_cost = env_keys[:, 0], env_keys[:, 1], env_keys[:, 2]
+        self.cost_floor = np.maximum(self.edge_cost, 1.0)
+        hops, self.env_hop = np.unique(env_keys[:, 3].astype(np.int64), return_inverse=True)
+        self.env_hop = self.env_hop.ravel()
+        self.hops = tuple(None if h == NO_STRING else strings[h] for h in hops.tolist())
+        self.vis_table = np.stack([_rank_similarity(vis, r) for r in range(3)] + [np.zeros(len(vis))])
+        self.obs_table = np.stack([1.0 - np.abs(obs - r) / 2.0 for r in range(3)])
+        self.key_index = np.arange(len(env_keys))
+        self._vis_obs: dict[tuple[str | None, ...], np.ndarray] = {}
+        self.battery_mid, self.battery_high, self.confidence = agent_keys.T
+        self.agent: dict[tuple[int, ConfidenceLevel], tuple[np.ndarray, np.ndarray]] = {}
+        self.allowed: dict[frozenset[Action], tuple[np.ndarray, np.ndarray]] = {}
+        self.allowed_agent: dict[tuple[int, ConfidenceLevel, frozenset[Action]], np.ndarray] = {}
+
+    def environment(self, graph: TopoGraph) -> np.ndarray:
+        """S_env of every environment key on `graph`: the node's visibility, each hop's current edge."""
+        here = graph.nodes.get(self.node)
+        edges = [graph.edge(self.node, h) for h in self.hops]  # no hop (None): no edge either
+        situation = (here.visibility if here else None, *[e.obstacle if e else None for e in edges])
+        vis_obs = self._vis_obs.get(situation)  # categorical: a handful of values per group
+        if vis_obs is None:
+            obstacles = np.array([OBSTACLE_RANK[e.obstacle] if e else 0 for e in edges])
+            vis_obs = self._vis_obs[situation] = (self.vis_table[VISIBILITY_RANK[here.visibility] if here else 3]
+                                                  + self.obs_table[obstacles[self.env_hop], self.key_index])
+        cost = np.array([e.battery_cost if e else NO_COST for e in edges])[self.env_hop]
+        edge_sim = _unit(1.0 - np.abs(self.edge_cost - cost) / np.maximum(self.cost_floor, cost))
+        return (vis_obs + edge_sim) / 3.0
+
+    def agent_part(self, lo: int, level: ConfidenceLevel, w_agent: float) -> tuple[np.ndarray, np.ndarray]:
+        """(S_agent per agent key, λ_agent·S_agent per cell) for a battery range and level (graph-independent)."""
+        key = (lo, level)
+        cached = self.agent.get(key)
+        if cached is None:
+            hi = lo + 5
+            mid = (lo + hi) / 2
+            bat = _unit(1.0 - np.abs(self.battery_mid - mid) / np.maximum(np.maximum(self.battery_high, hi), 1.0))
+            agent = (bat + _rank_similarity(self.confidence, CONFIDENCE_RANK[level])) / 2.0
+            cached = self.agent[key] = (agent, (w_agent * agent)[self.cell_agent])
+        return cached
+
+    def allowed_cells(self, allowed: frozenset[Action], mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(cells whose action is allowed, best first; their environment keys)."""
+        cached = self.allowed.get(allowed)
+        if cached is None:
+            cells = np.flatnonzero(mask[self.cell_action])
+            cached = self.allowed[allowed] = (cells, self.cell_env[cells])
+        return cached
+
+
+class _PerGraph:
+    """What one graph's queries share: (S_env, λ_env·S_env) per group, and the answers."""
+
+    __slots__ = ("env", "results")
+
+    def __init__(self) -> None:
+        self.env: dict[tuple[str, str], tuple[np.ndarray, np.ndarray]] = {}
+        self.results: dict[tuple, tuple[Retrieved, ...]] = {}
+
+
 class Retriever:
     """Ranks the eligible memories of a bank for a state; shared read-only across trials."""
 
     def __init__(self, bank: MemoryBank, config: SimConfig, sample: int | None = None):
         self.config = c = config
-        memories = bank.memories
+        columns, memories = bank.columns, bank.memories
         if sample is not None and len(memories) > sample:
-            memories = tuple(random.Random(c.retrieval_sample_seed).sample(list(memories), sample))
+            rows = random.Random(c.retrieval_sample_seed).sample(range(len(memories)), sample)
+            memories = tuple(memories[i] for i in rows)  # the same draw as sampling the memories themselves
+            columns = columns.take(np.array(rows, dtype=np.int64))
         self.memories = memories
         w_env, w_agent = max(0.0, c.weight_one_step), max(0.0, c.weight_agent_status)
         self._w_env, self._w_agent, self._w_sum = w_env, w_agent, w_env + w_agent
-        names = sorted({m.to_node for m in memories if m.to_node is not None}
-                       | {m.key.node for m in memories})
-        self._vocab_names = names
-        self._vocab = {n: i for i, n in enumerate(names)}
-        by_key: dict[tuple[str, str], list[int]] = {}
-        for i, m in enumerate(memories):
-            by_key.setdefault((m.intent.target, m.key.node), []).append(i)
-        self._groups = {k: _Group(v, memories, self._vocab) for k, v in by_key.items()}
-        self._env_cache: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
-        self._score_cache: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
-        self._result_cache: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
+        strings = columns.strings
+        luts = {"visibility": _lut(strings, VISIBILITY_RANK), "obstacle": _lut(strings, OBSTACLE_RANK),
+                "confidence": _lut(strings, CONFIDENCE_RANK), "action": _lut(strings, ACTION_CODE)}
+        group_code = columns.target.astype(np.int64) * max(len(strings), 1) + columns.node
+        order = np.argsort(group_code, kind="stable")  # bank order inside each group
+        bounds = np.flatnonzero(np.diff(group_code[order])) + 1
+        self._groups: dict[tuple[str, str], _Group] = {}
+        for members in np.split(order, bounds) if len(order) else []:
+            key = (strings[columns.target[members[0]]], strings[columns.node[members[0]]])
+            self._groups[key] = _Group(key[1], members, columns, strings, luts)
+        self._per_graph: "weakref.WeakKeyDictionary[TopoGraph, _PerGraph]" = weakref.WeakKeyDictionary()
         self._action_masks: dict[frozenset[Action], np.ndarray] = {}
 
     def __len__(self) -> int:
         return len(self.memories)
-
-    def _environment_similarity(self, graph: TopoGraph, group_key: tuple[str, str], group: _Group) -> np.ndarray:
-        per_graph = self._env_cache.setdefault(graph, {})
-        cached = per_graph.get(group_key)
-        if cached is not None:
-            return cached
-        node = group_key[1]
-        # Current obstacle rank and cost of the edge node -> each vocabulary node; last slot = no hop.
-        n = len(self._vocab_names)
-        obstacle = np.zeros(n + 1)
-        cost = np.full(n + 1, np.nan)
-        for other in graph.neighbors(node):
-            j = self._vocab.get(other)
-            if j is not None:
-                edge = graph.edge(node, other)
-                obstacle[j] = OBSTACLE_RANK[edge.obstacle]
-                cost[j] = edge.battery_cost
-        here = graph.nodes.get(node)
-        vis_sim = (_rank_similarity(group.visibility, VISIBILITY_RANK[here.visibility]) if here
-                   else np.zeros(len(group.visibility)))
-        obs_sim = 1.0 - np.abs(group.obstacle - obstacle[group.to_code]) / 2.0
-        a, b = group.edge_cost, cost[group.to_code]
-        a_none, b_none = np.isnan(a), np.isnan(b)
-        numeric = _unit(1.0 - np.abs(a - b) / np.maximum(np.maximum(a, b), 1.0))  # nan where either is None
-        edge_sim = np.where(a_none & b_none, 1.0, np.where(a_none | b_none, 0.0, numeric))
-        result = per_graph[group_key] = (vis_sim + obs_sim + edge_sim) / 3.0
-        return result
-
-    def _scores(self, graph: TopoGraph, group_key: tuple[str, str], group: _Group,
-                battery: float, level: ConfidenceLevel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        lo, hi = battery_range(battery)
-        key = (group_key, lo, level)
-        per_graph = self._score_cache.setdefault(graph, {})
-        cached = per_graph.get(key)
-        if cached is None:
-            env = self._environment_similarity(graph, group_key, group)
-            mid = (lo + hi) / 2
-            bat = _unit(1.0 - np.abs(group.battery_mid - mid) / np.maximum(np.maximum(group.battery_high, hi), 1.0))
-            agent = (bat + _rank_similarity(group.confidence, CONFIDENCE_RANK[level])) / 2.0
-            pair_score = (self._w_env * env[group.pair_env] + self._w_agent * agent[group.pair_agent]) / self._w_sum
-            cached = per_graph[key] = (pair_score[group.pair_of], env, agent)
-        return cached
 
     def _action_mask(self, allowed: frozenset[Action]) -> np.ndarray:
         lut = self._action_masks.get(allowed)
@@ -158,38 +195,56 @@ class Retriever:
         cached per graph: a sweep pays the ranking once per situation, not once per decision.
         """
         level = self.config.confidence_level(state.confidence)
-        key = (mission.target, state.node, battery_range(state.battery)[0], level, allowed, k, min_score)
-        per_graph = self._result_cache.setdefault(graph, {})
-        cached = per_graph.get(key)
+        lo = battery_range(state.battery)[0]
+        key = (mission.target, state.node, lo, level, allowed, k, min_score)
+        cache = self._per_graph.get(graph)
+        if cache is None:
+            cache = self._per_graph[graph] = _PerGraph()
+        cached = cache.results.get(key)
         if cached is None:
-            cached = per_graph[key] = tuple(self._rank(state, graph, mission, allowed, k, min_score, level))
+            cached = cache.results[key] = tuple(self._rank(cache, graph, (mission.target, state.node), lo, level,
+                                                           allowed, k, min_score))
         return list(cached)
 
-    def _rank(self, state: RobotState, graph: TopoGraph, mission: Mission, allowed: frozenset[Action], k: int,
-              min_score: float | None, level: ConfidenceLevel) -> list[Retrieved]:
-        group_key = (mission.target, state.node)
+    def _rank(self, cache: _PerGraph, graph: TopoGraph, group_key: tuple[str, str], lo: int,
+              level: ConfidenceLevel, allowed: frozenset[Action], k: int, min_score: float | None) -> list[Retrieved]:
         group = self._groups.get(group_key)
         if group is None or k <= 0:
             return []
-        score, env, agent = self._scores(graph, group_key, group, state.battery, level)
-        mask = self._action_mask(allowed)[group.action]
+        cached = cache.env.get(group_key)
+        if cached is None:
+            one_step = group.environment(graph)
+            cached = cache.env[group_key] = (one_step, self._w_env * one_step)
+        env, weighted_env = cached
+        agent, weighted_agent = group.agent_part(lo, level, self._w_agent)
+        if k == 1:  # cells are stored best member first: the first best allowed cell holds the answer
+            cells, cell_env = group.allowed_cells(allowed, self._action_mask(allowed))
+            if cells.size == 0:
+                return []
+            agent_key = (lo, level, allowed)
+            allowed_agent = group.allowed_agent.get(agent_key)
+            if allowed_agent is None:
+                allowed_agent = group.allowed_agent[agent_key] = weighted_agent[cells]
+            scores = (weighted_env[cell_env] + allowed_agent) / self._w_sum
+            best = int(scores.argmax())
+            if min_score is not None and scores[best] < min_score:
+                return []
+            c = int(cells[best])
+            return [Retrieved(self.memories[group.indices[group.cell_rep[c]]], float(scores[best]),
+                              float(env[cell_env[best]]), float(agent[group.cell_agent[c]]))]
+        score = (weighted_env[group.cell_env] + weighted_agent) / self._w_sum  # per cell
+        member_score = score[group.cell_of]
+        mask = self._action_mask(allowed)[group.cell_action][group.cell_of]
         if min_score is not None:
-            mask &= score >= min_score
+            mask &= member_score >= min_score
         candidates = np.flatnonzero(mask)
         if candidates.size == 0:
             return []
-        if k == 1:
-            chosen = candidates[score[candidates] == score[candidates].max()]
-            for column in (group.success_rate, group.successes):
-                if chosen.size > 1:
-                    chosen = chosen[column[chosen] == column[chosen].max()]
-            order = chosen[:1]
-        else:
-            if candidates.size > k:  # keep everything tied with the k-th best score, then rank exactly
-                kth = np.partition(score[candidates], candidates.size - k)[candidates.size - k]
-                candidates = candidates[score[candidates] >= kth]
-            order = candidates[np.lexsort((candidates, -group.successes[candidates],
-                                           -group.success_rate[candidates], -score[candidates]))][:k]
-        pair = group.pair_of[order]
-        return [Retrieved(self.memories[group.indices[j]], float(score[j]), float(env[group.pair_env[p]]),
-                          float(agent[group.pair_agent[p]])) for j, p in zip(order, pair)]
+        if candidates.size > k:  # keep everything tied with the k-th best score, then rank exactly
+            kth = np.partition(member_score[candidates], candidates.size - k)[candidates.size - k]
+            candidates = candidates[member_score[candidates] >= kth]
+        order = candidates[np.lexsort((candidates, -group.successes[candidates],
+                                       -group.success_rate[candidates], -member_score[candidates]))][:k]
+        cell = group.cell_of[order]
+        return [Retrieved(self.memories[group.indices[j]], float(score[c]), float(env[group.cell_env[c]]),
+                          float(agent[group.cell_agent[c]])) for j, c in zip(order.tolist(), cell.tolist())]

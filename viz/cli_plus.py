@@ -1,5 +1,5 @@
-"""The MemoGuard+ part of the command line: `memory update`, `memory calibrate-guard`, `--guard`,
-`eval --learn-online` (kept apart from cli.py so both evolve without stepping on each other)."""
+"""The MemoGuard+ part of the command line: `memory update`, `memory calibrate-guard`, `memory export`,
+`--guard`, `eval --learn-online` (kept apart from cli.py so both evolve without stepping on each other)."""
 
 from __future__ import annotations
 
@@ -80,6 +80,16 @@ def cmd_memory_update(args: argparse.Namespace) -> None:
           f"{args.out or args.bank}")
 
 
+def cmd_memory_export(args: argparse.Namespace) -> None:
+    from memoguard.atomic import check_output_file
+    from memoguard.memory import COLUMNAR_SUFFIX, MemoryBank
+    check_output_file(args.out, "--out")
+    bank = MemoryBank.load(args.bank)
+    bank.save(args.out)
+    layout = "columnar binary" if Path(args.out).suffix.lower() == COLUMNAR_SUFFIX else "JSON"
+    print(f"{len(bank)} memories → {args.out} ({layout})")
+
+
 def cmd_memory_calibrate_guard(args: argparse.Namespace, run_spec) -> None:
     from memoguard.sim.guard_calibration import calibrate_guard
     from memoguard.sim.scenario import load_scenarios
@@ -104,13 +114,20 @@ def cmd_memory_calibrate_guard(args: argparse.Namespace, run_spec) -> None:
 
 
 def add_memory_commands(mem, add_common, add_fallback, run_spec) -> None:
-    """`memory update` and `memory calibrate-guard` under the `memory` sub-command."""
+    """`memory update`, `memory export` and `memory calibrate-guard` under the `memory` sub-command."""
     p = mem.add_parser("update", help="learn reuse outcomes of a bank's memories from evaluation results")
     p.add_argument("bank", help="the memory bank to update")
     p.add_argument("--from", dest="results", nargs="+", required=True, metavar="RESULTS.jsonl",
                    help="results.jsonl files of `memoguard eval` (required)")
     p.add_argument("--out", default=None, help="write the updated bank here (default: update BANK in place)")
     p.set_defaults(func=cmd_memory_update)
+
+    p = mem.add_parser("export", help="write a bank (JSON or columnar) as readable JSON or as fast-loading "
+                                      "columnar binary (.npz)")
+    p.add_argument("bank", help="the memory bank to read (either format, told apart by content)")
+    p.add_argument("--out", required=True, help="the file to write: columnar binary for a .npz path, JSON "
+                                                "otherwise (required)")
+    p.set_defaults(func=cmd_memory_export)
 
     p = mem.add_parser("calibrate-guard", help="MemoGuard+'s acceptance threshold with a false-accept guarantee")
     p.add_argument("--scenarios", nargs="+", required=True, help="scenario files or folders (required)")

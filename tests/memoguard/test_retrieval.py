@@ -106,3 +106,61 @@ def test_paper_subsample_is_seeded_and_bounded(golden_scenario):
     b = Retriever(MemoryBank(memories), SimConfig(), sample=20)
     assert len(a) == 20 and a.memories == b.memories
     assert len(Retriever(MemoryBank(memories), SimConfig())) == 50
+
+
+def _naive_ranking(memories, state, graph, mission, allowed, config, k, min_score):
+    """The per-memory loop the columnar retriever replaces: every eligible memory scored by the spec."""
+    scored = [(-_scalar_score(m, state, graph, config), -m.outcome.success_rate, -m.outcome.successes, i, m)
+              for i, m in enumerate(memories)
+              if m.key.node == state.node and m.intent.target == mission.target and m.action in allowed]
+    return [m for s, *_, m in sorted(scored, key=lambda t: t[:4])
+            if min_score is None or -s >= min_score][:k]
+
+
+def _perturbed(graph, rng):
+    """The same topology with other edge costs and obstacles: a graph the retriever has never seen."""
+    from memoguard.graph import TopoGraph
+    edges = [replace(e, battery_cost=rng.choice([e.battery_cost, 0.0, 0.5, rng.uniform(0, 12)]),
+                     obstacle=rng.choice(list(OBSTACLE_RANK))) for e in graph.edges]
+    return TopoGraph(graph.nodes.values(), edges, graph.config)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_cell_ranking_equals_the_naive_loop_on_random_banks_and_new_graphs(golden_scenario, seed):
+    """Cells, precomputed similarity tables and the first-query path give the naive loop's memories and floats."""
+    rng = random.Random(100 + seed)
+    config = SimConfig()
+    memories = _random_bank(rng, golden_scenario, 600)
+    memories += [replace(m, intent=replace(m.intent, target="Corridor_B")) for m in memories[:100]]
+    memories += [replace(m, outcome=replace(m.outcome, successes=m.outcome.successes + rng.randrange(2)))
+                 for m in rng.sample(memories, 200)]  # equal keys: ties broken by rate, count, bank order
+    r = Retriever(MemoryBank(memories), config)
+    base = golden_scenario.graph(config)
+    for _ in range(12):
+        graph = _perturbed(base, rng)
+        for _ in range(8):
+            state = RobotState(rng.choice([*graph.nodes, "Unknown_Node"]), rng.uniform(0, 105), rng.uniform(0, 1),
+                               target_inspected=rng.random() < 0.3)
+            allowed = allowed_actions(state.target_inspected)
+            for k, min_score in ((1, None), (1, 0.8), (3, None), (10, 0.7)):
+                got = r.retrieve(state, graph, golden_scenario.mission, allowed, k=k, min_score=min_score)
+                assert [h.memory for h in got] == _naive_ranking(memories, state, graph, golden_scenario.mission,
+                                                                  allowed, config, k, min_score)
+                for h in got:
+                    assert h.score == pytest.approx(_scalar_score(h.memory, state, graph, config), abs=1e-12)
+
+
+def test_retrieval_is_the_same_from_a_columnar_file(golden_scenario, tmp_path):
+    """A bank read from its columnar file indexes its stored columns: same answers as from the memories."""
+    rng = random.Random(5)
+    bank = MemoryBank(_random_bank(rng, golden_scenario, 300))
+    bank.save(tmp_path / "bank.npz")
+    loaded = MemoryBank.load(tmp_path / "bank.npz")
+    g, mission, config = golden_scenario.graph(SimConfig()), golden_scenario.mission, SimConfig()
+    a, b = Retriever(bank, config), Retriever(loaded, config, sample=200)
+    c = Retriever(bank, config, sample=200)
+    for _ in range(40):
+        state = RobotState(rng.choice(list(g.nodes)), rng.uniform(0, 100), rng.uniform(0, 1))
+        allowed = allowed_actions(False)
+        assert b.retrieve(state, g, mission, allowed, k=4) == c.retrieve(state, g, mission, allowed, k=4)
+        assert Retriever(loaded, config).retrieve(state, g, mission, allowed) == a.retrieve(state, g, mission, allowed)
