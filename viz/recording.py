@@ -385,7 +385,7 @@ def default_blueprint() -> rrb.Blueprint:
                                   contents=["+ $origin/**", f"- {SCENE_3D}/**", f"- {ROBOT_CHASSIS}"],
                                   overrides={TRAJECTORY_TRUE: trail, TRAJECTORY_ESTIMATE: trail,
                                              TRAJECTORY_DIRECTION: trail}),
-                rrb.Spatial3DView(name="3D scene", origin="world", contents=[f"+ {SCENE_3D}/**", f"+ {ROBOT_CHASSIS}"]),
+                rrb.Spatial3DView(name="3D scene", origin="/", contents=[f"+ {SCENE_3D}/**", f"+ {ROBOT_CHASSIS}"]),
                 rrb.Vertical(
                     rrb.GraphView(name="induced graph", origin=GRAPH,
                                   force_link=rrb.archetypes.ForceLink(**still),
@@ -621,8 +621,9 @@ class TrialRecorder:
                                   (COST_REALIZED, "realized", TRUE_COLOR)):
             rec.log(path, rr.SeriesLines(names=name, colors=color), static=True)
         rec.log(LEGEND, rr.TextDocument(LEGEND_TEXT, media_type=rr.MediaType.MARKDOWN), static=True)
-        # The 2D view draws +y down; a left-handed z-up 3D view then shows the scene as the map does.
-        rec.log(WORLD, rr.ViewCoordinates.LEFT_HAND_Z_UP, static=True)
+        # The 2D map draws +y down; mirrored once into a z-up 3D view, the scene reads as the map does.
+        rec.log("/", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        rec.log(WORLD, rr.Transform3D(scale=(1.0, -1.0, 1.0)), static=True)
 
     def _log_physical_styles(self) -> None:
         """Styles of the PHYSICAL_ONLY entities, on the first samples (so graph-world files lack them)."""
