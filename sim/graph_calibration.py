@@ -6,15 +6,19 @@ sensing in the node's smoke) is reset at a node of a uniform scenario (every cor
 state, every node the same visibility, on the Linear_Corridor layout, corridors taken in turn in both
 directions, debris drawn per trial) and steps one FOLLOW_PLANNER move to a neighbour. Each cell reports
 the success rate (Wilson 95 % interval), the energy ratio (realized units of an attempt over the
-corridor's clear-air prediction, the edge's `battery_cost` in the induced graph: the graph world's
-energy multiplier), the sim time and the confidence change of an attempt, and whether attempts are
+corridor's clear-air prediction, the edge's `battery_cost` in the induced graph), the energy per unit
+(realized units over the scenario's own `battery_cost`, the cost the graph world's edges carry: the
+graph world's energy multiplier; the induced prediction is ~4 % above it on these corridors), the sim time and the confidence change of an attempt, and whether attempts are
 independent: after a failure the same corridor is attempted again in the same trial, and
 `retry_success_rate` (P(success | the previous attempt failed)) is reported beside `success_rate`.
 The cells' crossings start at confidence 1.0 (a well-localized robot), where the EKF's confidence
 cannot rise, so their confidence change is not the graph world's: the table's "confidence" holds, per
 visibility, that many clear crossings started from the scenarios' own start confidences (every
 family's `confidence_choices`, in turn), each followed by a wait and an inspection attempt, steps that
-drive nothing (`idle_confidence_change`; the EKF is not updated while the robot stands still).
+drive nothing (`idle_confidence_change`; the EKF is not updated while the robot stands still). Their
+success by the start's confidence level ("by_start_level") is the crossing's localization factor
+(`crossing_localization_success`: each level's success rate over the high level's, pooled over the
+visibilities; a level no scenario starts in keeps the paper's).
 The table's "fallback_call" is what one fallback call (the paper's `SimConfig.llm_call_latency_s` /
 `llm_call_energy_j`) costs the battery by the physical world's own accounting: the robot is reset at a
 node away from the charger and at the Safe_WP charger, makes the call on a step that drives nothing, and
@@ -29,7 +33,8 @@ this measurement's code). `memoguard calibrate-graph --trials N --out FILE` writ
 Using it needs no new flag: the graph world's `--world-config FILE` takes either a TOML/JSON table of
 `GraphWorldConfig` fields or such a graph-parameters file, recognised by its "format"
 (`load_graph_world_config`): `memoguard eval … --world graph --world-config FILE`. `graph_world_config`
-turns the cells into a `GraphWorldConfig` (success per cell; energy multiplier = energy_ratio;
+turns the cells into a `GraphWorldConfig` (success per cell; energy multiplier = energy_per_unit,
+energy_ratio in a table written before it was;
 confidence change per visibility pooled over the obstacles, weighted by attempts; cells the table does
 not hold keep the paper's values; the table's "confidence", when present, sets the confidence change
 per visibility instead, and that of steps that drive nothing; inspections stay the paper's; a call costs the measured "fallback_call"
@@ -59,9 +64,11 @@ VERSION = 1
 FAMILY = "Linear_Corridor"
 COST = 3.0
 """Graph cost of the calibration corridors (the families use 1-7); the energy ratio is per unit of it."""
-CELL_FIELDS = ("attempts", "success_rate", "success_ci95", "energy_ratio", "time_s", "confidence_change",
+CELL_FIELDS = ("attempts", "success_rate", "success_ci95", "energy_ratio", "energy_per_unit", "time_s",
+               "confidence_change",
                "retry_success_rate")
-CONFIDENCE_FIELDS = ("attempts", "start_confidences", "confidence_change", "idle_steps", "idle_confidence_change")
+CONFIDENCE_FIELDS = ("attempts", "start_confidences", "confidence_change", "idle_steps", "idle_confidence_change",
+                     "by_start_level")
 CALL_FIELDS = ("latency_s", "energy_j", "node", "units", "charger", "charger_units")
 _SOURCES = ("graph_calibration.py", "physical_world.py", "ekf.py", "sensing.py", "sensing_config.py",
             "world_configs.py", "scene.py", "drive.py")
@@ -117,14 +124,16 @@ def _measure_cell(world, obstacle: str, visibility: str, trials: int, seed: int)
         reason = "success" if ex.success else str(ex.failure_reason)
         outcomes[reason] = outcomes.get(reason, 0) + 1
         first.append((ex.success, ex.action_cost / clear_units, ex.physics.sim_time_s,
-                      ex.confidence_after - ex.confidence_before))
+                      ex.confidence_after - ex.confidence_before, ex.action_cost / COST))
         if not ex.success and ex.result_node == here and ex.battery_after > 0:
             again = world.step(Command(Action.FOLLOW_PLANNER, there), None).execution
             retry.append(again.success)
     n, wins = len(first), sum(s for s, *_ in first)
+    per_unit = [u for *_, u in first]
+    first = [f[:4] for f in first]
     mean = lambda xs: round(sum(xs) / len(xs), 4) if xs else None  # noqa: E731
     return {"attempts": n, "successes": wins, "success_rate": round(wins / n, 4), "success_ci95": wilson(wins, n),
-            "energy_ratio": mean([e for _, e, _, _ in first]), "time_s": mean([t for _, _, t, _ in first]),
+            "energy_ratio": mean([e for _, e, _, _ in first]), "energy_per_unit": mean(per_unit), "time_s": mean([t for _, _, t, _ in first]),
             "confidence_change": mean([c for *_, c in first]), "retry_attempts": len(retry),
             "retry_success_rate": mean([float(s) for s in retry]), "outcomes": dict(sorted(outcomes.items()))}
 
@@ -146,17 +155,25 @@ def _measure_confidence(world, visibility: str, trials: int, seed: int) -> dict[
     legs = [(c.a, c.b) for c in layout.corridors] + [(c.b, c.a) for c in layout.corridors]
     starts = start_confidences()
     moved, idle = [], []
+    levels: dict[str, list[int]] = {}
+    paper = SimConfig()
     for i in range(trials):
         here, there = legs[i % len(legs)]
-        world.reset(replace(base, start_node=here, confidence=starts[i % len(starts)]), seed + i)
+        start = starts[i % len(starts)]
+        world.reset(replace(base, start_node=here, confidence=start), seed + i)
         ex = world.step(Command(Action.FOLLOW_PLANNER, there), None).execution
         moved.append(ex.confidence_after - ex.confidence_before)
+        tally = levels.setdefault(str(paper.confidence_level(start)), [0, 0])
+        tally[0] += 1
+        tally[1] += int(ex.success)
         for action in (Action.WAIT_FOR_RECOVERY, Action.INSPECT_TARGET):  # drive nothing
             still = world.step(Command(action, ex.result_node), None).execution
             idle.append(still.confidence_after - still.confidence_before)
     mean = lambda xs: round(sum(xs) / len(xs), 6)  # noqa: E731
     return {"attempts": len(moved), "start_confidences": list(starts), "confidence_change": mean(moved),
-            "idle_steps": len(idle), "idle_confidence_change": mean(idle)}
+            "idle_steps": len(idle), "idle_confidence_change": mean(idle),
+            "by_start_level": {level: {"attempts": n, "successes": k, "success_ci95": wilson(k, n)}
+                               for level, (n, k) in sorted(levels.items())}}
 
 
 def _measure_call(world, seed: int) -> dict[str, Any]:
@@ -261,12 +278,14 @@ def graph_world_config(table: Any, where: str = "graph parameters") -> GraphWorl
             rate = _number(cell, "success_rate", w)
             if rate > 1:
                 raise MemoGuardError(f"{w}.success_rate: {rate} is above 1")
-            success[o, v], energy[o, v] = rate, _number(cell, "energy_ratio", w)
+            success[o, v] = rate
+            energy[o, v] = _number(cell, "energy_per_unit" if "energy_per_unit" in cell else "energy_ratio", w)
             change[v].append((attempts, _number(cell, "confidence_change", w, None)))
     source = table.get("model_hash")
     if not isinstance(source, str) or not source:
         raise MemoGuardError(f"{where}.model_hash: expected the table's hash, got {source!r}")
     measured = table.get("confidence")
+    localization = None
     idle = None  # none measured (a table written before it was): the paper's, every step
     if measured is not None:
         if not isinstance(measured, Mapping) or any(v not in measured for v in VISIBILITIES):
@@ -279,6 +298,7 @@ def graph_world_config(table: Any, where: str = "graph parameters") -> GraphWorl
                   for v in VISIBILITIES}
         idle = {v: _number(measured[v], "idle_confidence_change", f"{where}.confidence.{v}", None)
                 for v in VISIBILITIES}
+        localization = _localization(measured, where, paper)
     call = table.get("fallback_call")
     calls: dict[str, float] = {}  # none measured (a table written before calls were): the paper's flat cost
     if call is not None:
@@ -304,7 +324,36 @@ def graph_world_config(table: Any, where: str = "graph parameters") -> GraphWorl
                             visibility_cost=frozen(vis_cost),
                             obstacle_cost=frozen({o: frozen(r) for o, r in obstacle_cost.items()}),
                             confidence_change=frozen(confidence), source=source,
-                            idle_confidence_change=None if idle is None else frozen(idle), **calls)
+                            idle_confidence_change=None if idle is None else frozen(idle),
+                            crossing_localization_success=None if localization is None else frozen(localization),
+                            **calls)
+
+
+def _localization(measured: Mapping[str, Any], where: str, paper: SimConfig) -> dict[str, float] | None:
+    """Crossing success by start confidence level over the high level's, pooled over the visibilities."""
+    from memoguard.config import CONFIDENCE_LEVELS
+    from memoguard.vocabulary import ConfidenceLevel
+    pooled: dict[str, list[float]] = {}
+    for v in VISIBILITIES:
+        rows = measured[v].get("by_start_level")
+        if rows is None:
+            return None  # measured before it was: the paper's
+        if not isinstance(rows, Mapping):
+            raise MemoGuardError(f"{where}.confidence.{v}.by_start_level: expected a table per confidence level")
+        for level, row in rows.items():
+            w = f"{where}.confidence.{v}.by_start_level.{level}"
+            if level not in CONFIDENCE_LEVELS or not isinstance(row, Mapping):
+                raise MemoGuardError(f"{w}: unknown confidence level; known: {', '.join(CONFIDENCE_LEVELS)}")
+            n, k = _number(row, "attempts", w, 1), _number(row, "successes", w)
+            if k > n:
+                raise MemoGuardError(f"{w}.successes: {k:g} is above attempts {n:g}")
+            total = pooled.setdefault(str(level), [0.0, 0.0])
+            total[0], total[1] = total[0] + n, total[1] + k
+    high = pooled.get(ConfidenceLevel.HIGH)
+    if high is None or high[1] == 0:
+        return None  # no well-localized reference: the paper's factor
+    return {c: (min(1.0, (pooled[c][1] / pooled[c][0]) / (high[1] / high[0])) if c in pooled
+                else paper.localization_success[c]) for c in CONFIDENCE_LEVELS}
 
 
 def load_graph_world_config(table: Any, where: str) -> GraphWorldConfig:

@@ -96,7 +96,7 @@ class GraphWorld:
             return self._effect(here, False, action_cost=cost, reasoning_cost=rc, to_node=there,
                                 success_probability=0.0)
         p = min(1.0, self._visibility_factor(here, t.visibility_success) * t.obstacle_success[edge.obstacle][visibility]
-                * self.config.localization_factor(self.state.confidence))
+                * t.crossing_localization(self.config, self.state.confidence))
         success = self.rng.random() < p
         return self._effect(there if success else here, success, action_cost=cost, reasoning_cost=rc, to_node=there,
                             success_probability=p, failure_reason=None if success else FailureReason.MOVEMENT_FAILED,

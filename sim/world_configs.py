@@ -79,8 +79,9 @@ class GraphWorldConfig:
     factored as the clear corridor's value at that visibility times the obstacle's factor at it (the
     paper's factor does not depend on visibility). The factoring keeps the paper's arithmetic exactly
     (same floats, same draws) and says what a wait's visibility bonus raises: `visibility_success[v]`
-    (capped at 1). The localization factor stays on top, from `SimConfig`: a calibrated cell is the
-    success of a well-localized robot. `confidence_change[v]` is added to the confidence after every
+    (capped at 1). The localization factor stays on top — `SimConfig`'s, or the measured
+    `crossing_localization_success` per confidence level when set —: a calibrated cell is the success
+    of a well-localized robot. `confidence_change[v]` is added to the confidence after every
     step ending at a node of visibility `v` (`idle_confidence_change[v]` instead after a step that drives
     nothing, when set). An inspection succeeds with `inspection_success[v]` × the
     localization factor and costs `inspect_cost × inspection_cost[v]`. A fallback call draws
@@ -104,6 +105,9 @@ class GraphWorldConfig:
     """Confidence change of a step that drives nothing (wait, inspection, a refused command), per
     visibility of the node; None: `confidence_change`, as the paper (which changes it after every
     step). The physical EKF only moves while the robot drives: measured, it is 0."""
+    crossing_localization_success: Mapping[str, float] | None = None
+    """Factor on a crossing's success by the confidence level before it (high/medium/low); None:
+    `SimConfig.localization_success`, as the paper. Inspections keep `SimConfig`'s."""
     charger_reasoning_cost: float | None = None
     """Battery units of a call made at the Safe_WP charger, where the pad charges through the call's
     latency (negative: the call's idle time puts back more than the call spends); None: `reasoning_cost`
@@ -133,6 +137,16 @@ class GraphWorldConfig:
                    or not math.isfinite(row[v])]
             if bad:
                 raise ValueError(f"idle_confidence_change.{bad[0]}: {row[bad[0]]!r} must be a finite number")
+        if self.crossing_localization_success is not None:
+            from memoguard.config import CONFIDENCE_LEVELS
+            row = self.crossing_localization_success
+            if not isinstance(row, Mapping) or any(c not in row for c in CONFIDENCE_LEVELS):
+                raise ValueError(f"crossing_localization_success: expected a number per confidence level "
+                                 f"({', '.join(CONFIDENCE_LEVELS)}), got {row!r}")
+            bad = [c for c in CONFIDENCE_LEVELS if isinstance(row[c], bool) or not isinstance(row[c], (int, float))
+                   or not 0.0 <= row[c] <= 1.0]
+            if bad:
+                raise ValueError(f"crossing_localization_success.{bad[0]}: {row[bad[0]]!r} must be in [0, 1]")
         for name, value, lo in (("reasoning_cost", self.reasoning_cost, 0.0),
                                 ("charger_reasoning_cost", self.charger_reasoning_cost, None)):
             if name == "charger_reasoning_cost" and value is None:
@@ -162,6 +176,12 @@ class GraphWorldConfig:
         if drove or self.idle_confidence_change is None:
             return self.confidence_change[visibility]
         return self.idle_confidence_change[visibility]
+
+    def crossing_localization(self, config: "SimConfig", confidence: float) -> float:
+        """The localization factor of a crossing at `confidence` (`config`'s unless measured)."""
+        if self.crossing_localization_success is None:
+            return config.localization_factor(confidence)
+        return self.crossing_localization_success[config.confidence_level(confidence)]
 
     def call_cost(self, node: str) -> float:
         """Battery units of one fallback call made at `node` (before the step's action)."""
