@@ -142,6 +142,25 @@ def test_the_measured_confidence_replaces_the_saturated_cells_and_sets_standing_
                                                                               "idle_confidence_change": None}}})
 
 
+def test_the_cells_energy_is_per_unit_of_the_scenarios_cost_and_localization_comes_by_start_level():
+    old = _cell(1.0, 0.96, 0.0)
+    new = {**old, "energy_per_unit": 1.005}
+    assert graph_world_config(_table({"none": {"high": old}})).energy_multiplier("none", "high") == 0.96
+    assert graph_world_config(_table({"none": {"high": new}})).energy_multiplier("none", "high") == 1.005
+    level = lambda n, k: {"attempts": n, "successes": k, "success_ci95": [0, 1]}  # noqa: E731
+    confidence = {v: {"attempts": 20, "start_confidences": [0.7, 0.9], "confidence_change": 0.01, "idle_steps": 40,
+                      "idle_confidence_change": 0.0, "by_start_level": {"high": level(8, 8), "medium": level(12, 9)}}
+                  for v in VISIBILITIES}
+    config = graph_world_config({**_table({"none": {"high": new}}), "confidence": confidence})
+    assert config.crossing_localization_success == {"high": 1.0, "medium": 0.75, "low": 0.7}  # low: no start there
+    assert config.crossing_localization(SimConfig(), 0.7) == 0.75 and config.crossing_localization(SimConfig(), 0.5) == 0.7
+    without = {v: {k: x for k, x in row.items() if k != "by_start_level"} for v, row in confidence.items()}
+    assert graph_world_config({**_table({"none": {"high": new}}), "confidence": without}).crossing_localization_success is None
+    bad = {**confidence, "low": {**confidence["low"], "by_start_level": {"medium": level(3, 4)}}}
+    with pytest.raises(MemoGuardError, match="by_start_level.medium.successes: 4 is above attempts 3"):
+        graph_world_config({**_table({"none": {"high": new}}), "confidence": bad})
+
+
 @pytest.mark.parametrize("change, cause", [
     ({"format": "other"}, "not a graph-parameters table"),
     ({"version": 2}, "version 2"),
@@ -214,4 +233,7 @@ def test_a_tiny_physical_measurement_has_the_schema(tmp_path, monkeypatch):
         assert row["start_confidences"] == list(start_confidences()) and max(start_confidences()) < 1.0
         assert row["idle_confidence_change"] == 0.0 == config.idle_confidence_change[v]
         assert config.confidence_change[v] == row["confidence_change"]
+        assert sum(r["attempts"] for r in row["by_start_level"].values()) == 2
+    for o, v in cells:  # the graph world's multiplier is per unit of the scenario's own cost
+        assert config.energy_multiplier(o, v) == pytest.approx(table["cells"][o][v]["energy_per_unit"])
     assert table["confidence"]["high"]["confidence_change"] > 0 > table["confidence"]["near_zero"]["confidence_change"]

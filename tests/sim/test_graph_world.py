@@ -134,3 +134,20 @@ def test_a_measured_idle_confidence_change_leaves_standing_steps_alone(golden_sc
         assert inspected.confidence_after == pytest.approx(0.7 + 2 * idle_expected)
         moved = _do(w, Action.FOLLOW_PLANNER, "Hallway")  # a crossing attempt: the crossing's change
         assert moved.confidence_after == pytest.approx(inspected.confidence_after + 0.05)
+
+
+def test_a_measured_crossing_localization_factor_replaces_the_papers(golden_scenario):
+    from dataclasses import replace
+    from types import MappingProxyType
+    from memoguard.sim.world_configs import GraphWorldConfig
+    measured = replace(GraphWorldConfig(), crossing_localization_success=MappingProxyType(
+        {"high": 1.0, "medium": 1.0, "low": 0.7}))
+    probability = {}
+    for name, config in (("paper", GraphWorldConfig()), ("measured", measured)):
+        w = GraphWorld(SimConfig(), DEFAULT, config)
+        w.reset(golden_scenario, 0)
+        w.state = replace(w.state, node="Base", battery=60.0, confidence=0.7)  # medium
+        probability[name] = _do(w, Action.FOLLOW_PLANNER, "Hallway").success_probability
+    assert probability == {"paper": 0.85, "measured": 1.0}  # Base is clear, high visibility
+    with pytest.raises(ValueError, match="crossing_localization_success.medium"):
+        replace(GraphWorldConfig(), crossing_localization_success={"high": 1.0, "medium": 1.5, "low": 0.7})
