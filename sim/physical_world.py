@@ -24,12 +24,11 @@ from memoguard.state import RobotState
 from memoguard.step import Effect, FallbackCharge, StepKind, StepOutcome, classify, conclude
 from memoguard.vocabulary import FailureReason, Obstacle
 from memoguard.sim.battery import compute_call_energy_j, hotel_energy_j, pad_energy_j, to_units
-from memoguard.sim.calibrate import calibrate
 from memoguard.sim.drive import drive_edge, start_sim
 from memoguard.sim.ekf import LocalizationEKF
-from memoguard.sim.energy_model import CrossingEnergyModel
 from memoguard.sim.robot import place_robot, planar_pose
 from memoguard.sim.scenario import Scenario
+from memoguard.sim.shipped_calibration import energy_model
 from memoguard.sim.scene import Scene, build_scene, trial_debris_rng
 from memoguard.sim.sensing import VisibilityField, detect_target, sense_landmarks, wheel_odometry
 from memoguard.sim.sensing_config import LocalizationConfig
@@ -79,8 +78,7 @@ class PhysicalWorld:
         self.config, self.profile, self.world_config = config, profile, world_config
         self.physics, self.loc, self.step_cfg = world_config.physics, world_config.localization, world_config.step
         self.max_steps = config.max_steps if max_steps is None else max_steps
-        self.energy = CrossingEnergyModel.fit(
-            calibrate(self.step_cfg.calibration_trials, self.step_cfg.calibration_seed, cfg=self.physics)["edges"])
+        self.energy = energy_model(self.step_cfg.calibration_trials, self.step_cfg.calibration_seed, cfg=self.physics)
         self._cache_id: str | None = None
 
     # --- World interface -------------------------------------------------------------------

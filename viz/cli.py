@@ -341,7 +341,8 @@ def cmd_compare(args: argparse.Namespace) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
-    """Generate scenarios, build a bank, evaluate the four paper policies, print the table."""
+    """Generate scenarios, build a bank, evaluate the four paper policies, print the table; then check the
+    paper's claims on a few traps in the graph world and under physics."""
     from memoguard.sim.evaluate import evaluate
     from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, generate_set, write_generated_set
     from memoguard.sim.runspec import RunSpec
@@ -351,17 +352,20 @@ def cmd_demo(args: argparse.Namespace) -> None:
     started = time.monotonic()
     spec = RunSpec(profile=args.profile)
     spec.validate()
-    print(f"1/3 generating {args.per_family} clean scenarios per family, filtering, making traps …")
+    if args.check_traps < 0:
+        raise MemoGuardError(f"--check-traps: must be >= 0, got {args.check_traps}")
+    steps = 4 if args.check_traps else 3
+    print(f"1/{steps} generating {args.per_family} clean scenarios per family, filtering, making traps …")
     gen = generate_set(args.per_family, args.seed, spec, workers=args.workers, progress=False)
     write_generated_set(gen, out / "scenarios")
     print(f"    {len(gen.clean)} clean → {len(gen.filtered)} filtered → {len(gen.traps)} traps")
-    print(f"2/3 building the memory bank from {args.bank_trials} nominal missions per filtered scenario …")
+    print(f"2/{steps} building the memory bank from {args.bank_trials} nominal missions per filtered scenario …")
     bank = build_bank(gen.filtered, NOMINAL_BANK_POLICIES, args.bank_trials, args.seed, spec, args.workers,
                       progress=False)
     bank_path = out / "bank.json"
     bank.save(bank_path)
     print(f"    {len(bank)} memories → {bank_path}")
-    print(f"3/3 evaluating {', '.join(PAPER_POLICIES)} on the traps, {args.trials} trials each …")
+    print(f"3/{steps} evaluating {', '.join(PAPER_POLICIES)} on the traps, {args.trials} trials each …")
     results = out / "eval"
     if results.exists():
         shutil.rmtree(results)
@@ -373,7 +377,63 @@ def cmd_demo(args: argparse.Namespace) -> None:
     print()
     for line in claims(outcome.summary["overall"]):
         print(f"* {line}")
+    if args.check_traps:
+        _demo_check(out, gen.traps, args)
     print(f"\ndone in {time.monotonic() - started:.1f} s; tables in {results / 'table.md'}")
+
+
+def _demo_check(out: Path, traps, args: argparse.Namespace) -> None:
+    """The demo's last step: the embedded claims file (models/claims/demo.toml) checked on a few traps in
+    the graph world and in MuJoCo, with the report and the recordings of what bears on the claims."""
+    from importlib import resources
+    from memoguard.config import AuditConfig
+    from memoguard.sim.backends import make_backend
+    from memoguard.sim.pipeline import write_trap_tree
+    from memoguard.viz.check import check
+    from memoguard.viz.check_report import REPORT
+    folder = out / "check"
+    if folder.exists():
+        shutil.rmtree(folder)
+    picked = demo_traps(traps, args.check_traps)
+    write_trap_tree(picked, folder / "traps")
+    claims_path = folder / "claims.toml"
+    claims_path.write_text((resources.files("memoguard.models") / "claims" / "demo.toml").read_text(encoding="utf-8"),
+                           encoding="utf-8")
+    print(f"\n4/4 checking the paper's claims in the graph world and under MuJoCo physics on {len(picked)} traps "
+          f"({claims_path}) …")
+    result = check(claims_path, folder / "results", make_backend("local", args.workers, None), failed_sample=1,
+                   audit_config=AuditConfig(false_reject_samples=DEMO_FALSE_REJECT_SAMPLES), progress=False)
+    print()
+    _print_claims(result)
+    physical = [r for r in result.recordings if r.world == "physical"] or list(result.recordings)
+    print(f"report → {folder / 'results' / REPORT}" + (f"; {len(result.recordings)} recordings, e.g. "
+                                                      f"`rerun {physical[0].path}`" if physical else ""))
+
+
+DEMO_FALSE_REJECT_SAMPLES = 4
+"""Counterfactual replays of the demo's physical audit (a check in CI uses AuditConfig's default)."""
+
+
+def demo_traps(traps, n: int) -> list:
+    """`n` traps, taking each trap type in turn (so a handful covers all three) in a fixed order."""
+    by_type: dict[str, list] = {}
+    for t in sorted(traps, key=lambda t: (t.trap_type, t.id)):
+        by_type.setdefault(t.trap_type, []).append(t)
+    picked: list = []
+    while len(picked) < n and any(by_type.values()):
+        for items in by_type.values():
+            if items and len(picked) < n:
+                picked.append(items.pop(0))
+    return picked
+
+
+def _print_claims(outcome) -> None:
+    width = max(len(c.claim.name) for c in outcome.claims)
+    for c in outcome.claims:
+        r = c.result
+        values = c.note if r is None else (f"{r.value_lhs:.4g} vs {r.value_rhs:.4g}, margin {r.margin:+.4g} "
+                                           f"[{r.interval[0]:+.4g}, {r.interval[1]:+.4g}]")
+        print(f"{c.verdict.value:>12}  {c.claim.name:<{width}}  {values}")
 
 
 def cmd_check(args: argparse.Namespace) -> int:
@@ -391,12 +451,7 @@ def cmd_check(args: argparse.Namespace) -> int:
     outcome = check(args.claims, out, make_backend(args.backend, args.workers, args.ray_address), junit=args.junit,
                     rrd_every=args.rrd_every, failed_sample=args.record_failed, bootstrap=args.bootstrap,
                     inconclusive=args.inconclusive)
-    width = max(len(c.claim.name) for c in outcome.claims)
-    for c in outcome.claims:
-        r = c.result
-        values = c.note if r is None else (f"{r.value_lhs:.4g} vs {r.value_rhs:.4g}, margin {r.margin:+.4g} "
-                                           f"[{r.interval[0]:+.4g}, {r.interval[1]:+.4g}]")
-        print(f"{c.verdict.value:>12}  {c.claim.name:<{width}}  {values}")
+    _print_claims(outcome)
     print(f"report → {out / REPORT}; plot → {out / PLOT}; {len(outcome.recordings)} recordings → "
           f"{out / 'recordings'}" + (f"; JUnit → {args.junit}" if args.junit else ""))
     return outcome.exit_code(args.inconclusive)
@@ -467,6 +522,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="nominal missions per filtered scenario for the bank (default %(default)s)")
     p.add_argument("--trials", type=_positive_int("--trials"), default=5,
                    help="evaluation trials per trap scenario and policy (default %(default)s)")
+    p.add_argument("--check-traps", type=int, default=4, metavar="N",
+                   help="traps of the closing physical check (graph and MuJoCo worlds); 0 skips it "
+                        "(default %(default)s)")
     p.add_argument("--workers", **{**workers, "default": min(2, os.cpu_count() or 1)})
     _add_common(p, world=False)
     p.set_defaults(func=cmd_demo)

@@ -237,12 +237,9 @@ def test_without_step_records_nothing_is_replayed_and_the_audit_says_so(graph_sw
 
 
 # --- physical ---------------------------------------------------------------------------------------
-@pytest.mark.slow  # real MuJoCo trials on the tiny calibration table (~20 s)
-def test_a_physical_sweep_writes_the_contract_audit_with_replayed_rejections(tmp_path, monkeypatch, golden_scenario):
+@pytest.mark.slow  # real MuJoCo trials (the shipped energy model: no calibration) (~20 s)
+def test_a_physical_sweep_writes_the_contract_audit_with_replayed_rejections(tmp_path, golden_scenario):
     pytest.importorskip("mujoco")
-    from test_physical_quick import write_tiny_table
-    write_tiny_table(tmp_path / "cache")
-    monkeypatch.setenv("MEMOGUARD_CACHE", str(tmp_path / "cache"))
     build_bank([golden_scenario], NOMINAL_BANK_POLICIES, 3, 0, RunSpec(), progress=False).save(tmp_path / "bank.json")
     spec = RunSpec(world="physical", bank_path=str(tmp_path / "bank.json"))
     config = AuditConfig(false_reject_samples=2)

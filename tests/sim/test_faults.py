@@ -234,15 +234,12 @@ def test_ray_worker_killed_mid_trial_is_retried_and_the_sweep_completes(tmp_path
 
 
 # --- a physics NaN mid-trial ------------------------------------------------------------------------------
-@pytest.mark.slow  # real MuJoCo trials on the tiny calibration table (~10 s)
+@pytest.mark.slow  # real MuJoCo trials (the shipped energy model: no calibration) (~10 s)
 def test_physics_nan_mid_trial_fails_that_trial_with_a_reason_and_the_sweep_goes_on(tmp_path, monkeypatch,
                                                                                      golden_scenario):
     pytest.importorskip("mujoco")
     from memoguard.sim import drive
     from memoguard.sim.physical_world import PhysicalWorld
-    from test_physical_quick import write_tiny_table
-    write_tiny_table(tmp_path / "cache")
-    monkeypatch.setenv("MEMOGUARD_CACHE", str(tmp_path / "cache"))
     monkeypatch.chdir(tmp_path)  # MuJoCo logs the divergence to ./MUJOCO_LOG.TXT
     poisoned = {"seed": None, "now": None}
     reset, step = PhysicalWorld.reset, drive._Driver._step

@@ -1,10 +1,10 @@
 """A fast physical-world smoke: PhysicalWorld behind the World interface, on a tiny calibration table.
 
-The full calibration (every edge of every family, both ways, four costs, three obstacle states) takes
-about 90 s on first use; the tests in test_physical_world.py use it and are marked slow. Here the
-table is six real MuJoCo drives of one corridor (Linear_Corridor's Base→Hallway at costs 2 and 4, clear,
-partially blocked and blocked), placed in a temporary $MEMOGUARD_CACHE under the model hash the world
-looks up, so the world is built in about a second and then drives the golden scenario for real."""
+The physical world normally drives with the shipped energy fit (`sim.shipped_calibration`); this one
+is made to calibrate instead (no shipped fit), and its calibration finds a tiny table: six real MuJoCo
+drives of one corridor (Linear_Corridor's Base→Hallway at costs 2 and 4, clear, partially blocked and
+blocked), placed in a temporary $MEMOGUARD_CACHE under the model hash the world looks up. So the
+calibration path is exercised in about a second, and the world then drives the golden scenario for real."""
 
 from __future__ import annotations
 
@@ -70,6 +70,7 @@ def tiny(tmp_path_factory):
     table = write_tiny_table(cache)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MEMOGUARD_CACHE", str(cache))
+        mp.setattr("memoguard.sim.shipped_calibration.shipped", lambda: None)  # calibrate: find the tiny table
         world = PhysicalWorld(SimConfig(), DEFAULT, config)
     return world, table, cache
 
