@@ -121,12 +121,11 @@ class _Group:
         edge_sim = _unit(1.0 - np.abs(self.edge_cost - cost) / np.maximum(self.cost_floor, cost))
         return (vis_obs + edge_sim) / 3.0
 
-    def agent_part(self, lo: int, level: ConfidenceLevel, w_agent: float) -> tuple[np.ndarray, np.ndarray]:
+    def agent_part(self, lo: int, hi: int, level: ConfidenceLevel, w_agent: float) -> tuple[np.ndarray, np.ndarray]:
         """(S_agent per agent key, λ_agent·S_agent per cell) for a battery range and level (graph-independent)."""
         key = (lo, level)
         cached = self.agent.get(key)
         if cached is None:
-            hi = lo + 5
             mid = (lo + hi) / 2
             bat = _unit(1.0 - np.abs(self.battery_mid - mid) / np.maximum(np.maximum(self.battery_high, hi), 1.0))
             agent = (bat + _rank_similarity(self.confidence, CONFIDENCE_RANK[level])) / 2.0
@@ -195,18 +194,18 @@ class Retriever:
         cached per graph: a sweep pays the ranking once per situation, not once per decision.
         """
         level = self.config.confidence_level(state.confidence)
-        lo = battery_range(state.battery)[0]
-        key = (mission.target, state.node, lo, level, allowed, k, min_score)
+        battery = battery_range(state.battery)
+        key = (mission.target, state.node, battery[0], level, allowed, k, min_score)
         cache = self._per_graph.get(graph)
         if cache is None:
             cache = self._per_graph[graph] = _PerGraph()
         cached = cache.results.get(key)
         if cached is None:
-            cached = cache.results[key] = tuple(self._rank(cache, graph, (mission.target, state.node), lo, level,
-                                                           allowed, k, min_score))
+            cached = cache.results[key] = tuple(self._rank(cache, graph, (mission.target, state.node), battery,
+                                                           level, allowed, k, min_score))
         return list(cached)
 
-    def _rank(self, cache: _PerGraph, graph: TopoGraph, group_key: tuple[str, str], lo: int,
+    def _rank(self, cache: _PerGraph, graph: TopoGraph, group_key: tuple[str, str], battery: tuple[int, int],
               level: ConfidenceLevel, allowed: frozenset[Action], k: int, min_score: float | None) -> list[Retrieved]:
         group = self._groups.get(group_key)
         if group is None or k <= 0:
@@ -216,12 +215,12 @@ class Retriever:
             one_step = group.environment(graph)
             cached = cache.env[group_key] = (one_step, self._w_env * one_step)
         env, weighted_env = cached
-        agent, weighted_agent = group.agent_part(lo, level, self._w_agent)
+        agent, weighted_agent = group.agent_part(*battery, level, self._w_agent)
         if k == 1:  # cells are stored best member first: the first best allowed cell holds the answer
             cells, cell_env = group.allowed_cells(allowed, self._action_mask(allowed))
             if cells.size == 0:
                 return []
-            agent_key = (lo, level, allowed)
+            agent_key = (battery[0], level, allowed)
             allowed_agent = group.allowed_agent.get(agent_key)
             if allowed_agent is None:
                 allowed_agent = group.allowed_agent[agent_key] = weighted_agent[cells]
