@@ -12,8 +12,10 @@ are queued and sent as columns too (a `log` call per row would cost more than a 
 
 Every trial records `world/map` (node markers with labels, corridors coloured by obstacle state
 with their costs at the midpoints, and — from the physical scene — walls, debris, barriers,
-landmarks; static), `world/robot` (its position) with `world/robot/body` (a `Transform3D` carrying
-the true pose, with a heading arrow in 2D and, under it, `…/chassis`, a box in 3D), `world/trajectory/true`
+landmarks; static), `world/robot` (its position at each decision point, on `decision` only) with
+`world/robot/body` (the true pose as a `Transform3D`, at the thinned rate on `sim_time` and at each
+decision point; with the robot's disk and heading arrow in 2D and, under it, `…/chassis`, a box in
+3D: one pose series for both views), `world/trajectory/true`
 (one strip per step: the node hop in the graph world, the driven path in the physical world),
 `world/trajectory/direction` (one numbered arrow per step beside its leg), `world/failures` (every
 failed step so far, where it failed, labelled with the reason), `world/scene3d` (the scene as 3D
@@ -69,7 +71,7 @@ MAP_CORRIDOR_COSTS = f"{MAP}/corridor_costs"
 """Each corridor's battery cost (and obstacle, if any) at its midpoint, clear of the node labels."""
 ROBOT = "world/robot"
 ROBOT_BODY = f"{ROBOT}/body"
-"""The true pose as a `Transform3D`, with a heading arrow (2D) on it."""
+"""The true pose as a `Transform3D`, with the robot's disk and heading arrow (2D) on it."""
 ROBOT_CHASSIS = f"{ROBOT_BODY}/chassis"
 """The chassis box (3D), on its own entity: a 2D view cannot draw it, a 3D view cannot draw the arrow."""
 ROBOT_ESTIMATE = "world/robot_estimate"
@@ -591,8 +593,9 @@ class TrialRecorder:
 
     # --- pieces --------------------------------------------------------------------------
     def _robot_row(self, xy: np.ndarray, yaw: float) -> None:
-        """The true pose at the current decision point: the position, and the body's transform."""
-        self._row(ROBOT, rr.Points2D, positions=xy)
+        """The true pose at the current decision point: the position (on `decision` only: on `sim_time` the
+        body's samples draw the robot), and the body's transform (on both)."""
+        self._decision_row(ROBOT, rr.Points2D, positions=xy)
         self._row(ROBOT_BODY, rr.Transform3D, translation=[float(xy[0]), float(xy[1]), 0.0],
                   quaternion=yaw_quaternions(np.array([yaw]))[0])
 
@@ -610,8 +613,10 @@ class TrialRecorder:
         rec = self._rec
         rec.log(ROBOT, rr.Points2D.from_fields(colors=[TRUE_COLOR], radii=[ROBOT_RADIUS_M],
                                                draw_order=DRAW_ORDER["robot"]), static=True)
-        rec.log(ROBOT_BODY, rr.Arrows2D(origins=[(0.0, 0.0)], vectors=[(HEADING_ARROW_M, 0.0)], colors=LANDMARK_COLOR,
-                                        radii=0.04, draw_order=DRAW_ORDER["heading"]), static=True)
+        rec.log(ROBOT_BODY, rr.Points2D([(0.0, 0.0)], colors=TRUE_COLOR, radii=ROBOT_RADIUS_M,
+                                        draw_order=DRAW_ORDER["robot"]),
+                rr.Arrows2D(origins=[(0.0, 0.0)], vectors=[(HEADING_ARROW_M, 0.0)], colors=LANDMARK_COLOR,
+                            radii=0.04, draw_order=DRAW_ORDER["heading"]), static=True)
         rec.log(ROBOT_CHASSIS, rr.Boxes3D(centers=[scene.robot_offset_m], half_sizes=[scene.robot_half_m], colors=TRUE_COLOR,
                            fill_mode=rr.components.FillMode.Solid), static=True)
         rec.log(TRAJECTORY_TRUE, rr.LineStrips2D.from_fields(colors=[TRUE_COLOR], radii=[TRAIL_RADIUS_M],
@@ -719,13 +724,12 @@ class TrialRecorder:
     def _log_samples(self, t: np.ndarray, true: np.ndarray, est: np.ndarray, cov: np.ndarray,
                      power: np.ndarray) -> None:
         """A step's (thinned) physics as columns on sim_time, one call per entity and archetype: the
-        poses at the thinned rate, the covariance ellipse at `ELLIPSE_RATE_HZ`, power where it changes;
+        poses at the thinned rate (the true one once, as the body's transform), the covariance ellipse at `ELLIPSE_RATE_HZ`, power where it changes;
         all as float32."""
         if not self._physical_styled:
             self._log_physical_styles()
         f32 = np.float32
         times = [rr.TimeColumn(SIM_TIME, duration=t)]
-        self._rec.send_columns(ROBOT, times, rr.Points2D.columns(positions=true[:, :2].astype(f32)))
         self._rec.send_columns(ROBOT_BODY, times, rr.Transform3D.columns(
             translation=np.column_stack([true[:, :2], np.zeros(len(true))]).astype(f32),
             quaternion=yaw_quaternions(true[:, 2])))

@@ -432,11 +432,14 @@ def test_physical_samples_and_scene_fill_every_entity_path(tmp_path, scenario, r
     # power on the default timeline too: each step's mean (the stand-in's 20 + t W over 2 s)
     assert [t for t, _ in series(entities[R.POWER], "Scalars:scalars", R.DECISION)] == list(range(1, n + 1))
     assert scalars(entities[R.POWER]) == pytest.approx([21.0] * n)
-    # the body's pose at the thinned rate on sim_time, where the robot's position is
+    # the true pose at ≤ 50 Hz on sim_time, once: as the body's transform (the robot's position is per decision)
     body = series(entities[R.ROBOT_BODY], "Transform3D:translation", R.SIM_TIME)
-    robot = series(entities[R.ROBOT], "Points2D:positions", R.SIM_TIME)
-    assert len(body) >= n * per_step and [t for t, _ in body] == [t for t, _ in robot]
-    assert np.allclose([v[0][:2] for _, v in body], [v[0] for _, v in robot])
+    assert len(body) == n * per_step + n + 1  # the samples, and one row per decision point
+    first = result.steps[0].execution
+    a, b = np.array(world.positions[first.from_node]), np.array(world.positions[first.result_node])
+    expected = a + (b - a) * (np.arange(per_step) / R.MAX_RATE_HZ / world.STEP_S)[:, None]
+    assert np.allclose([v[0][:2] for _, v in body[1:per_step + 1]], expected, atol=1e-5)
+    assert not series(entities[R.ROBOT], "Points2D:positions", R.SIM_TIME)
     # the robot and its estimate at every decision point, drawn above the node disks they sit on
     assert [t for t, _ in series(entities[R.ROBOT], "Points2D:positions", R.DECISION)] == list(range(n + 1))
     assert [t for t, _ in series(entities[R.ROBOT_ESTIMATE], "Points2D:positions", R.DECISION)] == list(range(1, n + 1))
