@@ -20,10 +20,9 @@ from dataclasses import dataclass, field
 from memoguard.actions import Action
 from memoguard.config import SAFE_WAYPOINT, Profile, SimConfig
 from memoguard.graph import TopoGraph
-from memoguard.memory import EpisodicMemory
+from memoguard.memory import EpisodicMemory, Retrieved
 from memoguard.navigation import Navigator
 from memoguard.pathrisk import PathRiskProfile, path_risk_profile, profile_similarity
-from memoguard.retrieval import Retrieved
 from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import Obstacle
 

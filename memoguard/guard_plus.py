@@ -43,10 +43,9 @@ from memoguard.actions import Action, Command
 from memoguard.contracts import RECHARGE_NEEDED, RESOURCE, TOPOLOGY, CheckResult, ContractChecker, ContractVerdict
 from memoguard.graph import TopoGraph
 from memoguard.learning import is_demoted
-from memoguard.memory import EpisodicMemory, Outcome, ReuseRecord
+from memoguard.memory import EpisodicMemory, Outcome, Retrieved, ReuseRecord
 from memoguard.navigation import Navigator
 from memoguard.policies import Decision, Runtime, _MemoryPolicy, register_policy
-from memoguard.retrieval import Retrieved
 from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import DecisionSource
 

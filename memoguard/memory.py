@@ -126,6 +126,16 @@ class EpisodicMemory:
         return replace(self, outcome=Outcome(o.successes + success, o.failures + (not success)))
 
 
+@dataclass(frozen=True)
+class Retrieved:
+    """A memory as retrieval ranked it (here, not in retrieval.py, so that policies need no numpy to import)."""
+
+    memory: EpisodicMemory
+    score: float
+    one_step: float
+    agent_status: float
+
+
 # --- serialisation -------------------------------------------------------------------------------
 def memory_to_json(m: EpisodicMemory) -> dict[str, Any]:
     """The reference record layout (so other tools read our banks), plus the reuse record once there is one."""

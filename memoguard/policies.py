@@ -16,15 +16,15 @@ from memoguard.contracts import ContractChecker, ContractVerdict
 from memoguard.errors import MemoGuardError, bounded
 from memoguard.fallback.base import FallbackRequest, FallbackResult, Reasoner
 from memoguard.graph import TopoGraph
-from memoguard.memory import EpisodicMemory, ReuseRecord
+from memoguard.memory import EpisodicMemory, Retrieved, ReuseRecord
 from memoguard.navigation import Navigator
 from memoguard.registry import Registry
-from memoguard.retrieval import Retrieved, Retriever
 from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import DecisionSource
 
 if TYPE_CHECKING:
     from memoguard.guard_plus import Explanation
+    from memoguard.retrieval import Retriever  # numpy: loaded by whoever builds one, not by `--help`
 
 
 @dataclass(frozen=True)

@@ -5,15 +5,16 @@ from __future__ import annotations
 import math
 from collections import Counter
 from dataclasses import asdict, dataclass, field, fields
-from typing import Any, Iterable, Mapping
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Iterable, Mapping
 
 from memoguard.contracts import ContractVerdict
 from memoguard.policies import Decision
-from memoguard.retrieval import Retrieved
+from memoguard.memory import Retrieved
 from memoguard.state import RobotState
 from memoguard.vocabulary import FailureReason
+
+if TYPE_CHECKING:  # numpy loads with the first physics sample, not with the command line's --help
+    import numpy as np
 
 
 @dataclass(frozen=True, eq=False)
@@ -38,6 +39,7 @@ class PhysicsSamples:
     """(N,) float"""
 
     def __post_init__(self) -> None:
+        import numpy as np
         shapes = {"times_s": (), "true_pose": (3,), "est_pose": (3,), "est_cov_xy": (2, 2), "power_w": ()}
         n = None
         for name, tail in shapes.items():
@@ -55,6 +57,7 @@ class PhysicsSamples:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, PhysicsSamples):
             return NotImplemented
+        import numpy as np
         return all(np.array_equal(getattr(self, f), getattr(other, f))
                    for f in ("times_s", "true_pose", "est_pose", "est_cov_xy", "power_w"))
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import random
 import weakref
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -27,7 +26,7 @@ from memoguard.actions import ALL_ACTIONS, Action
 from memoguard.columns import NO_STRING, MemoryColumns
 from memoguard.config import SimConfig
 from memoguard.graph import TopoGraph
-from memoguard.memory import EpisodicMemory, MemoryBank, battery_range
+from memoguard.memory import MemoryBank, Retrieved, battery_range
 from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import ConfidenceLevel, Obstacle, Visibility
 
@@ -38,14 +37,6 @@ ACTION_CODE = {a: i for i, a in enumerate(ALL_ACTIONS)}
 NO_COST = -1.0
 """Edge cost of a memory or hop without an edge. With it the cost similarity's formula itself gives 1
 when neither side has an edge and 0 when one side has (costs are >= 0), so no case split is needed."""
-
-
-@dataclass(frozen=True)
-class Retrieved:
-    memory: EpisodicMemory
-    score: float
-    one_step: float
-    agent_status: float
 
 
 def _unit(x: np.ndarray) -> np.ndarray:

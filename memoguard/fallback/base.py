@@ -12,7 +12,7 @@ from memoguard.state import Mission, RobotState
 
 if TYPE_CHECKING:
     from memoguard.contracts import ContractVerdict
-    from memoguard.retrieval import Retrieved
+    from memoguard.memory import Retrieved
 
 
 @dataclass(frozen=True)

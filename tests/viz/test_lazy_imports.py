@@ -1,5 +1,5 @@
 """A fast start: the graph-world path never loads the physical stack (mujoco, rerun, scipy through filterpy's
-EKF), and `--help` loads neither that nor requests/networkx. Checked in a fresh interpreter's sys.modules."""
+EKF), and `--help` loads neither that nor requests, networkx or numpy. Checked in a fresh interpreter's sys.modules."""
 
 from __future__ import annotations
 
@@ -36,4 +36,4 @@ def test_a_graph_world_run_never_imports_the_physical_stack(tmp_path):
 def test_help_loads_only_the_command_line():
     loaded = _loaded_after("from memoguard.viz.cli import main\n"
                            "try:\n    main(['--help'])\nexcept SystemExit:\n    pass")
-    assert loaded.isdisjoint(PHYSICAL_STACK + ("requests", "networkx")), sorted(loaded)
+    assert loaded.isdisjoint(PHYSICAL_STACK + ("requests", "networkx", "numpy")), sorted(loaded)
