@@ -95,8 +95,7 @@ class _Group:
         self._vis_obs: dict[tuple[str | None, ...], np.ndarray] = {}
         self.battery_mid, self.battery_high, self.confidence = agent_keys.T
         self.agent: dict[tuple[int, ConfidenceLevel], tuple[np.ndarray, np.ndarray]] = {}
-        self.allowed: dict[frozenset[Action], tuple[np.ndarray, np.ndarray]] = {}
-        self.allowed_agent: dict[tuple[int, ConfidenceLevel, frozenset[Action]], np.ndarray] = {}
+        self.allowed: dict[tuple[int, ConfidenceLevel, frozenset[Action]], tuple[np.ndarray, ...]] = {}
 
     def environment(self, graph: TopoGraph) -> np.ndarray:
         """S_env of every environment key on `graph`: the node's visibility, each hop's current edge."""
@@ -108,7 +107,8 @@ class _Group:
             obstacles = np.array([OBSTACLE_RANK[e.obstacle] if e else 0 for e in edges])
             vis_obs = self._vis_obs[situation] = (self.vis_table[VISIBILITY_RANK[here.visibility] if here else 3]
                                                   + self.obs_table[obstacles[self.env_hop], self.key_index])
-        cost = np.array([e.battery_cost if e else NO_COST for e in edges])[self.env_hop]
+        costs = [e.battery_cost if e else NO_COST for e in edges]
+        cost = costs[0] if len(costs) == 1 else np.array(costs)[self.env_hop]  # one hop: a scalar, same floats
         edge_sim = _unit(1.0 - np.abs(self.edge_cost - cost) / np.maximum(self.cost_floor, cost))
         return (vis_obs + edge_sim) / 3.0
 
@@ -123,12 +123,15 @@ class _Group:
             cached = self.agent[key] = (agent, (w_agent * agent)[self.cell_agent])
         return cached
 
-    def allowed_cells(self, allowed: frozenset[Action], mask: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(cells whose action is allowed, best first; their environment keys)."""
-        cached = self.allowed.get(allowed)
+    def allowed_cells(self, battery: tuple[int, int], level: ConfidenceLevel, allowed: frozenset[Action],
+                      mask: np.ndarray, w_agent: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(cells whose action is allowed, best first; their environment keys; their λ_agent·S_agent)."""
+        key = (battery[0], level, allowed)
+        cached = self.allowed.get(key)
         if cached is None:
             cells = np.flatnonzero(mask[self.cell_action])
-            cached = self.allowed[allowed] = (cells, self.cell_env[cells])
+            cached = self.allowed[key] = (cells, self.cell_env[cells],
+                                          self.agent_part(*battery, level, w_agent)[1][cells])
         return cached
 
 
@@ -206,22 +209,20 @@ class Retriever:
             one_step = group.environment(graph)
             cached = cache.env[group_key] = (one_step, self._w_env * one_step)
         env, weighted_env = cached
-        agent, weighted_agent = group.agent_part(*battery, level, self._w_agent)
         if k == 1:  # cells are stored best member first: the first best allowed cell holds the answer
-            cells, cell_env = group.allowed_cells(allowed, self._action_mask(allowed))
+            cells, cell_env, cell_agent = group.allowed_cells(battery, level, allowed, self._action_mask(allowed),
+                                                              self._w_agent)
             if cells.size == 0:
                 return []
-            agent_key = (battery[0], level, allowed)
-            allowed_agent = group.allowed_agent.get(agent_key)
-            if allowed_agent is None:
-                allowed_agent = group.allowed_agent[agent_key] = weighted_agent[cells]
-            scores = (weighted_env[cell_env] + allowed_agent) / self._w_sum
+            scores = (weighted_env[cell_env] + cell_agent) / self._w_sum
             best = int(scores.argmax())
             if min_score is not None and scores[best] < min_score:
                 return []
             c = int(cells[best])
+            agent = group.agent_part(*battery, level, self._w_agent)[0]
             return [Retrieved(self.memories[group.indices[group.cell_rep[c]]], float(scores[best]),
                               float(env[cell_env[best]]), float(agent[group.cell_agent[c]]))]
+        agent, weighted_agent = group.agent_part(*battery, level, self._w_agent)
         score = (weighted_env[group.cell_env] + weighted_agent) / self._w_sum  # per cell
         member_score = score[group.cell_of]
         mask = self._action_mask(allowed)[group.cell_action][group.cell_of]
