@@ -94,13 +94,15 @@ def columns_of(memories: Sequence[EpisodicMemory]) -> MemoryColumns:
                      _code(table, k.obstacle), _code(table, k.confidence_level), _code(table, m.action.value)))
     codes = np.array(rows, dtype=np.int32).reshape(-1, 7)
     keys = [m.key for m in memories]
+    try:
+        battery = np.array([(k.battery_low, k.battery_high) for k in keys], dtype=np.int64).reshape(-1, 2)
+        outcome = np.array([(m.outcome.successes, m.outcome.failures) for m in memories], dtype=np.int64)
+    except OverflowError:
+        raise MemoGuardError("memories: a count does not fit in 64 bits") from None
     return MemoryColumns(
         tuple(table), *codes.T[:3], *codes.T[3:5],
         edge_cost=np.array([np.nan if k.edge_cost is None else k.edge_cost for k in keys], dtype=np.float64),
-        confidence=codes[:, 5], battery=np.array([(k.battery_low, k.battery_high) for k in keys],
-                                                 dtype=np.int64).reshape(-1, 2),
-        action=codes[:, 6], outcome=np.array([(m.outcome.successes, m.outcome.failures) for m in memories],
-                                             dtype=np.int64).reshape(-1, 2))
+        confidence=codes[:, 5], battery=battery, action=codes[:, 6], outcome=outcome.reshape(-1, 2))
 
 
 def _code(table: dict[str, int], s: Any) -> int:

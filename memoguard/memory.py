@@ -37,6 +37,8 @@ BANK_VERSION = 2
 READABLE_VERSIONS = (1, 2)
 COLUMNAR_SUFFIX = ".npz"
 """`MemoryBank.save` writes the columnar binary layout to a path with this suffix, JSON to any other."""
+MAX_COUNT = 2 ** 63 - 1
+"""Largest count a bank holds (the columnar layout's int64), checked in both formats."""
 COLUMNAR_MAGIC = b"PK\x03\x04"
 """How a columnar bank file starts (an .npz is a zip archive); a JSON bank starts with text."""
 
@@ -177,9 +179,21 @@ def _choice(value: Any, options: Sequence[str], where: str) -> str:
 
 def _int(value: Any, where: str) -> int:
     if (isinstance(value, bool) or not isinstance(value, (int, float)) or (isinstance(value, float) and not math.isfinite(value))
-            or value != int(value) or value < 0):
-        raise MemoGuardError(f"{where}: expected a non-negative integer, got {value!r}")
+            or value != int(value) or value < 0 or value > MAX_COUNT):
+        raise MemoGuardError(f"{where}: expected a non-negative integer below 2**63, got {value!r}")
     return int(value)
+
+
+def _name(value: Any, where: str) -> str | None:
+    if value is not None and not isinstance(value, str):
+        raise MemoGuardError(f"{where}: expected a node name or null, got {value!r}")
+    return value
+
+
+def _names(value: Any, where: str) -> tuple[str, ...]:
+    if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+        raise MemoGuardError(f"{where}: expected a list of node names, got {value!r}")
+    return tuple(value)
 
 
 def _risk(value: Any, where: str) -> tuple[int, int, int, int]:
@@ -221,10 +235,10 @@ def memory_from_json(raw: Any, where: str) -> EpisodicMemory:
     target = _field(meta, "target_node", f"{where}.scenario_metadata")
     return EpisodicMemory(reuse=_reuse(raw.get("reuse_statistics"), f"{where}.reuse_statistics"),
         intent=Intent(scenario_id=str(_field(raw, "scenario_id", where)), target=str(target),
-                      alt_viewpoints=tuple(meta.get("alt_viewpoints", [])),
+                      alt_viewpoints=_names(meta.get("alt_viewpoints", []), f"{where}.scenario_metadata.alt_viewpoints"),
                       inspect_cost=float(meta.get("inspect_target_cost", 2.0)),
                       map_id=str(raw.get("map_id", "")), map_class=str(raw.get("map_class", ""))),
-        key=key, action=Action(action_name), to_node=raw.get("to_node"), reasoning=bool(raw.get("reasoning")),
+        key=key, action=Action(action_name), to_node=_name(raw.get("to_node"), f"{where}.to_node"), reasoning=bool(raw.get("reasoning")),
         contract=PathRiskProfile(_risk(_field(prof, "outbound_risk", pw), f"{pw}.outbound_risk"),
                                  _risk(_field(prof, "return_risk", pw), f"{pw}.return_risk"),
                                  _cost(_field(prof, "outbound_edge_cost", pw), f"{pw}.outbound_edge_cost"),

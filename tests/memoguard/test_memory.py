@@ -32,6 +32,9 @@ def test_reference_list_format_loads(tmp_path):
     (lambda d: d["memories"][0]["retrieval_features"].update(visibility="dim"), "visibility"),
     (lambda d: d["memories"][0]["outcome_statistics"].update(success_count=-1), "success_count"),
     (lambda d: d["memories"][0]["path_risk_profile"].update(outbound_risk=[1, 2]), "outbound_risk"),
+    (lambda d: d["memories"][0].update(to_node=5), r"memories\[0\]\.to_node: expected a node name or null"),
+    (lambda d: d["memories"][0]["scenario_metadata"].update(alt_viewpoints="Alt"), "alt_viewpoints: expected a list"),
+    (lambda d: d["memories"][0]["outcome_statistics"].update(success_count=10 ** 30), "below 2\\*\\*63"),
 ])
 def test_invalid_banks_are_rejected_naming_the_field(tmp_path, mutate, message):
     data = MemoryBank([memory()]).to_json()
