@@ -149,7 +149,7 @@ def _table(layout, rows: list[tuple]) -> dict[str, np.ndarray]:
         try:
             out[name] = np.array([r[j] for r in rows], dtype=dtype).reshape(-1, *tail)
         except OverflowError:
-            raise MemoGuardError(f"memories: a value of {name} does not fit in 64 bits (the columnar format's limit)") from None
+            raise MemoGuardError(f"memories: a value of {name} does not fit in 64 bits") from None
     return out
 
 
@@ -257,23 +257,25 @@ class _Checked:
         """Equal intents, keys, contracts and outcomes are one shared object each, as the tables store them."""
         c, s = self.c, self.strings
         alt, start = self.alt.tolist(), self.alt_start.tolist()
-        intents = [Intent(s[sc], s[tg], tuple(s[j] for j in alt[a0:a1]), ic, s[mi], s[mc]) for sc, tg, mi, mc, ic, a0, a1
-                   in zip(*(c[n].tolist() for n, *_ in _INTENT[:4]), c["intent_inspect_cost"].tolist(),
-                          start[:-1], start[1:])]
-        keys = [RetrievalKey(s[nd], s[vi], s[ob], None if ec != ec else ec, s[cf], bl, bh) for nd, vi, ob, ec, cf, (bl, bh)
-                in zip(*(c[n].tolist() for n, *_ in _KEY))]
-        contracts = [PathRiskProfile(tuple(o), tuple(r), oc, rc) for o, r, oc, rc in zip(*(c[n].tolist() for n, *_ in _CONTRACT))]
+        intents = [Intent(s[sc], s[tg], tuple(s[j] for j in alt[a0:a1]), ic, s[mi], s[mc])
+                   for sc, tg, mi, mc, ic, a0, a1 in zip(*self._lists(_INTENT), start[:-1], start[1:])]
+        keys = [RetrievalKey(s[nd], s[vi], s[ob], None if ec != ec else ec, s[cf], bl, bh)  # NaN: no edge
+                for nd, vi, ob, ec, cf, (bl, bh) in zip(*self._lists(_KEY))]
+        contracts = [PathRiskProfile(tuple(o), tuple(r), oc, rc) for o, r, oc, rc in zip(*self._lists(_CONTRACT))]
         actions = {code: Action(name) for code, name in enumerate(s) if name in ACTION_NAMES}
         outcomes: dict[tuple[int, int], Outcome] = {}
         none = ReuseRecord()
         out = []
-        for ii, ki, ci, ac, to, rs, (sc, fc), (ru, rsu, rv), rm in zip(*(c[n].tolist() for n, *_ in _MEMORY)):
+        for ii, ki, ci, ac, to, rs, (sc, fc), (ru, rsu, rv), rm in zip(*self._lists(_MEMORY)):
             outcome = outcomes.get((sc, fc))
             if outcome is None:
                 outcome = outcomes[sc, fc] = Outcome(sc, fc)
             out.append(EpisodicMemory(intents[ii], keys[ki], actions[ac], None if to < 0 else s[to], rs, contracts[ci],
                                       outcome, none if ru == 0 and rm == 0.0 else ReuseRecord(ru, rsu, rv, rm)))
         return out
+
+    def _lists(self, layout) -> list[list]:
+        return [self.c[name].tolist() for name, *_ in layout]
 
     def columns(self) -> MemoryColumns:
         c = self.c

@@ -179,7 +179,7 @@ def _choice(value: Any, options: Sequence[str], where: str) -> str:
 
 def _int(value: Any, where: str) -> int:
     if (isinstance(value, bool) or not isinstance(value, (int, float)) or (isinstance(value, float) and not math.isfinite(value))
-            or value != int(value) or value < 0 or value > MAX_COUNT):
+            or value != int(value) or not 0 <= value <= MAX_COUNT):
         raise MemoGuardError(f"{where}: expected a non-negative integer below 2**63, got {value!r}")
     return int(value)
 
@@ -235,10 +235,12 @@ def memory_from_json(raw: Any, where: str) -> EpisodicMemory:
     target = _field(meta, "target_node", f"{where}.scenario_metadata")
     return EpisodicMemory(reuse=_reuse(raw.get("reuse_statistics"), f"{where}.reuse_statistics"),
         intent=Intent(scenario_id=str(_field(raw, "scenario_id", where)), target=str(target),
-                      alt_viewpoints=_names(meta.get("alt_viewpoints", []), f"{where}.scenario_metadata.alt_viewpoints"),
+                      alt_viewpoints=_names(meta.get("alt_viewpoints", []),
+                                            f"{where}.scenario_metadata.alt_viewpoints"),
                       inspect_cost=float(meta.get("inspect_target_cost", 2.0)),
                       map_id=str(raw.get("map_id", "")), map_class=str(raw.get("map_class", ""))),
-        key=key, action=Action(action_name), to_node=_name(raw.get("to_node"), f"{where}.to_node"), reasoning=bool(raw.get("reasoning")),
+        key=key, action=Action(action_name), to_node=_name(raw.get("to_node"), f"{where}.to_node"),
+        reasoning=bool(raw.get("reasoning")),
         contract=PathRiskProfile(_risk(_field(prof, "outbound_risk", pw), f"{pw}.outbound_risk"),
                                  _risk(_field(prof, "return_risk", pw), f"{pw}.return_risk"),
                                  _cost(_field(prof, "outbound_edge_cost", pw), f"{pw}.outbound_edge_cost"),

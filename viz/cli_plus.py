@@ -122,8 +122,8 @@ def add_memory_commands(mem, add_common, add_fallback, run_spec) -> None:
     p.add_argument("--out", default=None, help="write the updated bank here (default: update BANK in place)")
     p.set_defaults(func=cmd_memory_update)
 
-    p = mem.add_parser("export", help="write a bank (JSON or columnar) as readable JSON or as fast-loading "
-                                      "columnar binary (.npz)")
+    p = mem.add_parser("export", help="write a bank (JSON or columnar) as readable JSON or as "
+                                      "fast-loading columnar binary (.npz)")
     p.add_argument("bank", help="the memory bank to read (either format, told apart by content)")
     p.add_argument("--out", required=True, help="the file to write: columnar binary for a .npz path, JSON "
                                                 "otherwise (required)")
