@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import os
 import random
 from dataclasses import dataclass
 from pathlib import Path
@@ -383,7 +384,9 @@ def check(claims_path: str | Path, out: str | Path, backend: Any, *, junit: str 
     chosen, found = choose_recordings(rows, sweep.claims.policies, sweep.claims.seed, failed_sample)
     if progress and chosen:
         print(f"recording {len(chosen)} trials that bear on the claims …")
-    recordings = record(chosen, scenarios, sweep, out, backend)
+    from memoguard.sim.backends import LocalBackend  # recorders write files: on this machine, not a cluster node
+    local = LocalBackend(min(getattr(backend, "workers", 1), os.cpu_count() or 1))
+    recordings = record(chosen, scenarios, sweep, out, local)
     checked = judge(sweep.claims.claims, claim_data(rows, out), recordings, sweep.claims.seed, bootstrap)
     outcome = CheckOutcome(sweep, out, tuple(checked), tuple(policy_points(rows, sweep.claims.policies,
                                                                              sweep.claims.seed, bootstrap)),

@@ -403,6 +403,10 @@ def _demo_check(out: Path, traps, args: argparse.Namespace) -> None:
           f"({claims_path}) …")
     result = check(claims_path, folder / "results", make_backend("local", args.workers, None), failed_sample=1,
                    audit_config=AuditConfig(false_reject_samples=DEMO_FALSE_REJECT_SAMPLES), progress=False)
+    from memoguard.viz.tables import metrics_table
+    summary = json.loads((folder / "results" / "physical" / "summary.json").read_text(encoding="utf-8"))
+    print(f"\nphysical world (MuJoCo), {len(picked)} traps × 1 trial:\n")
+    print(metrics_table(summary["overall"]))
     print()
     _print_claims(result)
     physical = [r for r in result.recordings if r.world == "physical"] or list(result.recordings)

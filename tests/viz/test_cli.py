@@ -111,8 +111,14 @@ def test_interrupted_eval_keeps_finished_trials(generated, tmp_path):
     assert summary["overall"]["always_reasoning"]["trials"] == len(list((generated / "traps").rglob("scenario_*.json")))
 
 
-@pytest.mark.slow  # generate, build a bank and evaluate in one subprocess (~3 s)
+@pytest.mark.slow  # generate, build a bank, evaluate, then a physical check of 4 traps in one subprocess (~1 min)
 def test_demo_runs_on_embedded_defaults(tmp_path):
     r = memoguard("demo", "--out", tmp_path / "demo", "--per-family", 6, "--bank-trials", 4, "--trials", 2)
     assert r.returncode == 0, r.stderr
     assert "| memo_guard |" in r.stdout and (tmp_path / "demo" / "eval" / "summary.json").exists()
+    check = tmp_path / "demo" / "check"
+    physical = json.loads((check / "results" / "physical" / "summary.json").read_text())
+    assert set(physical["overall"]) == {"top1_reuse", "threshold_reuse", "always_reasoning", "memo_guard"}
+    assert "physical world (MuJoCo)" in r.stdout and (check / "results" / "report.md").is_file()
+    recording = r.stdout.split("`rerun ")[1].split("`")[0]
+    assert recording.endswith(".rrd") and Path(recording).is_file()
