@@ -68,7 +68,7 @@ MAP_DEBRIS = f"{MAP}/debris"
 MAP_BARRIERS = f"{MAP}/barriers"
 MAP_LANDMARKS = f"{MAP}/landmarks"
 MAP_CORRIDOR_COSTS = f"{MAP}/corridor_costs"
-"""Each corridor's battery cost (and obstacle, if any) at its midpoint, clear of the node labels."""
+"""Each corridor's battery cost (and obstacle, if any) beside its midpoint, clear of the node labels."""
 ROBOT = "world/robot"
 ROBOT_BODY = f"{ROBOT}/body"
 """The true pose as a `Transform3D`, with the robot's disk and heading arrow (2D) on it."""
@@ -115,8 +115,8 @@ APPLICATION_ID = "memoguard"
 NOMINAL_STEP_S = 1.0
 """Simulated duration of one graph-world step (the paper's world has no clock)."""
 MAX_RATE_HZ = 50.0
-ELLIPSE_RATE_HZ = 10.0
-"""The covariance changes slowly: its outline at 10 Hz is most of the saving on a physical trial."""
+ELLIPSE_RATE_HZ = 5.0
+"""The covariance changes slowly: its outline at 5 Hz, not 50, is most of the saving on a physical trial."""
 TRAIL_RATE_HZ = 10.0
 """A step's trail is a drawn line (points ≤ 5 cm apart at walking speed), not the pose series."""
 DRAIN_INTERVAL_S = 0.2
@@ -135,6 +135,8 @@ THIN_LINE = rr.components.Radius.ui_points(1.5)
 """Outlines (ellipse, walls, boxes) in screen points, so a small one still shows."""
 DIRECTION_ARROW_M = 0.9
 LANE_OFFSET_M = 0.3
+COST_LABEL_OFFSET_M = 0.6
+"""Corridor costs sit this far to the left of a → b: beside the line, clear of the robot driving on it."""
 """Direction arrows sit this far to the right of travel, so the two ways of a leg never overlap."""
 FAILURE_RADIUS_M = 0.3
 FAILURE_ALONG_HOP = 0.3
@@ -239,6 +241,14 @@ def yaw_quaternions(yaw: np.ndarray) -> np.ndarray:
     return np.column_stack([np.zeros_like(half), np.zeros_like(half), np.sin(half), np.cos(half)]).astype(np.float32)
 
 
+def beside_midpoint(a: Point, b: Point) -> np.ndarray:
+    """The midpoint of a → b, `COST_LABEL_OFFSET_M` to its left."""
+    a_, b_ = np.asarray(a, float), np.asarray(b, float)
+    d = b_ - a_
+    n = np.linalg.norm(d)
+    return (a_ + b_) / 2 + (COST_LABEL_OFFSET_M * np.array([-d[1], d[0]]) / n if n > 0 else 0.0)
+
+
 def step_color(step: int) -> Rgb:
     a, b = DIRECTION_RAMP
     f = min(step / DIRECTION_RAMP_STEPS, 1.0)
@@ -325,41 +335,43 @@ def _cell(x: Any) -> str:
 
 
 def decision_markdown(record: StepRecord) -> str:
-    """`decision_text` as a document: one field per line and the contracts as a table, all of it shown."""
+    """`decision_text` as a compact document, all of it shown: the outcome and cost first, one field
+    per line, the contracts as a table (with each one's margin)."""
     d, e = record.decision, record.execution
     why = decision_json(d)
-    out = [f"### step {record.step} · {d.command.action.value} → {d.command.to_node or '—'}",
-           f"**policy** {d.policy} · **source** {d.source}" + (" · **fallback call**" if d.fallback_call else ""),
-           "**outcome** ok, at " + e.result_node if e.success else
-           f"**outcome** ❌ FAILED: {e.failure_reason or 'refused, no reason in the paper profile'} "
-           f"(at {e.result_node})"]
+    head = [f"**step {record.step} · {d.command.action.value} → {d.command.to_node or '—'}** · {d.policy} · "
+            f"{d.source}" + (" · fallback call" if d.fallback_call else ""),
+            f"**outcome** ok, at {e.result_node}" if e.success else
+            f"**outcome FAILED: {e.failure_reason or 'refused, no reason in the paper profile'}** (at {e.result_node})",
+            f"**cost** predicted {_fmt(e.predicted_cost)}, realized {_fmt(e.realized_cost)} "
+            f"(realized − predicted {e.realized_cost - e.predicted_cost:+.3f})"]
     r = why.get("retrieved")
-    out.append("**memory** none" if r is None else
-               f"**memory** {r['scenario_id']} @ {r['node']}: {r['action']} → {r['to_node'] or '—'} · "
-               f"**score {_fmt(r['score'])}** (one-step {_fmt(r['one_step'])}, agent {_fmt(r['agent_status'])}; "
-               f"{r['success_count']} successes, {r['failure_count']} failures)")
+    head.append("**memory** none" if r is None else
+                f"**memory** {r['scenario_id']} @ {r['node']}: {r['action']} → {r['to_node'] or '—'} · "
+                f"**score {_fmt(r['score'])}** (one-step {_fmt(r['one_step'])}, agent {_fmt(r['agent_status'])}; "
+                f"{r['success_count']} successes, {r['failure_count']} failures)")
+    blocks = [head]
     v = why.get("verdict")
     if v is None:
-        out.append("**contracts** not checked")
+        head.append("**contracts** not checked")
     else:
-        out.append("**contracts** accepted" if v["accepted"] else f"**contracts** rejected ({', '.join(v['failed'])})")
-        out.append("\n".join(["| contract | verdict | score | threshold | margin | reason |", "|---|---|---|---|---|---|",
-                              *(f"| {c['name']} | {'pass' if c['passed'] else '**FAIL**'} | {_cell(c['score'])} | "
-                                f"{_cell(c['threshold'])} | {_cell(c.get('margin', '—'))} | {_cell(c['reason'])}"
-                                f"{_cell(_details(c, (*CHECK_FIELDS, 'margin')))} |" for c in v["checks"])]))
+        head.append("**contracts** accepted" if v["accepted"] else f"**contracts** rejected ({', '.join(v['failed'])})")
+        blocks.append(["| contract | verdict | score | threshold | margin | reason |", "|---|---|---|---|---|---|",
+                       *(f"| {c['name']} | {'pass' if c['passed'] else '**FAIL**'} | {_cell(c['score'])} | "
+                         f"{_cell(c['threshold'])} | {_cell(c.get('margin', '—'))} | {_cell(c['reason'])}"
+                         f"{_cell(_details(c, (*CHECK_FIELDS, 'margin')))} |" for c in v["checks"])])
     f = why.get("fallback")
-    out.append("**fallback** none" if f is None else
-               f"**fallback** {f['reasoner']} → {f['decision']}, {_fmt(f['latency_s'])} s, {_fmt(f['energy_j'])} J"
-               + (f"; {f['note']}" if f["note"] else "") + _details(f.get("details", {}), ()))
-    out.append(f"**cost** predicted {_fmt(e.predicted_cost)}, realized {_fmt(e.realized_cost)} "
-               f"(realized − predicted {e.realized_cost - e.predicted_cost:+.3f})")
-    out.append(f"**battery** {e.battery_before:.3f} → {e.battery_after:.3f} · **confidence** "
-               f"{e.confidence_before:.3f} → {e.confidence_after:.3f}")
+    tail = ["**fallback** none" if f is None else
+            f"**fallback** {f['reasoner']} → {f['decision']}, {_fmt(f['latency_s'])} s, {_fmt(f['energy_j'])} J"
+            + (f"; {f['note']}" if f["note"] else "") + _details(f.get("details", {}), ()),
+            f"**battery** {e.battery_before:.3f} → {e.battery_after:.3f} · **confidence** "
+            f"{e.confidence_before:.3f} → {e.confidence_after:.3f}"]
     if e.physics is not None:
         p = e.physics
-        out.append(f"**physics** {p.sim_time_s:.2f} s, {p.energy_j:.1f} J, {p.distance_m:.2f} m, "
-                   f"pose error {p.pose_error_m:.2f} m")
-    return "\n\n".join(out)
+        tail.append(f"**physics** {p.sim_time_s:.2f} s, {p.energy_j:.1f} J, {p.distance_m:.2f} m, "
+                    f"pose error {p.pose_error_m:.2f} m")
+    blocks.append(tail)
+    return "\n\n".join("\n".join(b) if b[0].startswith("|") else "  \n".join(b) for b in blocks)
 
 
 def corridor_label(edge: Edge) -> str:
@@ -600,9 +612,12 @@ class TrialRecorder:
                   quaternion=yaw_quaternions(np.array([yaw]))[0])
 
     def _mark_failure(self, step: int, where: np.ndarray, reason: str) -> None:
-        """Every failure so far, at the decision point after this one (a marker stays on the map)."""
+        """Every failure so far (a marker stays on the map): on `decision` from the failed step's own
+        decision point (its log entry), on `sim_time` from the step's end."""
         self._failures.append((np.asarray(where, float), f"step {step}: {reason}"))
-        self._log_now(FAILURES, rr.Points2D([w for w, _ in self._failures], labels=[r for _, r in self._failures],
+        self._rec.set_time(DECISION, sequence=step)
+        self._rec.set_time(SIM_TIME, duration=self._t)
+        self._rec.log(FAILURES, rr.Points2D([w for w, _ in self._failures], labels=[r for _, r in self._failures],
                                             colors=FAILURE_COLOR, radii=FAILURE_RADIUS_M, show_labels=True,
                                             draw_order=DRAW_ORDER["failure"]))
 
@@ -656,7 +671,7 @@ class TrialRecorder:
         rec.log(MAP_CORRIDORS, rr.LineStrips2D([[pos[e.a], pos[e.b]] for e in graph.edges], radii=CORRIDOR_RADIUS_M,
                                                colors=colors, draw_order=DRAW_ORDER["corridors"]), static=True)
         rec.log(MAP_CORRIDOR_COSTS, rr.Points2D(
-            [np.add(pos[e.a], pos[e.b]) / 2 for e in graph.edges], radii=CORRIDOR_RADIUS_M * 1.5, colors=colors,
+            [beside_midpoint(pos[e.a], pos[e.b]) for e in graph.edges], radii=CORRIDOR_RADIUS_M, colors=colors,
             labels=[corridor_label(e) for e in graph.edges], show_labels=True, draw_order=DRAW_ORDER["costs"]),
             static=True)
         if scene.walls:

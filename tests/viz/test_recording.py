@@ -257,7 +257,7 @@ def test_a_failed_step_is_marked_on_the_map_with_its_reason(tmp_path, scenario, 
     reasons[2] = "movement_failed"
     failed = sorted(reasons)
     markers = series(entities[R.FAILURES], "Points2D:positions", R.DECISION)
-    assert [t for t, _ in markers] == [k + 1 for k in failed]  # from the decision point after each failure on
+    assert [t for t, _ in markers] == failed  # from each failed step's own decision point on
     labels = series(entities[R.FAILURES], "Points2D:labels", R.DECISION)
     assert labels[-1][1] == [f"step {k}: {reasons[k]}" for k in failed]  # every failure so far stays on the map
     e = result.steps[2].execution
@@ -265,7 +265,7 @@ def test_a_failed_step_is_marked_on_the_map_with_its_reason(tmp_path, scenario, 
     a, b = np.array(positions[e.from_node]), np.array(positions[e.result_node])
     assert np.allclose(markers[-1][1][failed.index(2)], a + R.FAILURE_ALONG_HOP * (b - a))
     doc = [v[0] for _, v in series(entities[R.DECISION_STEP], "TextDocument:text", R.DECISION)][2]
-    assert "FAILED: movement_failed" in doc
+    assert "**outcome FAILED: movement_failed** (at " in doc
 
 
 @pytest.mark.parametrize("world", ["graph", "physical"])
