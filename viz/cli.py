@@ -563,7 +563,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = mem.add_parser("build", help="extract a memory bank from rollouts")
     p.add_argument("--scenarios", nargs="+", required=True,
                    help="clean scenario files or folders to roll out (required)")
-    p.add_argument("--out", required=True, help="the bank file to write, JSON (required)")
+    p.add_argument("--out", required=True, help="the bank file to write: JSON, or columnar binary when it ends in .npz (required)")
     p.add_argument("--policy", default=None,
                    help="rollout policies, comma-separated (default: inspect_alternate_viewpoint,follow_planner)")
     p.add_argument("--trials", type=_positive_int("--trials"), default=50,
@@ -645,7 +645,7 @@ def build_parser() -> argparse.ArgumentParser:
                                    "is inconclusive (see --inconclusive); 2: bad input.")
     p.add_argument("claims", help="the claims file (TOML; paths in it are relative to its folder)")
     p.add_argument("--out", required=True, help="the check folder: DIR/<world>/ eval runs, report, recordings (required)")
-    p.add_argument("--junit", default=None, metavar="FILE", help="write a JUnit XML file, one test case per claim")
+    p.add_argument("--junit", default=None, metavar="FILE", help="write a JUnit XML file, one test case per claim (default: none)")
     p.add_argument("--inconclusive", choices=("report", "fail", "pass"), default="report",
                    help="an inconclusive claim: its own exit code 3 (report), a failure (fail) or a pass (pass) "
                         "(default %(default)s)")
