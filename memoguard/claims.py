@@ -563,3 +563,26 @@ def _audit_value(name: str, ref: Ref, samples: ClaimData) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
         raise MemoGuardError(f"claim {name!r}: {ref} is {quoted(value)}, not a finite number")
     return float(value)
+
+
+def margin_gradient(claim: Claim, samples: ClaimData) -> dict[Ref, float]:
+    """d margin / d value of each policy metric the claim reads, at the point values (of the link that
+    decides the claim, as `evaluate` picks it). Negative: a larger value of that metric weighs against
+    the claim — so the trial with the largest value is the one to look at when it fails."""
+    refs = sorted((r for r in claim.expr.refs() if r.subject != AUDIT), key=str)
+    point = {r: v[:1] for r, v in _values(claim, samples, 1, 0).items()}
+    expr = claim.expr
+
+    def margins(values: Mapping[Ref, np.ndarray]) -> list[float]:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sides = [_evaluate_term(t, values) for t in expr.terms]
+            return [float(_margin(op, a, b)[0]) for op, a, b in zip(expr.ops, sides, sides[1:])]
+
+    base = margins(point)
+    link = min(range(len(base)), key=lambda i: base[i])  # the tightest link
+    out = {}
+    for ref in refs:
+        step = max(1e-6, 1e-6 * abs(float(point[ref][0])))
+        nudged = margins({**point, ref: point[ref] + step})
+        out[ref] = (nudged[link] - base[link]) / step
+    return out

@@ -26,7 +26,7 @@ import numpy as np
 
 from memoguard.atomic import write_json_atomic
 from memoguard.claims import (AUDIT, AUDIT_WORLDS, PERCENT_METRICS, Claim, ClaimData, ClaimResult, ClaimsFile,
-                              Verdict, evaluate, load_claims, scenario_resamples)
+                              Verdict, evaluate, load_claims, margin_gradient, scenario_resamples)
 from memoguard.config import AuditConfig
 from memoguard.errors import MemoGuardError
 from memoguard.jsonfile import read_json
@@ -357,15 +357,29 @@ def policy_points(rows: Mapping[str, list[dict]], policies: Sequence[str], seed:
 
 
 # --- the whole check -------------------------------------------------------------------------------
-def judge(claims: Sequence[Claim], data: ClaimData, recordings: Sequence[Recording], seed: int,
-          bootstrap: int = BOOTSTRAP) -> list[CheckedClaim]:
+def judge(claims: Sequence[Claim], data: ClaimData, seed: int,
+          bootstrap: int = BOOTSTRAP) -> list[tuple[Claim, ClaimResult | None, str]]:
+    """Each claim's result, or None and why its values could not be computed (no evidence either way)."""
     out = []
     for claim in claims:
         try:
-            result, note = evaluate(claim, data, bootstrap=bootstrap, seed=seed, confidence=CONFIDENCE), ""
-        except MemoGuardError as err:  # e.g. the audit measured nothing: no evidence either way
-            result, note = None, str(err)
-        out.append(CheckedClaim(claim, result, note, bearing(claim, recordings)))
+            out.append((claim, evaluate(claim, data, bootstrap=bootstrap, seed=seed, confidence=CONFIDENCE), ""))
+        except MemoGuardError as err:  # e.g. the audit measured nothing
+            out.append((claim, None, str(err)))
+    return out
+
+
+def witnesses(claim: Claim, data: ClaimData, rows: Mapping[str, list[dict]]) -> list[tuple[str, dict, str]]:
+    """For a claim that does not hold: per policy metric it reads, the trial whose value weighs most against
+    it (the largest value where a larger one lowers the margin, else the smallest), to record."""
+    out = []
+    for ref, slope in margin_gradient(claim, data).items():
+        if slope == 0:
+            continue
+        mine = sorted((r for r in rows.get(ref.world, ()) if r["policy"] == ref.subject), key=lambda r: r["key"])
+        if mine:
+            worst = max(mine, key=lambda r: -slope * float(r["metrics"][ref.metric]))
+            out.append((ref.world, worst, f"its {ref.metric} weighs most against “{claim.name}”"))
     return out
 
 
@@ -381,13 +395,19 @@ def check(claims_path: str | Path, out: str | Path, backend: Any, *, junit: str 
                                progress=progress)
     ids = {s.id for s in scenarios}
     rows = {w: _rows(out, w, sweep, ids) for w in sweep.claims.worlds}
+    data = claim_data(rows, out)
+    judged = judge(sweep.claims.claims, data, sweep.claims.seed, bootstrap)
     chosen, found = choose_recordings(rows, sweep.claims.policies, sweep.claims.seed, failed_sample)
+    for claim, result, _ in judged:
+        if result is not None and result.verdict != Verdict.HOLDS:
+            keys = {(w, r["key"]) for w, r, _ in chosen}
+            chosen += [c for c in witnesses(claim, data, rows) if (c[0], c[1]["key"]) not in keys]
     if progress and chosen:
         print(f"recording {len(chosen)} trials that bear on the claims …")
     from memoguard.sim.backends import LocalBackend  # recorders write files: on this machine, not a cluster node
     local = LocalBackend(min(getattr(backend, "workers", 1), os.cpu_count() or 1))
     recordings = record(chosen, scenarios, sweep, out, local)
-    checked = judge(sweep.claims.claims, claim_data(rows, out), recordings, sweep.claims.seed, bootstrap)
+    checked = [CheckedClaim(claim, result, note, bearing(claim, recordings)) for claim, result, note in judged]
     outcome = CheckOutcome(sweep, out, tuple(checked), tuple(policy_points(rows, sweep.claims.policies,
                                                                              sweep.claims.seed, bootstrap)),
                            tuple(recordings), found, ran)

@@ -418,3 +418,14 @@ def test_functions_and_unary_minus_evaluate():
                 " >= 4", world="graph")
     result = evaluate(c, data, bootstrap=50)
     assert (result.verdict, result.value_lhs, result.margin) == (Verdict.HOLDS, 4.0, 0.0)
+
+
+def test_the_margin_gradient_says_which_way_each_value_weighs():
+    from memoguard.claims import margin_gradient
+    claim = a_claim("memo_guard.safety_violation <= 0.5 * top1_reuse.safety_violation")
+    data = ClaimData({"physical": {
+        "memo_guard": {"s1": [{"safety_violation": 1}], "s2": [{"safety_violation": 0}]},
+        "top1_reuse": {"s1": [{"safety_violation": 1}], "s2": [{"safety_violation": 1}]}}})
+    slopes = {str(r): g for r, g in margin_gradient(claim, data).items()}
+    assert slopes["physical.memo_guard.safety_violation"] == pytest.approx(-1.0)
+    assert slopes["physical.top1_reuse.safety_violation"] == pytest.approx(0.5)

@@ -82,6 +82,9 @@ def test_a_claim_that_cannot_hold_exits_1_with_its_case_failing(site):
     assert cases[CANNOT_HOLD[0]].find("failure") is not None
     assert all(cases[name].find("failure") is None for name, _ in HOLDING)
     assert "fails" in r.stdout and CANNOT_HOLD[0] in r.stdout
+    report = (site / "out_fails" / "report.md").read_text()
+    row = next(line for line in report.splitlines() if line.startswith("| ❌ fails | " + CANNOT_HOLD[0]))
+    assert "(recordings/graph/" in row and "memo_guard" in row  # the trial with the most calls is recorded
 
 
 @pytest.mark.parametrize("edit, cause", [
