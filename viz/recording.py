@@ -141,7 +141,7 @@ COST_LABEL_OFFSET_M = 0.6
 FAILURE_RADIUS_M = 0.3
 FAILURE_ALONG_HOP = 0.3
 """A graph-world failure is marked this far along the attempted hop (the robot stayed at its node)."""
-GRAPH_PX_PER_M = 40.0
+GRAPH_PX_PER_M = 30.0
 """The graph panel's scale: its positions are screen units, the layout's are metres."""
 GRAPH_NODE_PX = 9.0
 DRAW_ORDER = {"corridors": 5.0, "walls": 6.0, "boxes": 7.0, "nodes": 10.0, "costs": 11.0, "trail": 20.0,
@@ -734,7 +734,8 @@ class TrialRecorder:
         mid = [((px[e.a][0] + px[e.b][0]) / 2, (px[e.a][1] + px[e.b][1]) / 2) for e in graph.edges]
         self._log_now(GRAPH_OBSTACLES, rr.GraphNodes(
             [f"{e.a}--{e.b}" for e in graph.edges], positions=mid, radii=GRAPH_NODE_PX / 2,
-            labels=[corridor_label(e) for e in graph.edges], colors=[OBSTACLE_COLORS[e.obstacle] for e in graph.edges]))
+            labels=[f"{e.battery_cost:.2f}" for e in graph.edges],  # the colour says the obstacle: short labels fit
+            colors=[OBSTACLE_COLORS[e.obstacle] for e in graph.edges]))
 
     def _log_samples(self, t: np.ndarray, true: np.ndarray, est: np.ndarray, cov: np.ndarray,
                      power: np.ndarray) -> None:
