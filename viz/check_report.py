@@ -110,6 +110,7 @@ def render_report(outcome: CheckOutcome, comparison: Mapping[str, Any] | None,
             lines += ["", f"Contract audit ({world}): " + ", ".join(
                 f"{k} {_num(float(audit[k])) if audit.get(k) is not None else 'n/a'}" for k in AUDIT_SHOWN)
                 + f" ([audit.json]({world}/audit.json))."]
+            lines += _contract_table(audit)
     if comparison is not None:
         lines += ["", "## Graph vs physical, paired", "",
                   f"{comparison['pairs']} paired trials over {comparison['scenarios']} scenarios; each cell: graph → "
@@ -141,6 +142,28 @@ def _failure_table(summary: Mapping[str, Any]) -> list[str]:
     steps_failed = summary.get("steps_failed") or {}
     return out + [f"| {p} | " + " | ".join(str(failures[p].get(r, 0)) for r in reasons)
                   + f" | {steps_failed.get(p, 0)} |" for p in failures]
+
+
+def _pct(rate: float | None, ci: Sequence[float] | None) -> str:
+    if rate is None:
+        return "n/a"
+    return f"{100 * rate:.1f} %" + (f" [{100 * ci[0]:.1f}, {100 * ci[1]:.1f}]" if ci else "")
+
+
+def _contract_table(audit: Mapping[str, Any]) -> list[str]:
+    """Per contract: its promise, how often accepted reuses broke it, and how often a rejection replayed
+    counterfactually would have been fine (95 % Wilson intervals)."""
+    contracts = audit.get("contracts") or {}
+    if not contracts:
+        return []
+    out = ["", "| Contract | Promise | Accepted reuses | Broken | Rejections | Replayed | Would have been fine |",
+           "|---|---|---:|---:|---:|---:|---:|"]
+    for name, c in contracts.items():
+        out.append(f"| {name} | {c.get('promise', '')} | {c.get('accepted_reuses', 0)} | "
+                   f"{c.get('violations', 0)}: {_pct(c.get('violation_rate'), c.get('violation_ci95'))} | "
+                   f"{c.get('rejections', 0)} | {c.get('false_rejects_sampled', 0)} | "
+                   f"{c.get('false_rejects', 0)}: {_pct(c.get('false_reject_rate'), c.get('false_reject_ci95'))} |")
+    return out
 
 
 def _comparison_tables(doc: Mapping[str, Any]) -> list[str]:
