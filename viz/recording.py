@@ -6,20 +6,23 @@ Timelines: `sim_time` (duration, simulated seconds since reset) and `decision` (
 index k is the k-th decision point: the state the policy saw there (battery, confidence, robot
 pose — the outcome of step k-1) and the `decisions` entry for the choice it made. The graph world
 has no clock, so each of its steps lasts `NOMINAL_STEP_S`; a physical step lasts its
-`PhysicsTrace.sim_time_s`, and its `PhysicsSamples` (true and EKF pose, covariance, power) are
-logged on `sim_time` only, thinned to ≤ `MAX_RATE_HZ` and sent as columns once per step. Step rows
-are queued and sent as columns too (a `log` call per row would cost more than a graph-world step).
+`PhysicsTrace.sim_time_s`, and its `PhysicsSamples` are logged on `sim_time`, thinned to ≤
+`MAX_RATE_HZ` and sent as columns once per step: the true and EKF poses at that rate, the
+covariance ellipse at `ELLIPSE_RATE_HZ`, power where it changes (it is constant per drive segment);
+each decision point then gets the step's end state (and mean power). Step rows are queued and sent
+as columns too (a `log` call per row would cost more than a graph-world step).
 
 Every trial records `world/map` (node markers with labels, corridors coloured by obstacle state
-with their costs at the midpoints, and — from the physical scene — walls, debris, barriers,
+with their costs beside the midpoints, and — from the physical scene — walls, debris, barriers,
 landmarks; static), `world/robot` (its position at each decision point, on `decision` only) with
 `world/robot/body` (the true pose as a `Transform3D`, at the thinned rate on `sim_time` and at each
 decision point; with the robot's disk and heading arrow in 2D and, under it, `…/chassis`, a box in
-3D: one pose series for both views), `world/trajectory/true`
-(one strip per step: the node hop in the graph world, the driven path in the physical world),
-`world/trajectory/direction` (one numbered arrow per step beside its leg), `world/failures` (every
-failed step so far, where it failed, labelled with the reason), `world/scene3d` (the scene as 3D
-boxes and points; static), `graph`, `metrics/battery`, `metrics/localization_confidence`,
+3D: one pose series for both views), `world/trajectory/true` (one strip per step: the node hop in
+the graph world, the driven path at `TRAIL_RATE_HZ` in the physical world),
+`world/trajectory/direction` (one arrow per step beside its leg), `world/failures` (every failed
+step so far, where it failed, labelled with the reason), `world/scene3d` (the scene as 3D boxes
+and points, drawn through a static y-mirror on `world` so the z-up 3D view reads as the +y-down 2D
+map; static), `graph`, `metrics/battery`, `metrics/localization_confidence`,
 `metrics/cost`, `decisions` (one `TextLog` entry per step) with `decisions/step` (the same step as a
 markdown document), `legend` (what the colours mean; static) and `trial` (start, end, crash).
 `world/robot_estimate` (the EKF position and its covariance ellipse), `world/trajectory/estimate`
@@ -530,6 +533,10 @@ class TrialRecorder:
             keep = thin(samples.times_s)
             true, est, cov = samples.true_pose[keep], samples.est_pose[keep], samples.est_cov_xy[keep]
             self._log_samples(t0 + samples.times_s[keep], true, est, cov, samples.power_w[keep])
+            if record.step == 0:  # the estimate at the first decision point: where the EKF started
+                self._queue(ROBOT_ESTIMATE, rr.Points2D, (0, t0), {"positions": est[0, :2]})
+                self._queue(ROBOT_ESTIMATE, rr.LineStrips2D, (0, t0),
+                            {"strips": covariance_ellipses(est[:1], cov[:1])[0]})
             path = true[:, :2]
             self._robot_row(path[-1], true[-1, 2])
             self._row(ROBOT_ESTIMATE, rr.Points2D, positions=est[-1, :2])
@@ -573,18 +580,20 @@ class TrialRecorder:
     # --- queue and clock -----------------------------------------------------------------
     def _row(self, path: str, archetype: type, **values: Any) -> None:
         """Queue one row of `archetype` at the current decision point."""
-        self._queue(path, archetype, True, values)
+        self._queue(path, archetype, (self._k, self._t), values)
 
     def _decision_row(self, path: str, archetype: type, **values: Any) -> None:
         """Queue one row on the `decision` timeline only (its `sim_time` rows are the samples)."""
-        self._queue(path, archetype, False, values)
+        self._queue(path, archetype, (self._k, None), values)
 
-    def _queue(self, path: str, archetype: type, on_sim_time: bool, values: dict[str, Any]) -> None:
-        pending = self._pending.setdefault((path, archetype, on_sim_time),
-                                           _Pending(sim_time=[] if on_sim_time else None))
-        pending.decision.append(self._k)
+    def _queue(self, path: str, archetype: type, at: tuple[int, float | None], values: dict[str, Any]) -> None:
+        """Queue a row at decision `at[0]` and sim time `at[1]` (None: on `decision` only)."""
+        k, t = at
+        pending = self._pending.setdefault((path, archetype, t is not None),
+                                           _Pending(sim_time=[] if t is not None else None))
+        pending.decision.append(k)
         if pending.sim_time is not None:
-            pending.sim_time.append(self._t)
+            pending.sim_time.append(t)
         for name, value in values.items():
             pending.fields.setdefault(name, []).append(value)
 

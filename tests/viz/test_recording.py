@@ -442,7 +442,8 @@ def test_physical_samples_and_scene_fill_every_entity_path(tmp_path, scenario, r
     assert not series(entities[R.ROBOT], "Points2D:positions", R.SIM_TIME)
     # the robot and its estimate at every decision point, drawn above the node disks they sit on
     assert [t for t, _ in series(entities[R.ROBOT], "Points2D:positions", R.DECISION)] == list(range(n + 1))
-    assert [t for t, _ in series(entities[R.ROBOT_ESTIMATE], "Points2D:positions", R.DECISION)] == list(range(1, n + 1))
+    assert [t for t, _ in series(entities[R.ROBOT_ESTIMATE], "Points2D:positions", R.DECISION)] == list(range(n + 1))
+    assert [t for t, _ in series(entities[R.ROBOT_ESTIMATE], "LineStrips2D:strips", R.DECISION)] == list(range(n + 1))
     (nodes,) = statics(entities[R.MAP_NODES], "Points2D:draw_order")
     (robot_order,) = statics(entities[R.ROBOT], "Points2D:draw_order")
     (estimate_order,) = statics(entities[R.ROBOT_ESTIMATE], "Points2D:draw_order")
