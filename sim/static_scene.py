@@ -6,6 +6,7 @@ The per-step state samples live with the step records (`memoguard.records.Physic
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -54,7 +55,7 @@ class StaticScene:
     """The shell's centre in the robot's ground frame (x forward, z up)."""
 
     @classmethod
-    def of_physics(cls, cfg: PhysicsConfig, **parts) -> "StaticScene":
+    def of_physics(cls, cfg: PhysicsConfig, **parts: Any) -> "StaticScene":
         """A scene with `cfg`'s heights and chassis (the physical world's own configuration)."""
         return cls(**parts, wall_thickness_m=cfg.wall_thickness_m, wall_height_m=cfg.wall_height_m,
                    debris_height_m=cfg.debris_height_m, beacon_height_m=cfg.beacon_height_m,

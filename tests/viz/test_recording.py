@@ -32,6 +32,7 @@ from memoguard.viz import recording as R
 from memoguard.viz.recording import (TrialRecorder, covariance_ellipses, decision_markdown, decision_text,
                                      direction_arrow, node_positions, run_ends, thin)
 from memoguard.records import PhysicsSamples
+from memoguard.sim.physics_config import PhysicsConfig
 from memoguard.sim.static_scene import OrientedBox, StaticScene
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -467,6 +468,15 @@ def test_thin_keeps_at_most_max_rate():
     assert len(kept) == int(R.MAX_RATE_HZ) + 1 and np.diff(kept).min() >= 1 / R.MAX_RATE_HZ - 1e-9
     exact = np.arange(0, 51) / R.MAX_RATE_HZ
     assert len(thin(exact)) == len(exact)  # already at 50 Hz: nothing dropped to rounding
+
+
+def test_a_physical_scene_takes_its_heights_and_chassis_from_the_physics_config():
+    cfg = replace(PhysicsConfig(), wall_height_m=0.9, debris_height_m=0.2, beacon_height_m=1.5,
+                  chassis_half_m=(0.3, 0.2, 0.1), chassis_offset_x_m=-0.05, caster_radius_m=0.03)
+    scene = StaticScene.of_physics(cfg, landmarks=((1.0, 2.0),))
+    assert (scene.wall_height_m, scene.debris_height_m, scene.beacon_height_m) == (0.9, 0.2, 1.5)
+    assert scene.robot_half_m == (0.3, 0.2, 0.1) and scene.robot_offset_m == pytest.approx((-0.05, 0.0, 0.13))
+    assert scene.landmarks == ((1.0, 2.0),) and StaticScene().wall_height_m == PhysicsConfig().wall_height_m
 
 
 def test_a_leg_driven_both_ways_gets_two_arrows_side_by_side():
