@@ -445,16 +445,18 @@ def cmd_check(args: argparse.Namespace) -> int:
     from memoguard.sim.backends import make_backend
     from memoguard.viz.check import check
     from memoguard.viz.check_report import PLOT, REPORT
-    if args.record_failed < 0:
-        raise MemoGuardError(f"--record-failed: must be >= 0, got {args.record_failed}")
+    for flag, value in (("--record-failed", args.record_failed), ("--audit-replays", args.audit_replays)):
+        if value < 0:
+            raise MemoGuardError(f"{flag}: must be >= 0, got {value}")
     out = check_output_dir(args.out, "--out")
     if args.junit:
         check_output_file(args.junit, "--junit")
     if args.backend == "local" or args.ray_address is None:
         _warn_workers(args.workers)
+    from memoguard.config import AuditConfig
     outcome = check(args.claims, out, make_backend(args.backend, args.workers, args.ray_address), junit=args.junit,
                     rrd_every=args.rrd_every, failed_sample=args.record_failed, bootstrap=args.bootstrap,
-                    inconclusive=args.inconclusive)
+                    inconclusive=args.inconclusive, audit_config=AuditConfig(false_reject_samples=args.audit_replays))
     _print_claims(outcome)
     print(f"report → {out / REPORT}; plot → {out / PLOT}; {len(outcome.recordings)} recordings → "
           f"{out / 'recordings'}" + (f"; JUnit → {args.junit}" if args.junit else ""))
@@ -656,6 +658,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="also record every N-th trial of the sweep into DIR/recordings/<world>/every/ (default: no)")
     p.add_argument("--bootstrap", type=_positive_int("--bootstrap"), default=2000,
                    help="bootstrap replicates of each claim's interval (default %(default)s)")
+    from memoguard.config import AuditConfig
+    p.add_argument("--audit-replays", type=int, default=AuditConfig.false_reject_samples, metavar="N",
+                   help="rejected memories replayed counterfactually by the physical audit to estimate false "
+                        "rejects, one trial each (default %(default)s)")
     p.add_argument("--workers", **workers)
     p.add_argument("--backend", choices=("local", "ray"), default="local",
                    help="where trials run (default %(default)s)")
