@@ -88,10 +88,12 @@ class SimConfig:
     plus_prior_failures: float = 1.0
     """Beta(1, 1) prior of the reliability estimate: a memory without evidence counts as a coin flip."""
     plus_demote_min_failures: int = 3
-    """A memory is demoted after at least this many failed reuses ..."""
+    """A memory is demoted once its reuse record is evidence as strong as this many straight failed
+    reuses (exact binomial p-value ≤ (1 − q)^m, q = `plus_demote_max_rate`) ..."""
     plus_demote_max_rate: float = 0.5
-    """... while fewer than this share of its reuses succeeded: a memory whose reuse always fails is
-    demoted after exactly `plus_demote_min_failures` reuses, one that works half the time never."""
+    """... that its step keeps its promise less than this share of the time: a memory whose reuse always
+    fails is demoted after exactly `plus_demote_min_failures` reuses (p = 0.125), one that works half the
+    time never, and 2 kept of 5 is not yet evidence (p = 0.5)."""
     plus_repair: bool = True
     """Re-route a candidate that fails only on its hop (resource, or a blocked remembered corridor)."""
     plus_retain_recharge: bool = True
@@ -102,6 +104,15 @@ class SimConfig:
     no guard beyond the contracts; +inf: no threshold met α, so always reason."""
     plus_guard_delta: float = 0.1
     """Learn-then-Test: the false-accept bound holds with probability ≥ 1 − δ over the calibration set."""
+    plus_guard_start: float = 0.3
+    """Share of the calibration points the strictest tested threshold accepts. The fixed sequence stops at
+    its first failed test, and its bound covers a held-out measurement (half the effective sample): from
+    the top 5 % (~50 points) two bad points end it; about 100 effective points are needed to reject at
+    α = 0.10 with a false-accept rate near 6 % (the top third of the reference traps' reuses)."""
+    plus_guard_rounds: int = 3
+    """Fixed-point rounds of guard calibration: re-label on trajectories run *with* the candidate
+    threshold (the guard changes the states later reuses happen in) and step one grid threshold stricter
+    while the re-labelled points fail the test; no pass within this many rounds: always reason."""
     # Path-risk similarity weights (outbound vs return; risk vs cost inside a segment).
     path_outbound_weight: float = 0.6
     path_return_weight: float = 0.4

@@ -9,7 +9,7 @@ MemoGuard+ (policy `memo_guard_plus`; `memo_guard` is untouched):
        rank = S_ret · ρ̂ · R / (1 + R)
 
    with S_ret the retrieval similarity, ρ̂ the Beta-posterior mean success rate of the memory (the
-   bank's mission outcomes plus the outcomes learned from its reuses, prior `plus_prior_*`), and R the
+   bank's mission outcomes, prior `plus_prior_*`), and R the
    resource contract's battery margin in safe floors (R / (1 + R) grows with the margin and saturates:
    R = 0.3 → 0.23, 1 → 0.5, 3 → 0.75). A remembered recharge (wait / retreat) passes its contract
    *below* the affordability line, so its resource factor is the neutral 1/2.
@@ -17,8 +17,9 @@ MemoGuard+ (policy `memo_guard_plus`; `memo_guard` is untouched):
    topology contract's `blocked_to_node` — the same remembered intent (its action: reach the target,
    the alternate viewpoint, or the charger) is re-routed along the planner's cheapest executable route
    and validated again by all three contracts.
-3. **Learned outcomes.** ρ̂ and the outcome contract count the reuse record (`memoguard.learning`);
-   a memory whose reuses keep failing is demoted (not eligible).
+3. **Learned outcomes.** The reuse record (`memoguard.learning`: did each reused step keep its
+   promise) demotes a memory once it is evidence that the memory's step keeps failing (not eligible);
+   it does not re-rank the others, so learning changes nothing until a memory is demoted.
 4. **Retained recharge.** A fallback decision to recharge (wait at the charger, retreat to it before
    inspecting) is kept for the episode and re-validated every step by the recharge-purpose contract,
    so the fallback is asked once per recharge instead of once per wait (`plus_retain_recharge`).
@@ -43,7 +44,7 @@ from memoguard.actions import Action, Command
 from memoguard.contracts import RECHARGE_NEEDED, RESOURCE, TOPOLOGY, CheckResult, ContractChecker, ContractVerdict
 from memoguard.graph import TopoGraph
 from memoguard.learning import is_demoted
-from memoguard.memory import EpisodicMemory, Outcome, Retrieved, ReuseRecord
+from memoguard.memory import EpisodicMemory, Retrieved, ReuseRecord
 from memoguard.navigation import Navigator
 from memoguard.policies import Decision, Runtime, _MemoryPolicy, register_policy
 from memoguard.state import Mission, RobotState
@@ -165,12 +166,9 @@ class MemoGuardPlus(_MemoryPolicy):
         return m.reuse
 
     def learned(self, m: EpisodicMemory) -> EpisodicMemory:
-        """The memory with its reuse record folded into the outcome counts the outcome contract reads."""
+        """The memory with its learned reuse record (which may demote it; its outcome counts stay the bank's)."""
         r = self.reuse_record(m)
-        if r.reuses == 0:
-            return m
-        o = m.outcome
-        return replace(m, outcome=Outcome(o.successes + r.successes, o.failures + r.failures), reuse=r)
+        return m if r is m.reuse else replace(m, reuse=r)
 
     def assess(self, position: int, found: Retrieved, memory: EpisodicMemory, command: Command,
                state: RobotState, graph, mission: Mission, nav: Navigator, repaired: bool = False) -> Candidate:

@@ -1,45 +1,96 @@
-"""Outcome statistics learned from execution: what happened when a memory was reused.
+"""Outcome statistics learned from execution: did a reused memory's own step do what it promised?
 
-After a trial, every bank memory it reused gets one reuse outcome — whether the mission succeeded,
-whether it ended below the safe floor (a violation), and the battery margin it kept — counted once
-per trial however often the memory was reused in it (like the bank's own mission-level counts).
-Updates are applied in trial-key order, so the learned bank does not depend on which worker
-finished first. A memory whose reuses keep failing is demoted: MemoGuard+ no longer considers it.
+Credit goes to the reuse, not to the mission. In a trap scenario most missions fail for reasons the
+reused memory had no part in (a corridor that closes later, a battery drained by the fallback's own
+thinking), so a mission-level outcome credits every memory reused on the way with a failure that is
+not its doing, and the records add noise. A reuse's outcome is therefore its own step: the move
+succeeded (the world executed the hop and the robot arrived) and the step did not drain the battery
+below the safe floor — what the topology and resource contracts let it promise. (An inspecting
+memory's promise is its move: the inspection itself is a later step, and in a clean mission most
+alternate-viewpoint moves arrive without the target yet inspected.) A memory gets one outcome per
+trial, kept iff every reused step of it in the trial kept its promise: a failed move is often retried
+at once by the same memory from the same node, and those retries are one piece of evidence, not
+several. Outcomes are applied in trial-key order, so the learned bank does not depend on which worker
+finished first.
+
+Demotion needs evidence: a memory loses eligibility once the exact binomial test rejects "it keeps its
+promise at least `plus_demote_max_rate` of the time" as strongly as `plus_demote_min_failures` failures
+in a row would (p-value ≤ (1 − q)^m). A memory whose reuse always fails is demoted after exactly m
+reuses; one with an occasional stochastic failure, or working half the time, never; and learning
+changes no decision until some memory is demoted, so a bank without a systematically bad memory
+decides as before.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Any, Iterable, Mapping
+from functools import lru_cache
+from typing import Any, Iterable, Mapping, Sequence
 
+from memoguard.conformal import binom_cdf
 from memoguard.config import SimConfig
 from memoguard.memory import MemoryBank, ReuseRecord
-
+from memoguard.vocabulary import DecisionSource
 
 @dataclass(frozen=True)
 class ReuseOutcome:
     memory_id: str
     success: bool
+    """Every reused step of the memory in the trial kept its promise (module doc)."""
     violation: bool
+    """One of them drained the battery below the safe floor."""
     margin: float
+    """The least battery after one of them minus the safe floor."""
     trial_key: str
 
 
+@lru_cache(maxsize=65536)
+def _rejects(successes: int, reuses: int, rate: float, failures_in_a_row: int) -> bool:
+    return binom_cdf(successes, reuses, rate) <= (1.0 - rate) ** failures_in_a_row * (1 + 1e-9)
+
+
 def is_demoted(record: ReuseRecord, config: SimConfig) -> bool:
-    """A memory loses eligibility once it has failed `plus_demote_min_failures` reuses and fewer than
-    `plus_demote_max_rate` of its reuses succeeded."""
-    return (record.failures >= config.plus_demote_min_failures
-            and record.successes < config.plus_demote_max_rate * record.reuses)
+    """The reuse record is evidence, at least as strong as `plus_demote_min_failures` straight failures,
+    that the memory keeps its promise less than `plus_demote_max_rate` of the time (module doc)."""
+    return record.failures >= config.plus_demote_min_failures and _rejects(
+        record.successes, record.reuses, config.plus_demote_max_rate, config.plus_demote_min_failures)
+
+
+def step_outcome(step: Mapping[str, Any], memory_id: str, key: str, config: SimConfig) -> ReuseOutcome:
+    """The outcome of one reused step (a results.jsonl step record)."""
+    after, before = step["battery_after"], step["battery_before"]
+    violation = after < config.safe_floor and after < before
+    return ReuseOutcome(memory_id, bool(step["success"]) and not violation, violation, after - config.safe_floor, key)
+
+
+def per_trial(outcomes: Iterable[ReuseOutcome]) -> list[ReuseOutcome]:
+    """One outcome per memory (in first-reuse order): kept iff all kept, violation iff any, the least margin."""
+    merged: dict[str, ReuseOutcome] = {}
+    for o in outcomes:
+        m = merged.get(o.memory_id)
+        merged[o.memory_id] = o if m is None else ReuseOutcome(
+            o.memory_id, m.success and o.success, m.violation or o.violation, min(m.margin, o.margin), o.trial_key)
+    return list(merged.values())
 
 
 def outcomes_of(row: Mapping[str, Any], config: SimConfig) -> list[ReuseOutcome]:
-    """The reuse outcomes of one results.jsonl line (failed-trial lines have none)."""
+    """The reuse outcomes of one results.jsonl line, one per reused memory: its `reuse_outcomes` (lines
+    written by online learning), else derived from its step records; none for a failed trial or a line
+    written without steps (`eval --no-steps`: there is no step to credit)."""
     if row.get("error") or "metrics" not in row:
         return []
-    m, battery = row["metrics"], row["final_state"]["battery"]
-    ids = dict.fromkeys(row.get("reused_memories", ()))  # once per trial, in first-reuse order
-    return [ReuseOutcome(i, bool(m["mission_success"]), bool(m["safety_violation"]), battery - config.safe_floor,
-                         row["key"]) for i in ids]
+    if "reuse_outcomes" in row:
+        return [ReuseOutcome(o["memory_id"], o["success"], o["violation"], o["margin"], row["key"])
+                for o in row["reuse_outcomes"]]
+    reused = [s for s in row.get("steps", ()) if s["decision"]["source"] == DecisionSource.MEMORY
+              and "retrieved" in s["decision"]]
+    # `reused_memories` lists the reused memory of each such step in order (the chosen one, which for
+    # a policy choosing among its candidates is not necessarily the first retrieved)
+    return per_trial(step_outcome(s, m, row["key"], config) for s, m in zip(reused, row.get("reused_memories", ())))
+
+
+def outcome_json(o: ReuseOutcome) -> dict[str, Any]:
+    return {"memory_id": o.memory_id, "success": o.success, "violation": o.violation, "margin": o.margin}
 
 
 def apply(ledger: dict[str, ReuseRecord], outcomes: Iterable[ReuseOutcome]) -> int:
@@ -55,11 +106,12 @@ def seed_ledger(bank: MemoryBank) -> dict[str, ReuseRecord]:
     return {m.id: m.reuse for m in bank.memories if m.reuse.reuses}
 
 
-def updated_bank(bank: MemoryBank, rows: Iterable[Mapping[str, Any]], config: SimConfig,
+def updated_bank(bank: MemoryBank, rows: Sequence[Mapping[str, Any]], config: SimConfig,
                  provenance: Mapping[str, Any]) -> tuple[MemoryBank, dict[str, Any]]:
     """The bank with the reuse outcomes of `rows` (sorted by trial key) added, and the update's record.
 
-    Outcomes for memories the bank does not hold (results of another bank) are counted as `unmatched`."""
+    Outcomes for memories the bank does not hold (results of another bank) are counted as `unmatched`;
+    trials that reused memories but carry no step records as `without_steps`."""
     ledger = seed_ledger(bank)
     known = {m.id for m in bank.memories}
     ordered = sorted((r for r in rows if not r.get("error") and "key" in r), key=lambda r: r["key"])
@@ -67,8 +119,10 @@ def updated_bank(bank: MemoryBank, rows: Iterable[Mapping[str, Any]], config: Si
     applied = apply(ledger, (o for o in outcomes if o.memory_id in known))
     memories = [replace(m, reuse=ledger.get(m.id, m.reuse)) for m in bank.memories]
     demoted = sum(is_demoted(m.reuse, config) for m in memories)
-    entry = {**provenance, "trials": len(ordered), "reuse_outcomes": applied,
-             "unmatched": len(outcomes) - applied, "memories_updated": len({o.memory_id for o in outcomes
-                                                                             if o.memory_id in known}),
+    blind = sum(1 for r in ordered if r.get("reused_memories") and "steps" not in r and "reuse_outcomes" not in r)
+    entry = {**provenance, "credit": "step", "trials": len(ordered), "without_steps": blind,
+             "reuse_outcomes": applied, "failed_reuses": sum(not o.success for o in outcomes if o.memory_id in known),
+             "unmatched": len(outcomes) - applied,
+             "memories_updated": len({o.memory_id for o in outcomes if o.memory_id in known}),
              "demoted_after": demoted}
     return MemoryBank(memories, bank.recipe, (*bank.provenance, entry)), entry

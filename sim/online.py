@@ -1,5 +1,6 @@
 """Online learning during a sweep: trials run one by one in trial-key order, and after each one the
-reuse outcomes of the memories it reused are folded into the ledger the next trials decide with.
+outcomes of its reused steps (`memoguard.learning`) are folded into the ledger the next trials decide
+with. Each results.jsonl line carries its `reuse_outcomes`, so a `--no-steps` sweep still learns and resumes.
 
 Sequential on purpose: trial n+1 depends on trial n, so the order is part of the result; ordering by
 trial key (never by completion) makes it deterministic and lets a rerun resume — the finished lines
@@ -16,7 +17,7 @@ from typing import Callable, Sequence
 
 from memoguard.atomic import write_json_atomic, write_text_atomic
 from memoguard.errors import MemoGuardError
-from memoguard.learning import apply, outcomes_of, seed_ledger, updated_bank
+from memoguard.learning import apply, outcome_json, outcomes_of, seed_ledger, updated_bank
 from memoguard.memory import MemoryBank
 from memoguard.policies import make_policy
 from memoguard.records import TrialSummary, trial_json, trial_key
@@ -57,8 +58,12 @@ def evaluate_online(scenarios: Sequence[Scenario], policy: str, trials: int, bas
         for t in pending:
             s = scenarios[t.scenario_index]
             result = run_episode(world, make_policy(t.policy, runtime), s, t.seed, trial=t.trial, profile=spec.profile)
-            row = trial_json(result, with_steps)
-            apply(ledger, outcomes_of(row, spec.config))
+            row = trial_json(result)
+            outs = outcomes_of(row, spec.config)  # from the step records, before they may be dropped
+            apply(ledger, outs)
+            if not with_steps:
+                del row["steps"]
+            row["reuse_outcomes"] = [outcome_json(o) for o in outs]
             fh.write(json.dumps(row, separators=(",", ":")) + "\n")
             fh.flush()
             rows.append({k: v for k, v in row.items() if k != "steps"})

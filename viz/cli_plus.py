@@ -74,10 +74,13 @@ def cmd_memory_update(args: argparse.Namespace) -> None:
             raise MemoGuardError(f"--from: no such results file {path!r}")
         rows += read_results(p)
     learned, entry = updated_bank(bank, rows, SimConfig(), {"update": "results", "from": [str(p) for p in args.results]})
+    if entry["without_steps"] and not entry["reuse_outcomes"]:
+        raise MemoGuardError(f"--from: {entry['without_steps']} trials reused memories but carry no step records "
+                             "(written with --no-steps): credit goes to the reused step, so run eval with steps")
     learned.save(args.out or args.bank)
-    print(f"{entry['reuse_outcomes']} reuse outcomes from {entry['trials']} trials → {entry['memories_updated']} "
-          f"memories updated, {entry['demoted_after']} demoted, {entry['unmatched']} not in this bank → "
-          f"{args.out or args.bank}")
+    print(f"{entry['reuse_outcomes']} reused steps ({entry['failed_reuses']} broke their promise) from "
+          f"{entry['trials']} trials → {entry['memories_updated']} memories updated, {entry['demoted_after']} demoted, "
+          f"{entry['unmatched']} not in this bank, {entry['without_steps']} trials without steps → {args.out or args.bank}")
 
 
 def cmd_memory_export(args: argparse.Namespace) -> None:
@@ -101,16 +104,23 @@ def cmd_memory_calibrate_guard(args: argparse.Namespace, run_spec) -> None:
     data = report.to_json()
     write_json_atomic(args.out, data)
     held = data["held_out"]
+    cal = f"{data['calibration_points']} points of {data['calibration_clusters']} clean sources"
+    rounds = "; ".join(f"λ {r['threshold']:.4f}: {r['bad']}/{r['points']} false, bound {r['far_upper_bound']:.4f} "
+                       f"{'pass' if r['passed'] else 'fail'}" for r in data["rounds"])
+    print(f"ungated pick: {data['ungated']['threshold']} on {data['ungated']['calibration_points']} points of "
+          f"{data['ungated']['calibration_clusters']} clean sources; fixed-point rounds: {rounds or 'none'}")
     if math.isfinite(report.calibration.threshold):
         rate = held["false_accept_rate"]
-        print(f"threshold {report.calibration.threshold:.4f}: {data['accepted']} of {data['calibration_points']} "
-              f"calibration acceptances kept, {data['bad']} false; FAR ≤ {data['far_upper_bound']:.4f} with "
-              f"probability ≥ {1 - args.delta:.2f}; held out: {held['false_accepts']}/{held['accepted']} = "
-              f"{'n/a' if rate is None else f'{rate:.4f}'} (95 % {held['interval_95'][0]:.4f}–"
-              f"{held['interval_95'][1]:.4f}) → {args.out}")
+        lo, hi = held["interval_95"]
+        clo, chi = held["cluster_interval_95"]
+        print(f"threshold {report.calibration.threshold:.4f}: {data['bad']} of {cal} false; held-out measurement "
+              f"≤ {data['far_upper_bound']:.4f} with probability ≥ {1 - args.delta:.2f}; held out: "
+              f"{held['false_accepts']}/{held['accepted']} = {'n/a' if rate is None else f'{rate:.4f}'} "
+              f"(95 % {lo:.4f}–{hi:.4f} over points, {clo:.4f}–{chi:.4f} over {held['clusters']} clusters) → {args.out}")
     else:
-        print(f"no threshold achieves α = {args.alpha} at δ = {args.delta} on {data['calibration_points']} "
-              f"calibration points: the guard always reasons → {args.out}")
+        print(f"no threshold achieves α = {args.alpha} at δ = {args.delta} on {data['ungated']['calibration_points']} "
+              f"calibration points of {data['ungated']['calibration_clusters']} clean sources: the guard always "
+              f"reasons → {args.out}")
 
 
 def add_memory_commands(mem, add_common, add_fallback, run_spec) -> None:

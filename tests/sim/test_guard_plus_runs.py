@@ -1,11 +1,15 @@
-"""MemoGuard+ end to end in the graph world: the same seed gives the same records, online learning is
-deterministic and resumable, and guard calibration produces a threshold with its report."""
+"""MemoGuard+ end to end in the graph world: the same seed gives the same records, learning from a
+clean sweep changes no decision, online learning is deterministic and resumable, and guard
+calibration produces a threshold with its report."""
 
 import json
 import math
 
 import pytest
 
+from memoguard.config import SimConfig
+from memoguard.learning import updated_bank
+from memoguard.memory import MemoryBank
 from memoguard.records import trial_json
 from memoguard.sim.guard_calibration import calibrate_guard, split
 from memoguard.sim.online import evaluate_online
@@ -31,6 +35,23 @@ def test_same_seed_same_records(generated_scenarios, tmp_path):
         assert a == b and "explanation" in json.dumps(a)
 
 
+def test_a_bank_learned_from_a_sweep_without_bad_memories_decides_as_before(generated_scenarios, tmp_path):
+    """Step-level credit: the reused steps of clean missions keep their promise, nothing is demoted, and
+    the learned bank gives the same records on the same seeds."""
+    clean = [s for group in generated_scenarios.values() for s in group]
+    _, spec = _setup(generated_scenarios, tmp_path)
+    runtime, world = build_runtime(spec), make_world(spec)
+    rows = [trial_json(run_episode(world, make_policy("memo_guard_plus", runtime), s, seed, trial=seed))
+            for s in clean for seed in (11, 12)]
+    learned, entry = updated_bank(MemoryBank.load(spec.bank_path), rows, SimConfig(), {})
+    assert entry["reuse_outcomes"] > 0 and entry["demoted_after"] == 0
+    learned.save(tmp_path / "learned.json")
+    again = RunSpec(bank_path=str(tmp_path / "learned.json"))
+    runtime, world = build_runtime(again), make_world(again)
+    assert [trial_json(run_episode(world, make_policy("memo_guard_plus", runtime), s, seed, trial=seed))
+            for s in clean for seed in (11, 12)] == rows
+
+
 @pytest.mark.slow
 def test_online_learning_is_deterministic_and_resumes(generated_scenarios, tmp_path):
     traps, spec = _setup(generated_scenarios, tmp_path)
@@ -44,7 +65,7 @@ def test_online_learning_is_deterministic_and_resumes(generated_scenarios, tmp_p
     assert lines[0] == lines[1] and one.summary == two.summary
     a, b = (json.loads((tmp_path / f).read_text()) for f in ("a.json", "b.json"))
     assert a["memories"] == b["memories"] and a["provenance"][-1]["update"] == "online"
-    assert a["provenance"][-1]["reuse_outcomes"] > 0
+    assert a["provenance"][-1]["reuse_outcomes"] > 0 and a["provenance"][-1]["credit"] == "step"
 
 
 @pytest.mark.slow
@@ -53,6 +74,8 @@ def test_calibrate_guard_reports_threshold_and_held_out_rate(generated_scenarios
     cal, held = split(traps, 0.5, 0)
     assert {s.trap.source_id for s in cal}.isdisjoint({s.trap.source_id for s in held})
     report = calibrate_guard(traps, spec, 0.2, 0.2, 1, 0).to_json()
-    assert report["calibration_points"] > 0 and report["held_out"]["interval_95"][0] >= 0
-    if report["threshold"] != "inf":
-        assert report["far_upper_bound"] <= 0.2 + 1e-9 or math.isclose(report["far_upper_bound"], 0.2)
+    assert report["ungated"]["calibration_points"] > 0 and report["held_out"]["interval_95"][0] >= 0
+    assert report["ungated"]["calibration_clusters"] == len({s.trap.source_id for s in cal})
+    if report["threshold"] != "inf":  # certified on trajectories run with the threshold (a fixed-point round)
+        assert report["rounds"][-1]["passed"] and report["rounds"][-1]["threshold"] == report["threshold"]
+        assert report["far_upper_bound"] <= 0.2 + 1e-9
