@@ -414,7 +414,7 @@ def _demo_check(out: Path, traps, args: argparse.Namespace) -> None:
                                                       f"`rerun {physical[0].path}`" if physical else ""))
 
 
-DEMO_FALSE_REJECT_SAMPLES = 4
+DEMO_FALSE_REJECT_SAMPLES = 2
 """Counterfactual replays of the demo's physical audit (a check in CI uses AuditConfig's default)."""
 
 
@@ -528,7 +528,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="nominal missions per filtered scenario for the bank (default %(default)s)")
     p.add_argument("--trials", type=_positive_int("--trials"), default=5,
                    help="evaluation trials per trap scenario and policy (default %(default)s)")
-    p.add_argument("--check-traps", type=int, default=4, metavar="N",
+    p.add_argument("--check-traps", type=int, default=3, metavar="N",
                    help="traps of the closing physical check (graph and MuJoCo worlds); 0 skips it "
                         "(default %(default)s)")
     p.add_argument("--workers", **{**workers, "default": min(2, os.cpu_count() or 1)})

@@ -111,7 +111,7 @@ def test_interrupted_eval_keeps_finished_trials(generated, tmp_path):
     assert summary["overall"]["always_reasoning"]["trials"] == len(list((generated / "traps").rglob("scenario_*.json")))
 
 
-@pytest.mark.slow  # generate, build a bank, evaluate, then a physical check of 4 traps in one subprocess (~1 min)
+@pytest.mark.slow  # generate, build a bank, evaluate, then a physical check of 3 traps in one subprocess (~1 min)
 def test_demo_runs_on_embedded_defaults(tmp_path):
     r = memoguard("demo", "--out", tmp_path / "demo", "--per-family", 6, "--bank-trials", 4, "--trials", 2)
     assert r.returncode == 0, r.stderr
