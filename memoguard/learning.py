@@ -3,11 +3,13 @@
 Credit goes to the reuse, not to the mission. In a trap scenario most missions fail for reasons the
 reused memory had no part in (a corridor that closes later, a battery drained by the fallback's own
 thinking), so a mission-level outcome credits every memory reused on the way with a failure that is
-not its doing, and the records add noise. A reuse's outcome is therefore its own step: the move
-succeeded (the world executed the hop and the robot arrived) and the step did not drain the battery
-below the safe floor — what the topology and resource contracts let it promise. (An inspecting
-memory's promise is its move: the inspection itself is a later step, and in a clean mission most
-alternate-viewpoint moves arrive without the target yet inspected.) A memory gets one outcome per
+not its doing, and the records add noise. A reuse's outcome is therefore its own step: the world
+could execute its hop (not refused, not found impassable, affordable) and the step did not drain the
+battery below the safe floor — what the topology and resource contracts promise, and the guard's label. A
+move that merely failed by chance (a partial blockage the robot slipped on, stuck, timed out) broke
+no promise: the contracts price that risk, and on the reference traps a third of such reuses fail
+while retrying them is still the best move (demoting those memories lost missions). (An inspecting
+memory's promise is its move: the inspection itself is a later step.) A memory gets one outcome per
 trial, kept iff every reused step of it in the trial kept its promise: a failed move is often retried
 at once by the same memory from the same node, and those retries are one piece of evidence, not
 several. Outcomes are applied in trial-key order, so the learned bank does not depend on which worker
@@ -30,7 +32,13 @@ from typing import Any, Iterable, Mapping, Sequence
 from memoguard.conformal import binom_cdf
 from memoguard.config import SimConfig
 from memoguard.memory import MemoryBank, ReuseRecord
-from memoguard.vocabulary import DecisionSource
+from memoguard.vocabulary import DecisionSource, FailureReason
+
+BROKEN = frozenset({FailureReason.INVALID_TRANSITION, FailureReason.NO_DESTINATION, FailureReason.NOTHING_TO_INSPECT,
+                    FailureReason.BLOCKED, FailureReason.NO_PASSAGE, FailureReason.INSUFFICIENT_BATTERY})
+"""Failure reasons that break a reused step's promise: the world refused it (`step.REFUSED_REASONS`,
+not imported: `step` imports the policies, which import this module) or found it impassable, or the
+battery could not pay for it."""
 
 @dataclass(frozen=True)
 class ReuseOutcome:
@@ -60,7 +68,9 @@ def step_outcome(step: Mapping[str, Any], memory_id: str, key: str, config: SimC
     """The outcome of one reused step (a results.jsonl step record)."""
     after, before = step["battery_after"], step["battery_before"]
     violation = after < config.safe_floor and after < before
-    return ReuseOutcome(memory_id, bool(step["success"]) and not violation, violation, after - config.safe_floor, key)
+    reason = step.get("failure_reason")  # none on a failed step: a refusal whose reason the profile drops
+    broken = not step["success"] and (reason is None or reason in BROKEN)
+    return ReuseOutcome(memory_id, not broken and not violation, violation, after - config.safe_floor, key)
 
 
 def per_trial(outcomes: Iterable[ReuseOutcome]) -> list[ReuseOutcome]:

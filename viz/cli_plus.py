@@ -78,7 +78,8 @@ def cmd_memory_update(args: argparse.Namespace) -> None:
         raise MemoGuardError(f"--from: {entry['without_steps']} trials reused memories but carry no step records "
                              "(written with --no-steps): credit goes to the reused step, so run eval with steps")
     learned.save(args.out or args.bank)
-    print(f"{entry['reuse_outcomes']} reused steps ({entry['failed_reuses']} broke their promise) from "
+    print(f"{entry['reuse_outcomes']} reuse outcomes (a memory's reused steps in a trial; {entry['failed_reuses']} "
+          f"broke their promise) from "
           f"{entry['trials']} trials → {entry['memories_updated']} memories updated, {entry['demoted_after']} demoted, "
           f"{entry['unmatched']} not in this bank, {entry['without_steps']} trials without steps → {args.out or args.bank}")
 

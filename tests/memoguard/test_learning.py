@@ -7,8 +7,9 @@ import json
 import pytest
 
 from memoguard.config import SimConfig
-from memoguard.learning import is_demoted, outcomes_of, updated_bank
+from memoguard.learning import BROKEN, is_demoted, outcomes_of, updated_bank
 from memoguard.memory import MemoryBank, ReuseRecord
+from memoguard.step import REFUSED_REASONS
 
 from builders import memory
 
@@ -44,6 +45,20 @@ def test_a_memory_counts_once_per_trial_failed_if_any_of_its_steps_failed():
     outs = outcomes_of(_row("k", steps, ["a", "a", "a", "b"]), SimConfig())
     assert [(o.memory_id, o.success) for o in outs] == [("a", False), ("b", True)]
     assert outs[0].margin == 50.0 - SimConfig().safe_floor  # the least margin kept
+
+
+def test_a_move_that_failed_by_chance_broke_no_promise():
+    """A slip on a partial blockage is the risk the contracts price; a refusal, an impassable corridor or
+    an unaffordable step is a broken promise (a failed step without a reason: a refusal the paper
+    profile records without one)."""
+    def kept(reason):
+        step = _step("memory", success=False)
+        if reason is not None:
+            step["failure_reason"] = reason
+        return outcomes_of(_row("k", [step], ["a"]), SimConfig())[0].success
+    assert kept("movement_failed") and kept("stuck") and kept("timeout")
+    assert not any(kept(r) for r in ("invalid_transition", "blocked", "no_passage", "insufficient_battery", None))
+    assert REFUSED_REASONS <= BROKEN
 
 
 def test_a_recharge_below_the_floor_is_no_violation():
