@@ -86,14 +86,16 @@ class Outcome:
 
 @dataclass(frozen=True)
 class ReuseRecord:
-    """Outcomes of the missions in which this memory was reused (learned after the bank was built)."""
+    """Outcomes of this memory's own reused steps, one per trial (learned after the bank was built; see
+    `memoguard.learning`: credit goes to the reuse, not to the mission's fate)."""
 
     reuses: int = 0
     successes: int = 0
+    """Trials in which every reuse of it kept its promise (not refused, passable, affordable, floor kept)."""
     violations: int = 0
-    """Reuses in missions that ended below the safe floor."""
+    """Trials in which a reuse of it drew the battery below the safe floor."""
     margin_sum: float = 0.0
-    """Sum over reuses of the final battery minus the safe floor (the margin kept)."""
+    """Sum over those trials of the least battery-after minus the safe floor (the margin kept)."""
 
     @property
     def failures(self) -> int:
