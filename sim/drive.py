@@ -2,8 +2,10 @@
 
 A 50 Hz controller runs over physics stepped in chunks (`mj_step(m, d, nstep)`): it follows the
 corridor centre line by pure pursuit, maps debris from the rangefinder fan onto a 5 cm grid, weaves
-through the gaps it finds, and declares the edge failed when no passable gap exists (blocked), when
-progress stalls despite backing up (stuck), or on timeout; it then backs out along the mapped
+through the gaps it finds, and fails an approach when no passable gap exists (blocked / no_passage) or
+when progress stalls despite backing up (stuck). A failed approach is recovered as Nav2 does, a bounded
+number of times (back off, re-localize standing still, clear the map ahead, re-approach); the edge
+fails when the last approach does, or on timeout, and the robot then backs out along the mapped
 corridor to the source node (turning round is only safe in a room), so a traversal always ends in
 a room. The pose it steers by comes from a `PoseEstimator` (the EKF) when one is given, else from
 ground truth; terrain resistance and energy always use the true state. Sensors are evaluated once
@@ -31,6 +33,9 @@ from memoguard.sim.sensing import WallObservation, wrap_angle
 OUTCOMES = ("success", "blocked", "no_passage", "stuck", "timeout")
 """`blocked`: a full-width obstacle was seen across the corridor (a barrier: evidence it is closed);
 `no_passage`: the mapped debris left no gap the planner could fit, though nothing spans the width."""
+RECOVERABLE = ("blocked", "no_passage", "stuck")
+"""Failed approaches that a recovery (back off, re-localize, clear the map ahead, re-approach) may undo:
+what the robot mapped or pressed against, seen from a pose that may have drifted. A timeout is not."""
 _SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 _DIVERGED = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
                                    mujoco.mjtWarning.mjWARN_BADQPOS))
@@ -80,6 +85,8 @@ class Traversal:
     """Smallest sensed distance from the chassis footprint to a wall or obstacle (range fan)."""
     final_pose: tuple[float, float, float]
     physics_steps: int
+    recoveries: int
+    """Failed approaches recovered (back off, re-localize, clear, re-approach), at most `recovery_attempts`."""
     wall_time_s: float = field(compare=False)
     """Host time spent, for real-time-factor and physics-rate measurements (not deterministic)."""
 
@@ -136,6 +143,13 @@ class _Leg:
         self.lookahead = round(cfg.lookahead_m / self.ds)
         self.slow = round(cfg.slow_distance_m / self.ds)
         self.escape = math.ceil(self.ext[1] / self.ds)
+        self.run_up = 2 * self.c * self.ds
+        """Length the planner needs to shift across the whole usable width, one cell per slice."""
+
+    def clear(self) -> None:
+        """Forget every mapped point."""
+        self.occ = [0] * len(self.occ)
+        self.first, self.last = len(self.occ), -1
 
     def to_local(self, x: float, y: float) -> tuple[float, float]:
         dx, dy = x - self.origin[0], y - self.origin[1]
@@ -367,15 +381,18 @@ class _Driver:
                     leg.add_point(*leg.to_local(key[0] * cell, key[1] * cell))
 
     # --- control loop ---------------------------------------------------------------------------
-    def run_leg(self, leg: _Leg, timeout_s: float, attempts: int) -> str:
-        """Drive to the end of `leg` (backing up when `leg.reverse`); returns an outcome of OUTCOMES."""
+    def run_leg(self, leg: _Leg, timeout_s: float, attempts: int, from_room: bool = True) -> str:
+        """Drive to the end of `leg` (backing up when `leg.reverse`); returns an outcome of OUTCOMES.
+
+        `from_room`: the robot starts in the source room, where it first turns in place to face the leg.
+        """
         cfg, dt = self.cfg, self.dt
         for cx, cy in self.cells:  # debris mapped on an earlier leg (the way out, when coming back)
             leg.add_point(*leg.to_local(cx * cfg.obstacle_cell_m, cy * cfg.obstacle_cell_m))
         sign = -1.0 if leg.reverse else 1.0
         yaw_e = math.atan2(leg.e[1], leg.e[0]) + (math.pi if leg.reverse else 0.0)
         t_end = self.d.time + timeout_s
-        aligning = not leg.reverse  # turning in place is only safe in a room
+        aligning = from_room and not leg.reverse  # turning in place is only safe in a room
         reverse_until = blocked_since = -1.0
         ref_s, ref_t = -math.inf, self.d.time
         self.integ = [0.0, 0.0]
@@ -429,10 +446,44 @@ class _Driver:
             self._step(self._volts(sign * self.v_cmd, w))
 
     def hold(self, duration_s: float) -> None:
-        """Brake to rest and stay there: wheel speed references at zero for `duration_s`."""
+        """Brake to rest and stay there: wheel speed references at zero for `duration_s`; the range fan
+        keeps feeding wall fixes to the estimator."""
         self.integ = [0.0, 0.0]
         for _ in range(max(1, round(duration_s / self.dt))):
+            self._wall_fix()
             self._step(self._volts(0.0, 0.0))
+
+    def recover(self, leg: _Leg) -> None:
+        """Nav2-style recovery after a failed approach along `leg`: back off along the corridor, stand
+        still `recovery_relocalize_s` for wall and beacon fixes, then clear the debris mapped ahead of the
+        robot's rear (Nav2's clear-costmap: cells mapped from a drifted pose are the usual cause of a gap
+        that is not there). The re-approach maps it again from the re-localized pose; what lies behind
+        the robot stays mapped for the way back.
+
+        The back-off is the planner's run-up across the corridor's usable width (it shifts one cell per
+        slice), at least `recovery_backoff_m`, and never behind the source node: from there the
+        re-approach can reach a gap on any line, not only one near where the last approach stopped."""
+        cfg = self.cfg
+        yaw_e = math.atan2(leg.e[1], leg.e[0]) + (math.pi if leg.reverse else 0.0)
+        s_back = max(0.0, leg.to_local(*self.pose()[:2])[0] - max(cfg.recovery_backoff_m, leg.run_up))
+        t_end = self.d.time + 2 * max(cfg.recovery_backoff_m, leg.run_up) / cfg.slow_speed_mps  # pinned: give up
+        self.integ = [0.0, 0.0]
+        self.v_cmd = 0.0
+        while self.d.time < t_end and leg.to_local(*self.pose()[:2])[0] > s_back:
+            self._wall_fix()
+            w = max(-cfg.max_turn_rate_rps, min(cfg.max_turn_rate_rps,
+                                                cfg.heading_gain * wrap_angle(yaw_e - self.pose()[2])))
+            step = cfg.max_accel_mps2 * self.dt
+            self.v_cmd += max(-step, min(step, cfg.slow_speed_mps - self.v_cmd))
+            self._step(self._volts((1.0 if leg.reverse else -1.0) * self.v_cmd, w))
+        self.hold(cfg.recovery_relocalize_s)
+        s_rear = leg.to_local(*self.pose()[:2])[0] - leg.ext[1]
+        cell = cfg.obstacle_cell_m
+        ahead = {k for k in self.cells if leg.to_local(k[0] * cell, k[1] * cell)[0] > s_rear}
+        self.cells -= ahead
+        leg.clear()
+        for cx, cy in self.cells:
+            leg.add_point(*leg.to_local(cx * cell, cy * cell))
 
 
 def _leg(scene: Scene, corridor: Corridor, frm: str, reverse: bool = False) -> _Leg:
@@ -463,7 +514,13 @@ def drive_edge(scene: Scene, data: mujoco.MjData, source: str, target: str,
     t0 = data.time
     drv = _Driver(scene, data, pose_estimator, landmark_sensor)
     timeout = cfg.timeout_factor * (corridor.length_m / cfg.cruise_speed_mps + cfg.manoeuvre_time_s) + cfg.timeout_margin_s
-    outcome = drv.run_leg(_leg(scene, corridor, source), timeout, cfg.unstick_attempts)
+    leg = _leg(scene, corridor, source)
+    outcome = drv.run_leg(leg, timeout, cfg.unstick_attempts)
+    recoveries = 0
+    while outcome in RECOVERABLE and recoveries < cfg.recovery_attempts:
+        recoveries += 1
+        drv.recover(leg)
+        outcome = drv.run_leg(leg, timeout, cfg.unstick_attempts, from_room=False)
     end_node: str | None = target
     if outcome != "success":
         back = drv.run_leg(_leg(scene, corridor, target, reverse=True), timeout, cfg.return_unstick_attempts)
@@ -475,7 +532,8 @@ def drive_edge(scene: Scene, data: mujoco.MjData, source: str, target: str,
     return Traversal(source=source, target=target, outcome=outcome, end_node=end_node,
                      sim_time_s=data.time - t0, distance_m=drv.distance, energy_j=drv.energy_j,
                      energy_units=to_units(drv.energy_j, cfg), min_clearance_m=drv.min_clearance,
-                     final_pose=drv.true_pose, physics_steps=drv.steps, wall_time_s=time.perf_counter() - wall0)
+                     final_pose=drv.true_pose, physics_steps=drv.steps, recoveries=recoveries,
+                     wall_time_s=time.perf_counter() - wall0)
 
 
 def wait_at_node(scene: Scene, data: mujoco.MjData, node: str, duration_s: float | None = None) -> Wait:

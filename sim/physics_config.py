@@ -168,6 +168,19 @@ class PhysicsConfig:
     """Back up and retry this many times before declaring the edge failed (stuck)."""
     return_unstick_attempts: int = 6
     """More patience on the way back: the route was just travelled, so it is known passable."""
+    recovery_attempts: int = 2
+    """Nav2-style recoveries of a failed approach (blocked / no_passage / stuck) before the edge is given
+    up: back off, re-localize, clear the debris mapped ahead, re-approach. A map polluted from a
+    drifted heading is rebuilt by one; the second covers a re-approach that drifts again. A real
+    barrier is then seen full width on all three approaches, and is reported `blocked`."""
+    recovery_backoff_m: float = 0.3
+    """Shortest back-off of a recovery, Nav2's default back-up distance: frees the footprint from what it
+    pressed against. The drive backs off farther when the planner needs the run-up to reach a gap on
+    the other side of the corridor (see `_Driver.recover`)."""
+    recovery_relocalize_s: float = 1.5
+    """Standing still after the back-off, every beam on a wall is a fix (50 per second); a heading
+    dragged off by beams on debris lying against a wall is pulled back within about a second (measured:
+    12 degrees gone in 0.7 s once no beam fell on the debris)."""
     timeout_factor: float = 3.0
     timeout_margin_s: float = 15.0
     """A leg times out after factor x nominal time + margin."""

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -185,3 +187,66 @@ def test_no_progress_is_detected_as_stuck_and_arrival_is_judged_on_the_pose_sour
     assert t.outcome == "stuck" and t.end_node == "Base"
     assert t.sim_time_s > (CFG.unstick_attempts + 1) * CFG.stuck_window_s
     assert not _at(scene, data, "Base", 0.3)
+
+
+class _DraggedHeading(_BiasedTruth):
+    """Ground truth with the heading off by `yaw_error` until the robot backs off: what the EKF does when
+    beams on debris lying against a wall pass its gate and drag the heading, and how standing back
+    from the debris re-localizes it. Steering by it, the robot maps the walls as debris."""
+
+    def __init__(self, scene, data, yaw_error):
+        super().__init__(scene, data, (0.0, 0.0))
+        self.yaw_error = yaw_error
+
+    def predict(self, d_left_rad, d_right_rad):
+        super().predict(d_left_rad, d_right_rad)
+        if d_left_rad < 0 and d_right_rad < 0:
+            self.yaw_error = 0.0
+
+    def pose(self):
+        x, y, th = super().pose()
+        return x, y, th + self.yaw_error
+
+
+def _debris_drive(cfg, yaw_error):
+    scene = build_scene(uniform_scenario(LAYOUTS["Linear_Corridor"], 3.0, "partial_blockage"),
+                        np.random.default_rng(0), cfg)
+    data = start_sim(scene, "Corridor_A", _facing(scene, "Corridor_A", "Corridor_B"))
+    return drive_edge(scene, data, "Corridor_A", "Corridor_B", pose_estimator=_DraggedHeading(scene, data, yaw_error))
+
+
+def test_a_map_polluted_from_a_drifted_heading_is_recovered_and_the_debris_passed():
+    """The first approach, steered by a heading 11 degrees off, maps a wall as debris and finds no way
+    through; the recovery backs off (re-localizing), clears the map ahead and the re-approach passes."""
+    given_up = _debris_drive(replace(CFG, recovery_attempts=0), 0.2)
+    assert given_up.outcome in ("blocked", "no_passage") and given_up.end_node == "Corridor_A"
+    assert given_up.recoveries == 0
+    t = _debris_drive(CFG, 0.2)
+    assert t.success and t.end_node == "Corridor_B"
+    assert 1 <= t.recoveries <= CFG.recovery_attempts
+
+
+def test_a_barrier_is_approached_a_bounded_number_of_times_never_crossed_and_reported_blocked():
+    nose = CFG.chassis_offset_x_m + CFG.chassis_half_m[0]
+    times = {}
+    for attempts in (0, CFG.recovery_attempts):
+        scene = build_scene(uniform_scenario(LAYOUTS["Linear_Corridor"], 3.0, "blocked"), None,
+                            replace(CFG, recovery_attempts=attempts))
+        (barrier,) = [b for b in scene.obstacles if b.edge == frozenset(("Corridor_A", "Corridor_B"))]
+        (ax, ay), (bx, by) = scene.node_position("Corridor_A"), scene.node_position("Corridor_B")
+        ex, ey = (bx - ax) / math.hypot(bx - ax, by - ay), (by - ay) / math.hypot(bx - ax, by - ay)
+        barrier_s = (barrier.center[0] - ax) * ex + (barrier.center[1] - ay) * ey
+        data = start_sim(scene, "Corridor_A", _facing(scene, "Corridor_A", "Corridor_B"))
+        reach = []  # how far along the corridor the true chassis nose got, every tick
+
+        def sensor(pose, now):
+            reach.append((pose[0] - ax) * ex + (pose[1] - ay) * ey + nose)
+            return []
+        t = drive_edge(scene, data, "Corridor_A", "Corridor_B", pose_estimator=_BiasedTruth(scene, data, (0.0, 0.0)),
+                       landmark_sensor=sensor)
+        assert barrier.kind == "barrier"
+        assert t.outcome == "blocked" and t.end_node == "Corridor_A" and t.recoveries == attempts
+        assert max(reach) < barrier_s - CFG.barrier_thickness_m / 2
+        assert _at(scene, data, "Corridor_A", 2 * CFG.arrive_tolerance_m)
+        times[attempts] = t.sim_time_s
+    assert times[CFG.recovery_attempts] > times[0]  # every approach is driven, and only that many
