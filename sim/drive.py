@@ -239,6 +239,9 @@ class _Driver:
         self.back_x = cfg.chassis_half_m[0] - cfg.chassis_offset_x_m
         self.half_w = cfg.chassis_half_m[1]
         self.kg = cfg.wheel_torque_constant
+        self._beam_x = np.array([cx for cx, _ in self.h.range_dirs])
+        self._beam_y = np.array([cy for _, cy in self.h.range_dirs])
+        self._beam_angle = [math.atan2(cy, cx) for cx, cy in self.h.range_dirs]
         self._sense()
         self.true_pose = planar_pose(data, self.h)
         self.wheel_q = (float(data.qpos[self.h.wheel_qpos[0]]), float(data.qpos[self.h.wheel_qpos[1]]))
@@ -313,41 +316,40 @@ class _Driver:
         """Match every beam against the map's walls from the estimated pose and feed the estimator the
         ones that hit a wall: ranges to known lines (corridor sides, room walls, any heading). In a
         corridor they pin the offset and heading; a room's walls also pin where along the corridor the
-        robot has stopped. A beam that hits debris reads short and fails the estimator's gate."""
+        robot has stopped. A beam that hits debris reads short and fails the estimator's gate.
+
+        Every beam is matched against every wall face near the sensor at once (one numpy expression
+        per quantity, beams x faces); beams without a reading are dropped afterwards."""
         if self.estimator is None:
             return
-        faces, sd, h = self.scene.wall_faces, self.sd, self.h
+        sd, h, cutoff = self.sd, self.h, self.cfg.rangefinder_cutoff_m
+        adr = h.range_adr
+        beams = [k for k in range(h.n_ranges) if 0.0 <= sd[adr + k] < cutoff]
+        if not beams:
+            return
+        faces = self.scene.face_map
         x, y, th = self.estimator.pose()
         c, s = math.cos(th), math.sin(th)
         ox, oy = h.range_origin
         px, py = x + c * ox - s * oy, y + s * ox + c * oy
-        near = faces[np.abs(faces[:, :, 0] - px).min(axis=1) + np.abs(faces[:, :, 1] - py).min(axis=1)
-                     < 2 * self.cfg.rangefinder_cutoff_m]
-        beams = [k for k in range(len(h.range_dirs))
-                 if 0.0 <= sd[h.range_adr + k] < self.cfg.rangefinder_cutoff_m]
-        if not len(near) or not beams:
+        near = np.flatnonzero(np.abs(faces.x - px).min(axis=1) + np.abs(faces.y - py).min(axis=1) < 2 * cutoff)
+        if not len(near):
             return
-        a, ab = near[:, 0], near[:, 1] - near[:, 0]
-        ap = a - (px, py)
-        dirs = np.array([h.range_dirs[k] for k in beams])
-        ux, uy = (c * dirs[:, 0] - s * dirs[:, 1])[:, None], (s * dirs[:, 0] + c * dirs[:, 1])[:, None]
+        table = faces.table[near]
+        ab0, ab1 = table[:, 2], table[:, 3]
+        ap0, ap1 = table[:, 0] - px, table[:, 1] - py
+        ux = (c * self._beam_x - s * self._beam_y)[:, None]
+        uy = (s * self._beam_x + c * self._beam_y)[:, None]
         # every beam against every nearby face at once: (beams, faces)
-        denom = ux * ab[:, 1] - uy * ab[:, 0]
+        denom = ux * ab1 - uy * ab0
         with np.errstate(divide="ignore", invalid="ignore"):
-            dist = (ap[:, 0] * ab[:, 1] - ap[:, 1] * ab[:, 0]) / denom
-            t = (ap[:, 0] * uy - ap[:, 1] * ux) / denom
+            dist = (ap0 * ab1 - ap1 * ab0) / denom
+            t = (ap0 * uy - ap1 * ux) / denom
         hit = (np.abs(denom) > 1e-9) & (dist > 0) & (t >= 0) & (t <= 1)
-        nearest = np.argmin(np.where(hit, dist, np.inf), axis=1)
-        walls = []
-        for row, k in enumerate(beams):
-            if not hit[row].any():
-                continue
-            j = int(nearest[row])
-            length = math.hypot(ab[j, 0], ab[j, 1])
-            normal = (-ab[j, 1] / length, ab[j, 0] / length)
-            cx, cy = h.range_dirs[k]
-            walls.append(WallObservation((ox, oy), math.atan2(cy, cx), (float(a[j, 0]), float(a[j, 1])), normal,
-                                         sd[h.range_adr + k]))
+        nearest = np.argmin(np.where(hit, dist, np.inf), axis=1).tolist()
+        any_hit, near, lines, angles = hit.any(axis=1).tolist(), near.tolist(), faces.lines, self._beam_angle
+        walls = [WallObservation((ox, oy), angles[k], *lines[near[nearest[k]]], sd[adr + k])
+                 for k in beams if any_hit[k]]
         if walls:
             self.estimator.update_walls(walls)
 

@@ -242,14 +242,16 @@ class LocalizationEKF(ExtendedKalmanFilter):
             du_dth_n = -uy * nx + ux * ny
             H = np.array((-nx / un, -ny / un,
                           -(dp_dth[0] * nx + dp_dth[1] * ny) / un - expected * du_dth_n / un))
+            # P Hᵀ and H P Hᵀ stay numpy products (BLAS sums with fused multiply-adds: same floats as before)
             PH = P @ H
             S = float(H @ PH) + noise
             innovation = ob.range - expected
             if innovation * innovation / S > gate:
                 continue
             K = PH / S
-            x, y, th = x + K[0] * innovation, y + K[1] * innovation, wrap_angle(th + K[2] * innovation)
-            P = P - np.outer(K, PH)
+            k0, k1, k2 = K.tolist()
+            x, y, th = x + k0 * innovation, y + k1 * innovation, wrap_angle(th + k2 * innovation)
+            P = P - K[:, None] * PH  # P − K (P Hᵀ)ᵀ
             accepted += 1
         if accepted:
             self.x = np.array((x, y, th))

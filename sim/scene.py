@@ -84,6 +84,23 @@ class Box:
     yaw: float
 
 
+class FaceMap:
+    """`Scene.wall_faces` laid out for the drive loop's wall matcher, which reads it every control tick:
+    contiguous coordinate columns, and each face's start point and unit normal as Python floats."""
+
+    def __init__(self, faces: np.ndarray):
+        self.x = np.ascontiguousarray(faces[:, :, 0])
+        self.y = np.ascontiguousarray(faces[:, :, 1])
+        ab = faces[:, 1] - faces[:, 0]
+        self.table = np.column_stack((faces[:, 0], ab))
+        """(M, 4): start point a, direction ab (to the end point)."""
+        self.lines: list[tuple[tuple[float, float], tuple[float, float]]] = []
+        """Per face: (a, unit normal), the `WallObservation` line of a beam matched to it."""
+        for (ax, ay), (abx, aby) in zip(faces[:, 0].tolist(), ab.tolist()):
+            length = math.hypot(abx, aby)
+            self.lines.append(((ax, ay), (-aby / length, abx / length)))
+
+
 @dataclass(frozen=True)
 class Scene:
     scenario: Scenario
@@ -102,6 +119,7 @@ class Scene:
     wall_faces: np.ndarray = field(init=False, repr=False, compare=False)
     """(M, 2, 2): both faces of every wall panel as segments — the map a rangefinder beam is matched
     against for localization (`drive.py`)."""
+    face_map: "FaceMap" = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         faces = []
@@ -111,6 +129,7 @@ class Scene:
             nx, ny = -(y1 - y0) / length * half, (x1 - x0) / length * half
             faces += [((x0 + nx, y0 + ny), (x1 + nx, y1 + ny)), ((x0 - nx, y0 - ny), (x1 - nx, y1 - ny))]
         object.__setattr__(self, "wall_faces", np.array(faces, float).reshape(-1, 2, 2))
+        object.__setattr__(self, "face_map", FaceMap(self.wall_faces))
 
     def node_position(self, node: str) -> tuple[float, float]:
         try:
