@@ -239,8 +239,6 @@ class _Driver:
         self.back_x = cfg.chassis_half_m[0] - cfg.chassis_offset_x_m
         self.half_w = cfg.chassis_half_m[1]
         self.kg = cfg.wheel_torque_constant
-        self._beam_x = np.array([cx for cx, _ in self.h.range_dirs])
-        self._beam_y = np.array([cy for _, cy in self.h.range_dirs])
         self._beam_angle = [math.atan2(cy, cx) for cx, cy in self.h.range_dirs]
         self._sense()
         self.true_pose = planar_pose(data, self.h)
@@ -332,14 +330,14 @@ class _Driver:
         c, s = math.cos(th), math.sin(th)
         ox, oy = h.range_origin
         px, py = x + c * ox - s * oy, y + s * ox + c * oy
-        near = np.flatnonzero(np.abs(faces.x - px).min(axis=1) + np.abs(faces.y - py).min(axis=1) < 2 * cutoff)
+        near = faces.near(px, py, 2 * cutoff)
         if not len(near):
             return
         table = faces.table[near]
         ab0, ab1 = table[:, 2], table[:, 3]
         ap0, ap1 = table[:, 0] - px, table[:, 1] - py
-        ux = (c * self._beam_x - s * self._beam_y)[:, None]
-        uy = (s * self._beam_x + c * self._beam_y)[:, None]
+        ux = np.array([[c * bx - s * by] for bx, by in h.range_dirs])
+        uy = np.array([[s * bx + c * by] for bx, by in h.range_dirs])
         # every beam against every nearby face at once: (beams, faces)
         denom = ux * ab1 - uy * ab0
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -84,13 +84,20 @@ class Box:
     yaw: float
 
 
+NEAR_SLACK_M = 0.5
+"""`FaceMap.near` re-screens all faces only after the sensor has moved `NEAR_SLACK_M / 2` (L1)."""
+
+
 class FaceMap:
     """`Scene.wall_faces` laid out for the drive loop's wall matcher, which reads it every control tick:
-    contiguous coordinate columns, and each face's start point and unit normal as Python floats."""
+    the faces near the sensor, and each face's start point, direction and unit normal."""
 
     def __init__(self, faces: np.ndarray):
         self.x = np.ascontiguousarray(faces[:, :, 0])
         self.y = np.ascontiguousarray(faces[:, :, 1])
+        self._screen: tuple[float, float, float] | None = None
+        self._candidates = np.arange(len(faces))
+        self._cx, self._cy = self.x, self.y
         ab = faces[:, 1] - faces[:, 0]
         self.table = np.column_stack((faces[:, 0], ab))
         """(M, 4): start point a, direction ab (to the end point)."""
@@ -99,6 +106,21 @@ class FaceMap:
         for (ax, ay), (abx, aby) in zip(faces[:, 0].tolist(), ab.tolist()):
             length = math.hypot(abx, aby)
             self.lines.append(((ax, ay), (-aby / length, abx / length)))
+
+    def near(self, px: float, py: float, reach: float) -> np.ndarray:
+        """Indices, ascending, of the faces with min |x - px| + min |y - py| < `reach` over their two ends.
+
+        That distance changes by at most the L1 distance the point moved, so the faces within
+        `reach + NEAR_SLACK_M` of the last screening point are the only candidates until the point has
+        moved `NEAR_SLACK_M / 2`; the candidates get the exact test (the same floats as all faces would)."""
+        screen = self._screen
+        if screen is None or screen[2] != reach or abs(px - screen[0]) + abs(py - screen[1]) > NEAR_SLACK_M / 2:
+            dist = np.abs(self.x - px).min(axis=1) + np.abs(self.y - py).min(axis=1)
+            self._candidates = np.flatnonzero(dist < reach + NEAR_SLACK_M)
+            self._cx, self._cy = self.x[self._candidates], self.y[self._candidates]
+            self._screen = (px, py, reach)
+        dist = np.abs(self._cx - px).min(axis=1) + np.abs(self._cy - py).min(axis=1)
+        return self._candidates[dist < reach]
 
 
 @dataclass(frozen=True)

@@ -19,6 +19,9 @@ from memoguard.config import VISIBILITIES
 from memoguard.sim.sensing_config import LocalizationConfig, localization_or_default
 
 Pose = tuple[float, float, float]
+_ROUNDING_M = 1e-9
+"""Far above the rounding error of a map's distances (metres, ~1e-14): `VisibilityField` keeps an answer
+only where no threshold lies within this of the point."""
 
 
 def wrap_angle(a):
@@ -74,22 +77,48 @@ class VisibilityField:
         self._len2 = np.maximum(np.einsum("ij,ij->i", self._dir, self._dir), 1e-12)
         self._radius2 = config.smoke_node_radius ** 2
         self._reach = config.smoke_corridor_reach
+        self._cached: tuple[float, float, float, str] | None = None
 
     def at(self, x: float, y: float) -> str:
+        """The visibility at (x, y). The robot asks every control tick and moves ~1 cm per tick, so the
+        answer is kept with the distance within which it cannot change (see `_evaluate`)."""
+        cached = self._cached
+        if cached is not None and abs(x - cached[0]) + abs(y - cached[1]) < cached[2]:
+            return cached[3]
+        visibility, safe = self._evaluate(x, y)
+        self._cached = (x, y, safe, visibility)
+        return visibility
+
+    def _evaluate(self, x: float, y: float) -> tuple[str, float]:
+        """(visibility, safe distance). Every test the answer depends on (inside a smoke disc, nearest
+        corridor, within reach of its ends, nearest node) is on a quantity that moves by at most the
+        distance the point moves — scaled by the corridor's length for its fraction t —, so the answer
+        holds within half the smallest margin to a threshold (less a bound on rounding)."""
         p = np.array((x, y))
         d2 = np.einsum("ij,ij->i", self._xy - p, self._xy - p)
         worst = int(self._rank[d2 <= self._radius2].max(initial=-1))
+        margins = [float(np.min(np.abs(np.sqrt(d2) - math.sqrt(self._radius2))))]
         if len(self._a):
-            t = np.clip(np.einsum("ij,ij->i", p - self._start, self._dir) / self._len2, 0.0, 1.0)
+            t_raw = np.einsum("ij,ij->i", p - self._start, self._dir) / self._len2
+            t = np.clip(t_raw, 0.0, 1.0)
             off = self._start + t[:, None] * self._dir - p
-            k = int(np.argmin(np.einsum("ij,ij->i", off, off)))
+            dist2 = np.einsum("ij,ij->i", off, off)
+            k = int(np.argmin(dist2))
             if t[k] <= self._reach:
                 worst = max(worst, int(self._rank[self._a[k]]))
             if t[k] >= 1.0 - self._reach:
                 worst = max(worst, int(self._rank[self._b[k]]))
+            if len(dist2) > 1:
+                first, second = np.sqrt(np.partition(dist2, 1)[:2])
+                margins.append(0.5 * float(second - first))
+            length = math.sqrt(float(self._len2[k]))
+            margins += [abs(float(t_raw[k]) - self._reach) * length, abs(float(t_raw[k]) - 1.0 + self._reach) * length]
         if worst < 0:
             worst = int(self._rank[np.argmin(d2)])
-        return VISIBILITIES[worst]
+            if len(d2) > 1:
+                first, second = np.sqrt(np.partition(d2, 1)[:2])
+                margins.append(0.5 * float(second - first))
+        return VISIBILITIES[worst], 0.5 * min(margins) - _ROUNDING_M
 
 
 def wheel_odometry(d_left_rad: float, d_right_rad: float, rng: np.random.Generator,
