@@ -239,6 +239,9 @@ class _Driver:
         self.back_x = cfg.chassis_half_m[0] - cfg.chassis_offset_x_m
         self.half_w = cfg.chassis_half_m[1]
         self.kg = cfg.wheel_torque_constant
+        self._beam_dirs = np.array([[[cx] for cx, _ in self.h.range_dirs], [[cy] for _, cy in self.h.range_dirs]])
+        self._beam_normals = np.array([[[-cy] for _, cy in self.h.range_dirs], [[cx] for cx, _ in self.h.range_dirs]])
+        """(2, beams, 1): beam directions u and their left normals; u turned by θ is cos θ u + sin θ normal."""
         self._beam_angle = [math.atan2(cy, cx) for cx, cy in self.h.range_dirs]
         self._sense()
         self.true_pose = planar_pose(data, self.h)
@@ -330,14 +333,12 @@ class _Driver:
         c, s = math.cos(th), math.sin(th)
         ox, oy = h.range_origin
         px, py = x + c * ox - s * oy, y + s * ox + c * oy
-        near = faces.near(px, py, 2 * cutoff)
-        if not len(near):
+        near, table = faces.near(px, py, 2 * cutoff)
+        if not near:
             return
-        table = faces.table[near]
         ab0, ab1 = table[:, 2], table[:, 3]
         ap0, ap1 = table[:, 0] - px, table[:, 1] - py
-        ux = np.array([[c * bx - s * by] for bx, by in h.range_dirs])
-        uy = np.array([[s * bx + c * by] for bx, by in h.range_dirs])
+        ux, uy = c * self._beam_dirs + s * self._beam_normals  # beams turned by the heading, (beams, 1) each
         # every beam against every nearby face at once: (beams, faces)
         denom = ux * ab1 - uy * ab0
         with np.errstate(divide="ignore", invalid="ignore"):
@@ -345,7 +346,7 @@ class _Driver:
             t = (ap0 * uy - ap1 * ux) / denom
         hit = (np.abs(denom) > 1e-9) & (dist > 0) & (t >= 0) & (t <= 1)
         nearest = np.argmin(np.where(hit, dist, np.inf), axis=1).tolist()
-        any_hit, near, lines, angles = hit.any(axis=1).tolist(), near.tolist(), faces.lines, self._beam_angle
+        any_hit, lines, angles = hit.any(axis=1).tolist(), faces.lines, self._beam_angle
         walls = [WallObservation((ox, oy), angles[k], *lines[near[nearest[k]]], sd[adr + k])
                  for k in beams if any_hit[k]]
         if walls:

@@ -85,7 +85,8 @@ class Box:
 
 
 NEAR_SLACK_M = 0.5
-"""`FaceMap.near` re-screens all faces only after the sensor has moved `NEAR_SLACK_M / 2` (L1)."""
+"""`FaceMap.near` screens all faces only after the sensor has moved `NEAR_SLACK_M / 2` (L1); in between
+only the faces within `NEAR_SLACK_M` of the reach at the last screening are tested."""
 
 
 class FaceMap:
@@ -95,9 +96,6 @@ class FaceMap:
     def __init__(self, faces: np.ndarray):
         self.x = np.ascontiguousarray(faces[:, :, 0])
         self.y = np.ascontiguousarray(faces[:, :, 1])
-        self._screen: tuple[float, float, float] | None = None
-        self._candidates = np.arange(len(faces))
-        self._cx, self._cy = self.x, self.y
         ab = faces[:, 1] - faces[:, 0]
         self.table = np.column_stack((faces[:, 0], ab))
         """(M, 4): start point a, direction ab (to the end point)."""
@@ -106,21 +104,34 @@ class FaceMap:
         for (ax, ay), (abx, aby) in zip(faces[:, 0].tolist(), ab.tolist()):
             length = math.hypot(abx, aby)
             self.lines.append(((ax, ay), (-aby / length, abx / length)))
+        self._screen: tuple[float, float, float] | None = None
+        self._inside: list[int] = []
+        self._border: list[tuple[int, float, float, float, float]] = []
+        self._near: list[int] | None = None
+        self._rows = self.table[:0]
 
-    def near(self, px: float, py: float, reach: float) -> np.ndarray:
-        """Indices, ascending, of the faces with min |x - px| + min |y - py| < `reach` over their two ends.
+    def near(self, px: float, py: float, reach: float) -> tuple[list[int], np.ndarray]:
+        """(indices ascending, their `table` rows) of the faces with min |x - px| + min |y - py| < `reach`
+        over their two ends.
 
-        That distance changes by at most the L1 distance the point moved, so the faces within
-        `reach + NEAR_SLACK_M` of the last screening point are the only candidates until the point has
-        moved `NEAR_SLACK_M / 2`; the candidates get the exact test (the same floats as all faces would)."""
+        That distance changes by at most the L1 distance the point moved, so until it has moved
+        `NEAR_SLACK_M / 2` from the last screening, faces that were within `reach - NEAR_SLACK_M` are
+        near and faces beyond `reach + NEAR_SLACK_M` are not; the faces in between get the exact test
+        (the same floats as screening all faces)."""
         screen = self._screen
         if screen is None or screen[2] != reach or abs(px - screen[0]) + abs(py - screen[1]) > NEAR_SLACK_M / 2:
-            dist = np.abs(self.x - px).min(axis=1) + np.abs(self.y - py).min(axis=1)
-            self._candidates = np.flatnonzero(dist < reach + NEAR_SLACK_M)
-            self._cx, self._cy = self.x[self._candidates], self.y[self._candidates]
+            dist = (np.abs(self.x - px).min(axis=1) + np.abs(self.y - py).min(axis=1)).tolist()
+            self._inside = [i for i, g in enumerate(dist) if g < reach - NEAR_SLACK_M]
+            self._border = [(i, *self.x[i].tolist(), *self.y[i].tolist()) for i, g in enumerate(dist)
+                            if reach - NEAR_SLACK_M <= g < reach + NEAR_SLACK_M]
             self._screen = (px, py, reach)
-        dist = np.abs(self._cx - px).min(axis=1) + np.abs(self._cy - py).min(axis=1)
-        return self._candidates[dist < reach]
+        near = self._inside
+        if self._border:
+            near = sorted(near + [i for i, x0, x1, y0, y1 in self._border
+                                  if min(abs(x0 - px), abs(x1 - px)) + min(abs(y0 - py), abs(y1 - py)) < reach])
+        if near != self._near:
+            self._near, self._rows = near, self.table[near]
+        return near, self._rows
 
 
 @dataclass(frozen=True)
