@@ -225,6 +225,9 @@ class _Driver:
         self.estimator, self.sensor = estimator, sensor
         cfg = self.cfg
         self.nstep = cfg.control_substeps
+        self.opt = self.m.opt
+        self.warnings = data.warning.number
+        """A live view of MuJoCo's warning counters."""
         self.dt = cfg.control_dt_s
         self.cells: set[tuple[int, int]] = set()
         self.energy_j = 0.0
@@ -274,10 +277,11 @@ class _Driver:
         self._set_terrain(x0, y0)
         d.ctrl[h.motors[0]] = volts[0]
         d.ctrl[h.motors[1]] = volts[1]
-        m.opt.disableflags |= _SENSOR_OFF  # sensors are read once per control step, below
+        opt, warnings = self.opt, self.warnings
+        opt.disableflags |= _SENSOR_OFF  # sensors are read once per control step, below
         mujoco.mj_step(m, d, self.nstep)
-        m.opt.disableflags &= ~_SENSOR_OFF
-        if any(d.warning[w].number for w in _DIVERGED):
+        opt.disableflags &= ~_SENSOR_OFF
+        if warnings[_DIVERGED[0]] or warnings[_DIVERGED[1]] or warnings[_DIVERGED[2]]:
             raise RuntimeError(f"drive in {self.scene.scenario.id}: {check_healthy(d)} (the simulation diverged)")
         self.steps += self.nstep
         self.wheel_q = (float(d.qpos[h.wheel_qpos[0]]), float(d.qpos[h.wheel_qpos[1]]))

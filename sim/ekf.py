@@ -242,9 +242,9 @@ class LocalizationEKF(ExtendedKalmanFilter):
             du_dth_n = -uy * nx + ux * ny
             H = np.array((-nx / un, -ny / un,
                           -(dp_dth[0] * nx + dp_dth[1] * ny) / un - expected * du_dth_n / un))
-            # P Hᵀ and H P Hᵀ stay numpy products (BLAS sums with fused multiply-adds: same floats as before)
-            PH = P @ H
-            S = float(H @ PH) + noise
+            # P Hᵀ and H P Hᵀ stay BLAS products (their sums use fused multiply-adds, which Python floats cannot)
+            PH = P.dot(H)
+            S = float(H.dot(PH)) + noise
             innovation = ob.range - expected
             if innovation * innovation / S > gate:
                 continue

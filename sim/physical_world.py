@@ -163,7 +163,7 @@ class PhysicalWorld:
                 ticks.times.append(t)
                 ticks.true.append(tuple(true_pose))
                 ticks.est.append(tuple(self.ekf.pose()))
-                ticks.cov.append(self.ekf.position_covariance().copy())
+                ticks.cov.append(self.ekf.position_covariance())  # a copy
             return obs
         return sense
 

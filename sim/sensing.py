@@ -165,13 +165,13 @@ def sense_landmarks(true_pose: Pose, landmarks: np.ndarray, visibility: str, rng
     noise = rng.standard_normal((k, 2)).tolist()
     outlier = (rng.random(k) < prof.outlier_prob).tolist()
     extra = rng.uniform(config.outlier_range_min, config.outlier_range_max, k).tolist()
+    range_sigma, bearing_sigma = prof.range_sigma, prof.bearing_sigma
     observations = []
-    for j, i in enumerate(seen.tolist()):
-        lx, ly = landmarks[i].tolist()
-        rho = ranges[i] + prof.range_sigma * noise[j][0] + (extra[j] if outlier[j] else 0.0)
-        bearing = wrap_angle(math.atan2(ly - y, lx - x) - theta + prof.bearing_sigma * noise[j][1])
-        observations.append(Observation((lx, ly), max(float(rho), 0.0), bearing, prof.range_sigma,
-                                        prof.bearing_sigma))
+    for (lx, ly), r, (n_range, n_bearing), out, more in zip(landmarks[seen].tolist(), ranges[seen].tolist(), noise,
+                                                           outlier, extra):
+        rho = r + range_sigma * n_range + (more if out else 0.0)
+        bearing = wrap_angle(math.atan2(ly - y, lx - x) - theta + bearing_sigma * n_bearing)
+        observations.append(Observation((lx, ly), max(rho, 0.0), bearing, range_sigma, bearing_sigma))
     return observations
 
 
