@@ -86,7 +86,9 @@ class Box:
 
 NEAR_SLACK_M = 0.5
 """`FaceMap.near` screens all faces only after the sensor has moved `NEAR_SLACK_M / 2` (L1); in between
-only the faces within `NEAR_SLACK_M` of the reach at the last screening are tested."""
+only the faces within `NEAR_SLACK_M` of the reach at the last screening can change side."""
+_ROUNDING_M = 1e-9
+"""Far above the rounding error of the map's distances (~1e-14 m): a margin below it is tested exactly."""
 
 
 class FaceMap:
@@ -106,8 +108,9 @@ class FaceMap:
             self.lines.append(((ax, ay), (-aby / length, abx / length)))
         self._screen: tuple[float, float, float] | None = None
         self._inside: list[int] = []
-        self._border: list[tuple[int, float, float, float, float]] = []
-        self._near: list[int] | None = None
+        self._border: list[tuple[int, float, float, float, float, float]] = []
+        self._sides: list[bool] | None = None
+        self._near: list[int] = []
         self._rows = self.table[:0]
 
     def near(self, px: float, py: float, reach: float) -> tuple[list[int], np.ndarray]:
@@ -116,22 +119,25 @@ class FaceMap:
 
         That distance changes by at most the L1 distance the point moved, so until it has moved
         `NEAR_SLACK_M / 2` from the last screening, faces that were within `reach - NEAR_SLACK_M` are
-        near and faces beyond `reach + NEAR_SLACK_M` are not; the faces in between get the exact test
-        (the same floats as screening all faces)."""
+        near and faces beyond `reach + NEAR_SLACK_M` are not; a face in between keeps its side while
+        its margin to `reach` exceeds the distance moved, else it gets the exact test (the same floats
+        as screening all faces)."""
         screen = self._screen
         if screen is None or screen[2] != reach or abs(px - screen[0]) + abs(py - screen[1]) > NEAR_SLACK_M / 2:
             dist = (np.abs(self.x - px).min(axis=1) + np.abs(self.y - py).min(axis=1)).tolist()
             self._inside = [i for i, g in enumerate(dist) if g < reach - NEAR_SLACK_M]
-            self._border = [(i, *self.x[i].tolist(), *self.y[i].tolist()) for i, g in enumerate(dist)
+            self._border = [(i, *self.x[i].tolist(), *self.y[i].tolist(), g) for i, g in enumerate(dist)
                             if reach - NEAR_SLACK_M <= g < reach + NEAR_SLACK_M]
-            self._screen = (px, py, reach)
-        near = self._inside
-        if self._border:
-            near = sorted(near + [i for i, x0, x1, y0, y1 in self._border
-                                  if min(abs(x0 - px), abs(x1 - px)) + min(abs(y0 - py), abs(y1 - py)) < reach])
-        if near != self._near:
-            self._near, self._rows = near, self.table[near]
-        return near, self._rows
+            self._screen, screen, self._sides = (px, py, reach), (px, py, reach), None
+        moved = abs(px - screen[0]) + abs(py - screen[1]) + _ROUNDING_M
+        sides = [g < reach if abs(g - reach) > moved else
+                 min(abs(x0 - px), abs(x1 - px)) + min(abs(y0 - py), abs(y1 - py)) < reach
+                 for _, x0, x1, y0, y1, g in self._border]
+        if sides != self._sides:
+            self._sides = sides
+            self._near = sorted(self._inside + [f[0] for f, inside in zip(self._border, sides) if inside])
+            self._rows = self.table[self._near]
+        return self._near, self._rows
 
 
 @dataclass(frozen=True)
