@@ -182,3 +182,22 @@ def test_partial_blockages_leave_a_passable_gap_and_differ_per_trial(family):
     assert min(gaps) >= cfg.debris_gap_m[0] - 1e-9 and max(gaps) <= cfg.debris_gap_m[1] + 1e-9
     assert len({scene.obstacles for scene in scenes}) == len(scenes), "every trial meets its own debris"
     assert build_scene(scenario, trial_debris_rng(scenario, 5)).obstacles == scenes[5].obstacles
+
+
+def test_face_map_near_matches_screening_every_face():
+    """`FaceMap.near` re-screens all faces only every `NEAR_SLACK_M / 2`; along a walk in 1 cm steps with
+    jumps, at reaches around the drive's, it returns what screening every face returns."""
+    scene = build_scene(uniform_scenario(LAYOUTS["Alternate_Path"], 2.0, "none"), np.random.default_rng(0))
+    faces, table = scene.wall_faces, scene.face_map.table
+    rng = np.random.default_rng(1)
+    x, y = scene.node_position("Base")
+    for step in range(5000):
+        reach = 8.0 if step < 4000 else 3.0
+        if rng.random() < 0.01:
+            x, y = x + rng.uniform(-3.0, 3.0), y + rng.uniform(-3.0, 3.0)
+        else:
+            x, y = x + rng.normal(0.0, 0.01), y + rng.normal(0.0, 0.01)
+        near, rows = scene.face_map.near(x, y, reach)
+        want = np.flatnonzero(np.abs(faces[:, :, 0] - x).min(axis=1) + np.abs(faces[:, :, 1] - y).min(axis=1) < reach)
+        assert near == want.tolist()
+        assert np.array_equal(rows, table[want])

@@ -91,6 +91,26 @@ def test_visibility_field_spreads_smoke_from_a_node_into_its_corridors():
     assert field.at(2.0, 0.0) == "near_zero"        # overlap: the worst wins
 
 
+def test_visibility_field_answers_as_if_every_point_were_evaluated_afresh():
+    """`at` keeps an answer within a safe distance; a walk that crosses every kind of threshold in 1 mm
+    steps (smoke discs, corridor halves, nearest corridor, nearest node) and jumps about gets the
+    answers of an uncached evaluation."""
+    positions = {"A": (0.0, 0.0), "B": (4.0, 0.0), "C": (4.0, 6.0), "D": (-3.0, 5.0), "E": (9.0, 1.0)}
+    visibility = {"A": "high", "B": "near_zero", "C": "low", "D": "high", "E": "low"}
+    edges = [("A", "B"), ("B", "C"), ("A", "D"), ("B", "E")]
+    field, fresh = VisibilityField(positions, visibility, edges), VisibilityField(positions, visibility, edges)
+    rng = np.random.default_rng(0)
+    x, y = -4.0, -2.0
+    for _ in range(20000):
+        if rng.random() < 0.01:
+            x, y = rng.uniform(-5.0, 11.0), rng.uniform(-3.0, 8.0)
+        else:
+            x, y = x + rng.normal(0.0, 1e-3), y + rng.normal(0.0, 1e-3) + 1e-3
+        assert field.at(x, y) == fresh._evaluate(x, y)[0]
+    for t in np.linspace(0.45, 0.55, 2001):  # along A–B across its middle (the corridor's halves)
+        assert field.at(4.0 * t, 0.0) == fresh._evaluate(4.0 * t, 0.0)[0]
+
+
 def test_target_detection_needs_range_and_view():
     facing = (0.0, 0.0, 0.0)
     assert target_detection_probability(facing, facing, MARKER, "high") == CFG.sensing["high"].target_detect_prob
