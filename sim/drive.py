@@ -41,6 +41,8 @@ _DIVERGED = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtW
                                    mujoco.mjtWarning.mjWARN_BADQPOS))
 """MuJoCo resets a diverged simulation (NaN/Inf) to time 0 and goes on: a drive that kept stepping would
 never reach its timeout, so one of these warnings ends it at once."""
+_ROUNDING_M = 1e-9
+"""Far above the rounding error of map distances (~1e-14 m): a clearance is trusted only beyond this."""
 _START_CELLS = 2
 """The planner starts from the robot's lateral cell +- this many (it may be between cells)."""
 _START_WINDOW = (1 << (2 * _START_CELLS + 1)) - 1
@@ -238,6 +240,8 @@ class _Driver:
         self.v_cmd = 0.0
         self.terrain_force = -1.0
         self.patch: TerrainPatch | None = None
+        self.bare = (0.0, 0.0, -1.0)
+        """(x, y, r): off every terrain patch within r of (x, y) (the smooth floor of a room)."""
         self.front_x = cfg.chassis_offset_x_m + cfg.chassis_half_m[0]
         self.back_x = cfg.chassis_half_m[0] - cfg.chassis_offset_x_m
         self.half_w = cfg.chassis_half_m[1]
@@ -258,10 +262,14 @@ class _Driver:
         self.sd = self.d.sensordata.tolist()
 
     def _set_terrain(self, x: float, y: float) -> None:
-        patch = self.patch
+        patch, bare = self.patch, self.bare
         if patch is not None and patch.contains(x, y):
             return
+        if patch is None and abs(x - bare[0]) + abs(y - bare[1]) < bare[2]:  # still clear of every patch
+            return
         self.patch = self.scene.terrain_patch_at(x, y)
+        if self.patch is None:
+            self.bare = (x, y, min((p.clearance(x, y) for p in self.scene.terrain), default=math.inf) - _ROUNDING_M)
         force = 0.0 if self.patch is None else self.patch.force_n
         if force != self.terrain_force:
             self.terrain_force = force

@@ -248,10 +248,12 @@ class LocalizationEKF(ExtendedKalmanFilter):
             innovation = ob.range - expected
             if innovation * innovation / S > gate:
                 continue
-            K = PH / S
-            k0, k1, k2 = K.tolist()
+            g0, g1, g2 = PH.tolist()
+            k0, k1, k2 = g0 / S, g1 / S, g2 / S  # K = P Hᵀ / S
             x, y, th = x + k0 * innovation, y + k1 * innovation, wrap_angle(th + k2 * innovation)
-            P = P - K[:, None] * PH  # P − K (P Hᵀ)ᵀ
+            (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = P.tolist()  # P − K (P Hᵀ)ᵀ
+            P = np.array(((p00 - k0 * g0, p01 - k0 * g1, p02 - k0 * g2), (p10 - k1 * g0, p11 - k1 * g1, p12 - k1 * g2),
+                          (p20 - k2 * g0, p21 - k2 * g1, p22 - k2 * g2)))
             accepted += 1
         if accepted:
             self.x = np.array((x, y, th))

@@ -65,6 +65,14 @@ class TerrainPatch:
         d = dy * self.direction[0] - dx * self.direction[1]
         return self.s_lo <= s <= self.s_hi and -self.half_width <= d <= self.half_width
 
+    def clearance(self, x: float, y: float) -> float:
+        """Distance from (x, y) to the patch (0 inside)."""
+        dx, dy = x - self.origin[0], y - self.origin[1]
+        s = dx * self.direction[0] + dy * self.direction[1]
+        d = dy * self.direction[0] - dx * self.direction[1]
+        return math.hypot(max(self.s_lo - s, 0.0, s - self.s_hi), max(abs(d) - self.half_width, 0.0)) / math.hypot(
+            *self.direction)
+
     def corners(self) -> tuple[tuple[float, float], ...]:
         """The four corners in world coordinates (for drawing)."""
         (ox, oy), (ex, ey), w = self.origin, self.direction, self.half_width
