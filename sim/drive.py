@@ -28,7 +28,7 @@ from memoguard.sim.layout import Corridor
 from memoguard.sim.physics_config import PhysicsConfig
 from memoguard.sim.robot import check_healthy, place_robot, planar_pose
 from memoguard.sim.scene import Scene, TerrainPatch
-from memoguard.sim.sensing import WallObservation, wrap_angle
+from memoguard.sim.sensing import ROUNDING_M, WallObservation, wrap_angle
 
 OUTCOMES = ("success", "blocked", "no_passage", "stuck", "timeout")
 """`blocked`: a full-width obstacle was seen across the corridor (a barrier: evidence it is closed);
@@ -41,8 +41,6 @@ _DIVERGED = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtW
                                    mujoco.mjtWarning.mjWARN_BADQPOS))
 """MuJoCo resets a diverged simulation (NaN/Inf) to time 0 and goes on: a drive that kept stepping would
 never reach its timeout, so one of these warnings ends it at once."""
-_ROUNDING_M = 1e-9
-"""Far above the rounding error of map distances (~1e-14 m): a clearance is trusted only beyond this."""
 _START_CELLS = 2
 """The planner starts from the robot's lateral cell +- this many (it may be between cells)."""
 _START_WINDOW = (1 << (2 * _START_CELLS + 1)) - 1
@@ -269,7 +267,7 @@ class _Driver:
             return
         self.patch = self.scene.terrain_patch_at(x, y)
         if self.patch is None:
-            self.bare = (x, y, min((p.clearance(x, y) for p in self.scene.terrain), default=math.inf) - _ROUNDING_M)
+            self.bare = (x, y, min((p.clearance(x, y) for p in self.scene.terrain), default=math.inf) - ROUNDING_M)
         force = 0.0 if self.patch is None else self.patch.force_n
         if force != self.terrain_force:
             self.terrain_force = force

@@ -28,6 +28,7 @@ from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
 from memoguard.sim.placement import layout_of
 from memoguard.sim.robot import RobotHandles, build_robot_spec
 from memoguard.sim.scenario import Scenario
+from memoguard.sim.sensing import ROUNDING_M
 from memoguard.sim.static_scene import Segment
 from memoguard.vocabulary import Obstacle, Visibility
 
@@ -95,8 +96,6 @@ class Box:
 NEAR_SLACK_M = 0.5
 """`FaceMap.near` screens all faces only after the sensor has moved `NEAR_SLACK_M / 2` (L1); in between
 only the faces within `NEAR_SLACK_M` of the reach at the last screening can change side."""
-_ROUNDING_M = 1e-9
-"""Far above the rounding error of the map's distances (~1e-14 m): a margin below it is tested exactly."""
 
 
 class FaceMap:
@@ -137,7 +136,7 @@ class FaceMap:
             self._border = [(i, *self.x[i].tolist(), *self.y[i].tolist(), g) for i, g in enumerate(dist)
                             if reach - NEAR_SLACK_M <= g < reach + NEAR_SLACK_M]
             self._screen, screen, self._sides = (px, py, reach), (px, py, reach), None
-        moved = abs(px - screen[0]) + abs(py - screen[1]) + _ROUNDING_M
+        moved = abs(px - screen[0]) + abs(py - screen[1]) + ROUNDING_M
         sides = [g < reach if abs(g - reach) > moved else
                  min(abs(x0 - px), abs(x1 - px)) + min(abs(y0 - py), abs(y1 - py)) < reach
                  for _, x0, x1, y0, y1, g in self._border]
@@ -166,7 +165,8 @@ class Scene:
     wall_faces: np.ndarray = field(init=False, repr=False, compare=False)
     """(M, 2, 2): both faces of every wall panel as segments — the map a rangefinder beam is matched
     against for localization (`drive.py`)."""
-    face_map: "FaceMap" = field(init=False, repr=False, compare=False)
+    face_map: FaceMap = field(init=False, repr=False, compare=False)
+    """`wall_faces` as the wall matcher reads them."""
 
     def __post_init__(self) -> None:
         faces = []

@@ -19,9 +19,9 @@ from memoguard.config import VISIBILITIES
 from memoguard.sim.sensing_config import LocalizationConfig, localization_or_default
 
 Pose = tuple[float, float, float]
-_ROUNDING_M = 1e-9
-"""Far above the rounding error of a map's distances (metres, ~1e-14): `VisibilityField` keeps an answer
-only where no threshold lies within this of the point."""
+ROUNDING_M = 1e-9
+"""Far above the rounding error of map distances (~1e-14 m): a cached answer (visibility, nearby wall
+faces, terrain) is kept only while every threshold it depends on is farther than this."""
 
 
 def wrap_angle(a):
@@ -118,7 +118,7 @@ class VisibilityField:
             if len(d2) > 1:
                 first, second = np.sqrt(np.partition(d2, 1)[:2])
                 margins.append(0.5 * float(second - first))
-        return VISIBILITIES[worst], 0.5 * min(margins) - _ROUNDING_M
+        return VISIBILITIES[worst], 0.5 * min(margins) - ROUNDING_M
 
 
 def wheel_odometry(d_left_rad: float, d_right_rad: float, rng: np.random.Generator,

@@ -72,7 +72,6 @@ def drive_route() -> dict:
     return {"traversals": traversals, "ticks": ticks, "ticks_sha256": digest.hexdigest()}
 
 
-@pytest.mark.slow  # ~2 s of MuJoCo
 def test_route_is_bit_identical_to_the_golden():
     golden = json.loads(GOLDEN.read_text())
     got = drive_route()
