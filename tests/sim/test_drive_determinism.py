@@ -24,7 +24,7 @@ import pytest
 
 pytest.importorskip("mujoco")
 
-GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "drive_determinism.json"
+GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "determinism" / "drive_route.json"
 SCENARIO = Path(__file__).resolve().parents[1] / "fixtures" / "golden_linear_corridor.json"
 ROUTE = ("Base", "Hallway", "Corridor_A", "Corridor_B", "Corridor_C")
 SEED = 7
