@@ -1,0 +1,130 @@
+"""Serial physical trials against the bare physics they simulate (issue 15: wall ≤ 1.5× physics).
+
+    python benchmarks/bench_serial_overhead.py TRAPS_DIR --bank BANK [--trials 12] [--repeats 3]
+
+Runs `--trials` physical trials in this process (trap files of TRAPS_DIR in sorted order, every
+eighth from the fifth, the four paper policies in turn, seed 0). Each trial is first run once with
+its drives recorded: the state at the start of every `drive_edge` and every physics chunk's controls
+and wheel friction (a proxy for `sim.drive`'s `mujoco` module). Then, `--repeats` times: every trial
+is timed, and its recorded chunks are replayed as raw `mj_step(m, d, nstep)` on the exported scene
+(MJCF reopened, sensors off, as inside the drive's chunks) — the same steps the trial simulated,
+without the 50 Hz controller, sensing, EKF and supervisor. Printed per repeat and as medians: wall
+time of the trials and of their drives over the replayed physics, and the median trial.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+import memoguard.sim.drive as drive_module
+import memoguard.sim.physical_world as physical_world
+from memoguard.policies import PAPER_POLICIES, make_policy
+from memoguard.sim.runner import run_episode, trial_seed
+from memoguard.sim.runspec import RunSpec, build_runtime, make_world
+from memoguard.sim.scenario import load_scenario
+
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+class _Recorder:
+    """Stands in for `mujoco` inside `sim.drive`: records what every `mj_step` chunk was given."""
+
+    def __init__(self):
+        self.drives: list[tuple[np.ndarray, list]] = []
+
+    def __getattr__(self, name):
+        return getattr(mujoco, name)
+
+    def start(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        state = np.empty(mujoco.mj_stateSize(m, _STATE))
+        mujoco.mj_getState(m, d, state, _STATE)
+        self.drives.append((state, []))
+
+    def mj_step(self, m, d, nstep=1):
+        self.drives[-1][1].append((d.ctrl.copy(), m.dof_frictionloss.copy(), nstep))
+        mujoco.mj_step(m, d, nstep)
+
+
+def _run(world, runtime, path: Path, policy: str):
+    scenario = load_scenario(path, runtime.config)
+    return run_episode(world, make_policy(policy, runtime), scenario, trial_seed(0, scenario.id, 0))
+
+
+def _record(world, runtime, path: Path, policy: str):
+    """(exported scene MJCF, recorded drives) of one trial."""
+    recorder, drive_edge = _Recorder(), physical_world.drive_edge
+
+    def recorded(scene, data, *args, **kwargs):
+        recorder.start(scene.model, data)
+        return drive_edge(scene, data, *args, **kwargs)
+    physical_world.drive_edge, drive_module.mujoco = recorded, recorder
+    try:
+        _run(world, runtime, path, policy)
+    finally:
+        physical_world.drive_edge, drive_module.mujoco = drive_edge, mujoco
+    return world.scene.to_xml(), recorder.drives
+
+
+def _replay(xml: str, drives) -> float:
+    """Seconds of raw mj_step over the recorded chunks, sensors off."""
+    m = mujoco.MjModel.from_xml_string(xml)
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    wall = 0.0
+    for state, chunks in drives:
+        d = mujoco.MjData(m)
+        mujoco.mj_setState(m, d, state, _STATE)
+        mujoco.mj_forward(m, d)
+        t0 = time.perf_counter()
+        for ctrl, friction, nstep in chunks:
+            d.ctrl[:] = ctrl
+            m.dof_frictionloss[:] = friction
+            mujoco.mj_step(m, d, nstep)
+        wall += time.perf_counter() - t0
+    return wall
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("traps")
+    ap.add_argument("--bank", required=True)
+    ap.add_argument("--trials", type=int, default=12)
+    ap.add_argument("--repeats", type=int, default=3)
+    args = ap.parse_args()
+    files = sorted(Path(args.traps).rglob("*.json"))[4::8][:args.trials]
+    trials = [(f, PAPER_POLICIES[i % len(PAPER_POLICIES)]) for i, f in enumerate(files)]
+    spec = RunSpec(world="physical", bank_path=args.bank)
+    runtime, world = build_runtime(spec), make_world(spec)
+    recorded = [_record(world, runtime, *t) for t in trials]
+    rows = []
+    for rep in range(args.repeats):
+        trial_s, drive_s, physics_s, per_trial = 0.0, 0.0, 0.0, []
+        for (path, policy), (xml, drives) in zip(trials, recorded):
+            drive_walls, drive_edge = [], physical_world.drive_edge
+
+            def timed(*a, **kw):
+                traversal = drive_edge(*a, **kw)
+                drive_walls.append(traversal.wall_time_s)
+                return traversal
+            physical_world.drive_edge = timed
+            t0 = time.perf_counter()
+            _run(world, runtime, path, policy)
+            per_trial.append(time.perf_counter() - t0)
+            physical_world.drive_edge = drive_edge
+            physics_s += _replay(xml, drives)
+            trial_s, drive_s = trial_s + per_trial[-1], drive_s + sum(drive_walls)
+        rows.append((trial_s / physics_s, drive_s / physics_s, trial_s, physics_s, statistics.median(per_trial)))
+        print(f"repeat {rep}: trials/physics {rows[-1][0]:.3f}  drives/physics {rows[-1][1]:.3f}  "
+              f"trials {trial_s:.2f} s  physics {physics_s:.2f} s  median trial {rows[-1][4]:.2f} s", flush=True)
+    med = [statistics.median(c) for c in zip(*rows)]
+    print(f"median of {args.repeats}: trials/physics {med[0]:.3f}  drives/physics {med[1]:.3f}  trials {med[2]:.2f} s  "
+          f"physics {med[3]:.2f} s  median trial {med[4]:.2f} s ({len(trials)} trials, one process)")
+
+
+if __name__ == "__main__":
+    main()
