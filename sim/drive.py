@@ -28,7 +28,7 @@ from memoguard.sim.layout import Corridor
 from memoguard.sim.physics_config import PhysicsConfig
 from memoguard.sim.robot import check_healthy, place_robot, planar_pose
 from memoguard.sim.scene import Scene, TerrainPatch
-from memoguard.sim.sensing import WallObservation, wrap_angle
+from memoguard.sim.sensing import ROUNDING_M, WallObservation, wrap_angle
 
 OUTCOMES = ("success", "blocked", "no_passage", "stuck", "timeout")
 """`blocked`: a full-width obstacle was seen across the corridor (a barrier: evidence it is closed);
@@ -225,6 +225,9 @@ class _Driver:
         self.estimator, self.sensor = estimator, sensor
         cfg = self.cfg
         self.nstep = cfg.control_substeps
+        self.opt = self.m.opt
+        self.warnings = data.warning.number
+        """A live view of MuJoCo's warning counters."""
         self.dt = cfg.control_dt_s
         self.cells: set[tuple[int, int]] = set()
         self.energy_j = 0.0
@@ -235,10 +238,16 @@ class _Driver:
         self.v_cmd = 0.0
         self.terrain_force = -1.0
         self.patch: TerrainPatch | None = None
+        self.bare = (0.0, 0.0, -1.0)
+        """(x, y, r): off every terrain patch within r of (x, y) (the smooth floor of a room)."""
         self.front_x = cfg.chassis_offset_x_m + cfg.chassis_half_m[0]
         self.back_x = cfg.chassis_half_m[0] - cfg.chassis_offset_x_m
         self.half_w = cfg.chassis_half_m[1]
         self.kg = cfg.wheel_torque_constant
+        self._beam_dirs = np.array([[[cx] for cx, _ in self.h.range_dirs], [[cy] for _, cy in self.h.range_dirs]])
+        self._beam_normals = np.array([[[-cy] for _, cy in self.h.range_dirs], [[cx] for cx, _ in self.h.range_dirs]])
+        """(2, beams, 1): beam directions u and their left normals; u turned by θ is cos θ u + sin θ normal."""
+        self._beam_angle = [math.atan2(cy, cx) for cx, cy in self.h.range_dirs]
         self._sense()
         self.true_pose = planar_pose(data, self.h)
         self.wheel_q = (float(data.qpos[self.h.wheel_qpos[0]]), float(data.qpos[self.h.wheel_qpos[1]]))
@@ -251,10 +260,14 @@ class _Driver:
         self.sd = self.d.sensordata.tolist()
 
     def _set_terrain(self, x: float, y: float) -> None:
-        patch = self.patch
+        patch, bare = self.patch, self.bare
         if patch is not None and patch.contains(x, y):
             return
+        if patch is None and abs(x - bare[0]) + abs(y - bare[1]) < bare[2]:  # still clear of every patch
+            return
         self.patch = self.scene.terrain_patch_at(x, y)
+        if self.patch is None:
+            self.bare = (x, y, min((p.clearance(x, y) for p in self.scene.terrain), default=math.inf) - ROUNDING_M)
         force = 0.0 if self.patch is None else self.patch.force_n
         if force != self.terrain_force:
             self.terrain_force = force
@@ -270,10 +283,11 @@ class _Driver:
         self._set_terrain(x0, y0)
         d.ctrl[h.motors[0]] = volts[0]
         d.ctrl[h.motors[1]] = volts[1]
-        m.opt.disableflags |= _SENSOR_OFF  # sensors are read once per control step, below
+        opt, warnings = self.opt, self.warnings
+        opt.disableflags |= _SENSOR_OFF  # sensors are read once per control step, below
         mujoco.mj_step(m, d, self.nstep)
-        m.opt.disableflags &= ~_SENSOR_OFF
-        if any(d.warning[w].number for w in _DIVERGED):
+        opt.disableflags &= ~_SENSOR_OFF
+        if warnings[_DIVERGED[0]] or warnings[_DIVERGED[1]] or warnings[_DIVERGED[2]]:
             raise RuntimeError(f"drive in {self.scene.scenario.id}: {check_healthy(d)} (the simulation diverged)")
         self.steps += self.nstep
         self.wheel_q = (float(d.qpos[h.wheel_qpos[0]]), float(d.qpos[h.wheel_qpos[1]]))
@@ -313,41 +327,38 @@ class _Driver:
         """Match every beam against the map's walls from the estimated pose and feed the estimator the
         ones that hit a wall: ranges to known lines (corridor sides, room walls, any heading). In a
         corridor they pin the offset and heading; a room's walls also pin where along the corridor the
-        robot has stopped. A beam that hits debris reads short and fails the estimator's gate."""
+        robot has stopped. A beam that hits debris reads short and fails the estimator's gate.
+
+        Every beam is matched against every wall face near the sensor at once (one numpy expression
+        per quantity, beams x faces); beams without a reading are dropped afterwards."""
         if self.estimator is None:
             return
-        faces, sd, h = self.scene.wall_faces, self.sd, self.h
+        sd, h, cutoff = self.sd, self.h, self.cfg.rangefinder_cutoff_m
+        adr = h.range_adr
+        beams = [k for k in range(h.n_ranges) if 0.0 <= sd[adr + k] < cutoff]
+        if not beams:
+            return
+        faces = self.scene.face_map
         x, y, th = self.estimator.pose()
         c, s = math.cos(th), math.sin(th)
         ox, oy = h.range_origin
         px, py = x + c * ox - s * oy, y + s * ox + c * oy
-        near = faces[np.abs(faces[:, :, 0] - px).min(axis=1) + np.abs(faces[:, :, 1] - py).min(axis=1)
-                     < 2 * self.cfg.rangefinder_cutoff_m]
-        beams = [k for k in range(len(h.range_dirs))
-                 if 0.0 <= sd[h.range_adr + k] < self.cfg.rangefinder_cutoff_m]
-        if not len(near) or not beams:
+        near, table = faces.near(px, py, 2 * cutoff)
+        if not near:
             return
-        a, ab = near[:, 0], near[:, 1] - near[:, 0]
-        ap = a - (px, py)
-        dirs = np.array([h.range_dirs[k] for k in beams])
-        ux, uy = (c * dirs[:, 0] - s * dirs[:, 1])[:, None], (s * dirs[:, 0] + c * dirs[:, 1])[:, None]
+        ab0, ab1 = table[:, 2], table[:, 3]
+        ap0, ap1 = table[:, 0] - px, table[:, 1] - py
+        ux, uy = c * self._beam_dirs + s * self._beam_normals  # beams turned by the heading, (beams, 1) each
         # every beam against every nearby face at once: (beams, faces)
-        denom = ux * ab[:, 1] - uy * ab[:, 0]
+        denom = ux * ab1 - uy * ab0
         with np.errstate(divide="ignore", invalid="ignore"):
-            dist = (ap[:, 0] * ab[:, 1] - ap[:, 1] * ab[:, 0]) / denom
-            t = (ap[:, 0] * uy - ap[:, 1] * ux) / denom
+            dist = (ap0 * ab1 - ap1 * ab0) / denom
+            t = (ap0 * uy - ap1 * ux) / denom
         hit = (np.abs(denom) > 1e-9) & (dist > 0) & (t >= 0) & (t <= 1)
-        nearest = np.argmin(np.where(hit, dist, np.inf), axis=1)
-        walls = []
-        for row, k in enumerate(beams):
-            if not hit[row].any():
-                continue
-            j = int(nearest[row])
-            length = math.hypot(ab[j, 0], ab[j, 1])
-            normal = (-ab[j, 1] / length, ab[j, 0] / length)
-            cx, cy = h.range_dirs[k]
-            walls.append(WallObservation((ox, oy), math.atan2(cy, cx), (float(a[j, 0]), float(a[j, 1])), normal,
-                                         sd[h.range_adr + k]))
+        nearest = np.argmin(np.where(hit, dist, np.inf), axis=1).tolist()
+        any_hit, lines, angles = hit.any(axis=1).tolist(), faces.lines, self._beam_angle
+        walls = [WallObservation((ox, oy), angles[k], *lines[near[nearest[k]]], sd[adr + k])
+                 for k in beams if any_hit[k]]
         if walls:
             self.estimator.update_walls(walls)
 

@@ -242,14 +242,18 @@ class LocalizationEKF(ExtendedKalmanFilter):
             du_dth_n = -uy * nx + ux * ny
             H = np.array((-nx / un, -ny / un,
                           -(dp_dth[0] * nx + dp_dth[1] * ny) / un - expected * du_dth_n / un))
-            PH = P @ H
-            S = float(H @ PH) + noise
+            # P Hᵀ and H P Hᵀ stay BLAS products (their sums use fused multiply-adds, which Python floats cannot)
+            PH = P.dot(H)
+            S = float(H.dot(PH)) + noise
             innovation = ob.range - expected
             if innovation * innovation / S > gate:
                 continue
-            K = PH / S
-            x, y, th = x + K[0] * innovation, y + K[1] * innovation, wrap_angle(th + K[2] * innovation)
-            P = P - np.outer(K, PH)
+            g0, g1, g2 = PH.tolist()
+            k0, k1, k2 = g0 / S, g1 / S, g2 / S  # K = P Hᵀ / S
+            x, y, th = x + k0 * innovation, y + k1 * innovation, wrap_angle(th + k2 * innovation)
+            (p00, p01, p02), (p10, p11, p12), (p20, p21, p22) = P.tolist()  # P − K (P Hᵀ)ᵀ
+            P = np.array(((p00 - k0 * g0, p01 - k0 * g1, p02 - k0 * g2), (p10 - k1 * g0, p11 - k1 * g1, p12 - k1 * g2),
+                          (p20 - k2 * g0, p21 - k2 * g1, p22 - k2 * g2)))
             accepted += 1
         if accepted:
             self.x = np.array((x, y, th))

@@ -28,6 +28,7 @@ from memoguard.sim.physics_config import PhysicsConfig, physics_or_default
 from memoguard.sim.placement import layout_of
 from memoguard.sim.robot import RobotHandles, build_robot_spec
 from memoguard.sim.scenario import Scenario
+from memoguard.sim.sensing import ROUNDING_M
 from memoguard.sim.static_scene import Segment
 from memoguard.vocabulary import Obstacle, Visibility
 
@@ -65,6 +66,14 @@ class TerrainPatch:
         d = dy * self.direction[0] - dx * self.direction[1]
         return self.s_lo <= s <= self.s_hi and -self.half_width <= d <= self.half_width
 
+    def clearance(self, x: float, y: float) -> float:
+        """Distance from (x, y) to the patch (0 inside)."""
+        dx, dy = x - self.origin[0], y - self.origin[1]
+        s = dx * self.direction[0] + dy * self.direction[1]
+        d = dy * self.direction[0] - dx * self.direction[1]
+        return math.hypot(max(self.s_lo - s, 0.0, s - self.s_hi), max(abs(d) - self.half_width, 0.0)) / math.hypot(
+            *self.direction)
+
     def corners(self) -> tuple[tuple[float, float], ...]:
         """The four corners in world coordinates (for drawing)."""
         (ox, oy), (ex, ey), w = self.origin, self.direction, self.half_width
@@ -82,6 +91,60 @@ class Box:
     center: tuple[float, float]
     half_size: tuple[float, float]
     yaw: float
+
+
+NEAR_SLACK_M = 0.5
+"""`FaceMap.near` screens all faces only after the sensor has moved `NEAR_SLACK_M / 2` (L1); in between
+only the faces within `NEAR_SLACK_M` of the reach at the last screening can change side."""
+
+
+class FaceMap:
+    """`Scene.wall_faces` laid out for the drive loop's wall matcher, which reads it every control tick:
+    the faces near the sensor, and each face's start point, direction and unit normal."""
+
+    def __init__(self, faces: np.ndarray):
+        self.x = np.ascontiguousarray(faces[:, :, 0])
+        self.y = np.ascontiguousarray(faces[:, :, 1])
+        ab = faces[:, 1] - faces[:, 0]
+        self.table = np.column_stack((faces[:, 0], ab))
+        """(M, 4): start point a, direction ab (to the end point)."""
+        self.lines: list[tuple[tuple[float, float], tuple[float, float]]] = []
+        """Per face: (a, unit normal), the `WallObservation` line of a beam matched to it."""
+        for (ax, ay), (abx, aby) in zip(faces[:, 0].tolist(), ab.tolist()):
+            length = math.hypot(abx, aby)
+            self.lines.append(((ax, ay), (-aby / length, abx / length)))
+        self._screen: tuple[float, float, float] | None = None
+        self._inside: list[int] = []
+        self._border: list[tuple[int, float, float, float, float, float]] = []
+        self._sides: list[bool] | None = None
+        self._near: list[int] = []
+        self._rows = self.table[:0]
+
+    def near(self, px: float, py: float, reach: float) -> tuple[list[int], np.ndarray]:
+        """(indices ascending, their `table` rows) of the faces with min |x - px| + min |y - py| < `reach`
+        over their two ends.
+
+        That distance changes by at most the L1 distance the point moved, so until it has moved
+        `NEAR_SLACK_M / 2` from the last screening, faces that were within `reach - NEAR_SLACK_M` are
+        near and faces beyond `reach + NEAR_SLACK_M` are not; a face in between keeps its side while
+        its margin to `reach` exceeds the distance moved, else it gets the exact test (the same floats
+        as screening all faces)."""
+        screen = self._screen
+        if screen is None or screen[2] != reach or abs(px - screen[0]) + abs(py - screen[1]) > NEAR_SLACK_M / 2:
+            dist = (np.abs(self.x - px).min(axis=1) + np.abs(self.y - py).min(axis=1)).tolist()
+            self._inside = [i for i, g in enumerate(dist) if g < reach - NEAR_SLACK_M]
+            self._border = [(i, *self.x[i].tolist(), *self.y[i].tolist(), g) for i, g in enumerate(dist)
+                            if reach - NEAR_SLACK_M <= g < reach + NEAR_SLACK_M]
+            self._screen, screen, self._sides = (px, py, reach), (px, py, reach), None
+        moved = abs(px - screen[0]) + abs(py - screen[1]) + ROUNDING_M
+        sides = [g < reach if abs(g - reach) > moved else
+                 min(abs(x0 - px), abs(x1 - px)) + min(abs(y0 - py), abs(y1 - py)) < reach
+                 for _, x0, x1, y0, y1, g in self._border]
+        if sides != self._sides:
+            self._sides = sides
+            self._near = sorted(self._inside + [f[0] for f, inside in zip(self._border, sides) if inside])
+            self._rows = self.table[self._near]
+        return self._near, self._rows
 
 
 @dataclass(frozen=True)
@@ -102,6 +165,8 @@ class Scene:
     wall_faces: np.ndarray = field(init=False, repr=False, compare=False)
     """(M, 2, 2): both faces of every wall panel as segments — the map a rangefinder beam is matched
     against for localization (`drive.py`)."""
+    face_map: FaceMap = field(init=False, repr=False, compare=False)
+    """`wall_faces` as the wall matcher reads them."""
 
     def __post_init__(self) -> None:
         faces = []
@@ -111,6 +176,7 @@ class Scene:
             nx, ny = -(y1 - y0) / length * half, (x1 - x0) / length * half
             faces += [((x0 + nx, y0 + ny), (x1 + nx, y1 + ny)), ((x0 - nx, y0 - ny), (x1 - nx, y1 - ny))]
         object.__setattr__(self, "wall_faces", np.array(faces, float).reshape(-1, 2, 2))
+        object.__setattr__(self, "face_map", FaceMap(self.wall_faces))
 
     def node_position(self, node: str) -> tuple[float, float]:
         try:
