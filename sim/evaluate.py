@@ -75,6 +75,17 @@ def _job(scenarios: Sequence[Scenario], spec: RunSpec, emit: Callable[[TrialResu
 
 
 # --- tasks, progress, files ------------------------------------------------------------------------
+def _append(fh, line: str, path: Path) -> None:
+    """One results line, flushed. Only a failure of this write is blamed on the file (a worker's broken
+    pipe is not): e.g. a full disk — the lines written before stay; a torn one is cut on resume."""
+    try:
+        fh.write(line + "\n")
+        fh.flush()
+    except OSError as err:
+        raise MemoGuardError(f"{path}: cannot append a trial ({err.strerror or err}); the finished trials "
+                             "written before it are kept and a rerun resumes from them") from None
+
+
 def make_tasks(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int, base_seed: int) -> list[TrialTask]:
     return [TrialTask(i, p, t, trial_seed(base_seed, s.id, t))
             for p in policies for i, s in enumerate(scenarios) for t in range(trials)]
@@ -167,24 +178,19 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
     failed = 0
     if tasks:
         job = _job(scenarios, spec, partial(_line, with_steps=with_steps), observe, policies)
-        try:
-            with fit_workers(backend or LocalBackend(workers), len(tasks)).open(job) as session, \
-                    open(results, "a", encoding="utf-8") as fh:
-                bar = Progress(len(tasks), enabled=progress)
-                for outcome in run_tasks(session, tasks, retries):
-                    if isinstance(outcome, Done):
-                        line, head = outcome.value
-                        finished.append(TrialSummary.from_json(head))
-                    else:
-                        failed += 1
-                        task = tasks[outcome.index]
-                        line = _failed_line(scenarios[task.scenario_index], spec, task, outcome)
-                    fh.write(line + "\n")
-                    fh.flush()
-                    bar.advance()
-        except OSError as err:  # e.g. a full disk: the lines written before stay; a torn one is cut on resume
-            raise MemoGuardError(f"{results}: cannot append a trial ({err.strerror or err}); the finished trials "
-                                 "written before it are kept and a rerun resumes from them") from None
+        with fit_workers(backend or LocalBackend(workers), len(tasks)).open(job) as session, \
+                open(results, "a", encoding="utf-8") as fh:
+            bar = Progress(len(tasks), enabled=progress)
+            for outcome in run_tasks(session, tasks, retries):
+                if isinstance(outcome, Done):
+                    line, head = outcome.value
+                    finished.append(TrialSummary.from_json(head))
+                else:
+                    failed += 1
+                    task = tasks[outcome.index]
+                    line = _failed_line(scenarios[task.scenario_index], spec, task, outcome)
+                _append(fh, line, results)
+                bar.advance()
     summary = {**_summarise(finished, policies), "run": identity.to_json()}
     write_json_atomic(out / "summary.json", summary)
     if spec.world_spec.measured:
