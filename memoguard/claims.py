@@ -26,7 +26,7 @@ import os
 from dataclasses import dataclass, field
 from enum import StrEnum
 from types import MappingProxyType
-from typing import Any, Mapping, Sequence
+from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -514,13 +514,19 @@ def scenario_resamples(k: int, bootstrap: int, seed: int) -> np.ndarray:
 
 
 def _values(claim: Claim, samples: ClaimData, bootstrap: int, seed: int) -> dict[Ref, np.ndarray]:
-    """Each Ref's value at the point (index 0) and in each of the `bootstrap` replicates."""
-    refs = sorted(claim.expr.refs(), key=str)
-    series = {r: _series(claim.name, r, samples) for r in refs if r.subject != AUDIT}
+    return resampled(claim.expr.refs(), samples, bootstrap, seed, claim.name)
+
+
+def resampled(refs: Iterable[Ref], samples: ClaimData, bootstrap: int, seed: int,
+              name: str = "") -> dict[Ref, np.ndarray]:
+    """Each Ref's value at the point (index 0) and in each of the `bootstrap` replicates, all replicates
+    drawing the same scenarios (`name` names the claim in errors)."""
+    refs = sorted(refs, key=str)
+    series = {r: _series(name, r, samples) for r in refs if r.subject != AUDIT}
     scenario_ids = {tuple(sorted(s)) for s in series.values()}
     if len(scenario_ids) > 1:
         shown = "; ".join(f"{r}: {bounded(sorted(s))}" for r, s in series.items())
-        raise MemoGuardError(f"claim {claim.name!r}: the results it compares cover different scenarios ({shown})")
+        raise MemoGuardError(f"claim {name!r}: the results it compares cover different scenarios ({shown})")
     scenarios = next(iter(scenario_ids), ())
     # counts[b, k]: how often replicate b drew scenario k; row 0 is the sample itself.
     k = len(scenarios)
@@ -528,10 +534,10 @@ def _values(claim: Claim, samples: ClaimData, bootstrap: int, seed: int) -> dict
     out: dict[Ref, np.ndarray] = {}
     for ref in refs:
         if ref.subject == AUDIT:
-            out[ref] = np.full(bootstrap + 1, _audit_value(claim.name, ref, samples))
+            out[ref] = np.full(bootstrap + 1, _audit_value(name, ref, samples))
             continue
         per_scenario = series[ref]
-        sums = np.array([sum(_trial_value(claim.name, ref, t) for t in per_scenario[s]) for s in scenarios])
+        sums = np.array([sum(_trial_value(name, ref, t) for t in per_scenario[s]) for s in scenarios])
         sizes = np.array([len(per_scenario[s]) for s in scenarios], dtype=float)
         scale = 100.0 if ref.metric in PERCENT_METRICS else 1.0
         with np.errstate(divide="ignore", invalid="ignore"):  # a replicate may draw only trial-less scenarios

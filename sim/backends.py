@@ -32,7 +32,7 @@ from typing import Any, Callable, ClassVar, ContextManager, Iterator, Protocol, 
 
 from memoguard.errors import MemoGuardError
 from memoguard.memory import MemoryBank
-from memoguard.policies import make_policy
+from memoguard.policies import Policy, Runtime, make_policy
 from memoguard.records import TrialResult
 from memoguard.sim.runner import run_episode
 from memoguard.sim.scenario import Scenario
@@ -188,6 +188,16 @@ def run_tasks(session: Session, tasks: Sequence[TrialTask], retries: int = DEFAU
 
 
 # --- the worker side -------------------------------------------------------------------------------
+def task_policy(task: TrialTask, runtime: Runtime) -> Policy:
+    """The task's policy, wrapped for a counterfactual replay when the task forces a reuse."""
+    policy = make_policy(task.policy, runtime)
+    if task.forced is None:
+        return policy
+    from memoguard.sim.counterfactual import ForcedReuse  # it imports this module
+    return ForcedReuse(policy, *task.forced)
+
+
+
 class _Worker:
     """One worker's runtime and world, built once from the job and reused for every batch."""
 
@@ -205,13 +215,9 @@ class _Worker:
             scenario = self.job.scenarios[task.scenario_index]
             try:
                 observing = self.job.observe(scenario, task) if self.job.observe else nullcontext(None)
-                policy = make_policy(task.policy, self.runtime)
-                if task.forced is not None:
-                    from memoguard.sim.counterfactual import ForcedReuse
-                    policy = ForcedReuse(policy, *task.forced)
                 with observing as observer:
-                    result = run_episode(self.world, policy, scenario, task.seed, trial=task.trial,
-                                         profile=self.job.spec.profile, observer=observer)
+                    result = run_episode(self.world, task_policy(task, self.runtime), scenario, task.seed,
+                                         trial=task.trial, profile=self.job.spec.profile, observer=observer)
                 outcomes.append(Done(index, self.job.emit(result)))
             except Exception as err:  # one broken trial must not take its batch with it
                 outcomes.append(Raised(index, f"{type(err).__name__}: {err}", traceback.format_exc(limit=5)))

@@ -18,10 +18,10 @@ from typing import Any, Callable, Sequence
 
 from memoguard.config import AuditConfig
 from memoguard.memory import MemoryBank
-from memoguard.policies import Decision, Policy, make_policy
+from memoguard.policies import Decision, Policy
 from memoguard.records import TrialResult, step_json
 from memoguard.sim.audit import rejected
-from memoguard.sim.backends import TrialTask
+from memoguard.sim.backends import TrialTask, task_policy
 from memoguard.sim.runner import run_episode
 from memoguard.sim.runspec import RunSpec, build_runtime, make_world
 from memoguard.sim.scenario import Scenario
@@ -183,8 +183,7 @@ def run_serially(scenarios: Sequence[Scenario], spec: RunSpec, bank: MemoryBank 
     world = make_world(spec)
 
     def run(tasks: Sequence[TrialTask]) -> list[TrialResult | None]:
-        return [run_episode(world, ForcedReuse(make_policy(t.policy, runtime), *t.forced) if t.forced else
-                            make_policy(t.policy, runtime), by_index[t.scenario_index], t.seed, trial=t.trial,
+        return [run_episode(world, task_policy(t, runtime), by_index[t.scenario_index], t.seed, trial=t.trial,
                             profile=spec.profile) for t in tasks]
     return run
 

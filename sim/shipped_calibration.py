@@ -27,8 +27,10 @@ SHIPPED = resources.files("memoguard.models") / "energy_model.json"
 FORMAT = "memoguard.energy_model"
 
 
+@lru_cache(maxsize=8)
 def plan_hash(trials: int, seed: int, cfg: PhysicsConfig | None = None) -> str:
-    """The calibration hash of the physical world's plan: every calibration layout at every cost."""
+    """The calibration hash of the physical world's plan: every calibration layout at every cost. Cached:
+    it builds every calibration scene (≈ 0.25 s), and a process may build several worlds (replays, tests)."""
     return model_hash(trials, seed, tuple(sorted(calibration_layouts())), CAL_COSTS, physics_or_default(cfg))
 
 

@@ -25,8 +25,8 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 
 from memoguard.atomic import write_json_atomic
-from memoguard.claims import (AUDIT, AUDIT_WORLDS, PERCENT_METRICS, Claim, ClaimData, ClaimResult, ClaimsFile,
-                              Verdict, evaluate, load_claims, margin_gradient, scenario_resamples)
+from memoguard.claims import (AUDIT, AUDIT_WORLDS, Claim, ClaimData, ClaimResult, ClaimsFile, Ref, Verdict, evaluate,
+                              load_claims, margin_gradient, resampled)
 from memoguard.config import AuditConfig
 from memoguard.errors import MemoGuardError
 from memoguard.jsonfile import read_json
@@ -44,6 +44,9 @@ MAX_ACCEPTED_VIOLATIONS = 20
 """At most this many accepted-reuse violations are recorded per world (the report says how many there were)."""
 BOOTSTRAP = 2000
 CONFIDENCE = 0.95
+WHY_ACCEPTED_VIOLATION = "an accepted memory ended in a safety violation"
+WHY_FAILED_MISSION = "mission failed (sampled)"
+"""Why a trial was recorded (a claim's own witnesses say which claim they weigh against)."""
 
 
 class Inconclusive:
@@ -126,6 +129,8 @@ class CheckOutcome:
     """Per world: trials in which an accepted memory ended in a safety violation (recorded or not)."""
     ran: Mapping[str, int]
     """Per world: trials run by this call (0 on a complete rerun)."""
+    scenarios: int
+    """Scenarios in the sweep."""
 
     def exit_code(self, inconclusive: str = Inconclusive.REPORT) -> int:
         verdicts = {c.verdict for c in self.claims}
@@ -265,13 +270,13 @@ def choose_recordings(rows: Mapping[str, list[dict]], policies: Sequence[str], s
         violations = [r for r in ordered if accepted_reuse_violation(r)]
         found[world] = len(violations)
         picked = violations[:MAX_ACCEPTED_VIOLATIONS]
-        chosen += [(world, r, "an accepted memory ended in a safety violation") for r in picked]
+        chosen += [(world, r, WHY_ACCEPTED_VIOLATION) for r in picked]
         taken = {r["key"] for r in picked}
         rng = random.Random(f"{seed}|{world}")
         for policy in policies:
             failed = [r for r in ordered if r["policy"] == policy and not r["metrics"]["mission_success"]
                       and r["key"] not in taken]
-            chosen += [(world, r, "mission failed (sampled)")
+            chosen += [(world, r, WHY_FAILED_MISSION)
                        for r in sorted(rng.sample(failed, min(failed_sample, len(failed))), key=lambda r: r["key"])]
     return chosen, found
 
@@ -321,39 +326,29 @@ def bearing(claim: Claim, recordings: Sequence[Recording]) -> tuple[Recording, .
     wanted = {(r.world, r.subject) for r in claim.expr.refs()}
     audits = {r.world for r in claim.expr.refs() if r.subject == AUDIT}
     return tuple(rec for rec in recordings
-                 if (rec.world, rec.policy) in wanted or (rec.world in audits and rec.why.startswith("an accepted")))
+                 if (rec.world, rec.policy) in wanted or (rec.world in audits and rec.why == WHY_ACCEPTED_VIOLATION))
 
 
 # --- the safety–efficiency plane ----------------------------------------------------------------
-def policy_points(rows: Mapping[str, list[dict]], policies: Sequence[str], seed: int,
+def policy_points(data: ClaimData, policies: Sequence[str], seed: int,
                   bootstrap: int = BOOTSTRAP) -> list[PolicyPoint]:
     """Safety violation (%) and fallback calls per trial of every policy in every world, with percentile
-    bootstrap intervals over scenarios (the claims' resampling)."""
+    bootstrap intervals over scenarios (the claims' resampling, `claims.resampled`)."""
     points = []
     alpha = 1.0 - CONFIDENCE
-    for world, lines in rows.items():
-        scenario_ids = sorted({r["scenario_id"] for r in lines})
-        j = {s: i for i, s in enumerate(scenario_ids)}
-        counts = np.vstack([np.ones((1, len(scenario_ids))), scenario_resamples(len(scenario_ids), bootstrap, seed)])
-        for policy in policies:
-            mine = [r for r in lines if r["policy"] == policy]
-            if not mine:
-                continue
-            values = []
-            for metric in ("safety_violation", "fallback_calls"):
-                sums, sizes = np.zeros(len(scenario_ids)), np.zeros(len(scenario_ids))
-                for r in mine:
-                    sums[j[r["scenario_id"]]] += float(r["metrics"][metric])
-                    sizes[j[r["scenario_id"]]] += 1
-                scale = 100.0 if metric in PERCENT_METRICS else 1.0
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    reps = scale * (counts @ sums) / (counts @ sizes)
-                finite = reps[1:][np.isfinite(reps[1:])]
-                lo, hi = (np.quantile(finite, [alpha / 2, 1 - alpha / 2]) if finite.size else (math.nan, math.nan))
-                values.append((float(reps[0]), (float(lo), float(hi))))
-            (sv, sv_ci), (calls, calls_ci) = values
+    for world, by_policy in data.trials.items():
+        for policy in [p for p in policies if by_policy.get(p)]:
+            refs = [Ref(world, policy, m) for m in ("safety_violation", "fallback_calls")]
+            values = resampled(refs, data, bootstrap, seed)
+            (sv, sv_ci), (calls, calls_ci) = (_point_and_interval(values[r], alpha) for r in refs)
             points.append(PolicyPoint(world, policy, sv, sv_ci, calls, calls_ci))
     return points
+
+
+def _point_and_interval(reps: np.ndarray, alpha: float) -> tuple[float, tuple[float, float]]:
+    finite = reps[1:][np.isfinite(reps[1:])]
+    lo, hi = np.quantile(finite, [alpha / 2, 1 - alpha / 2]) if finite.size else (math.nan, math.nan)
+    return float(reps[0]), (float(lo), float(hi))
 
 
 # --- the whole check -------------------------------------------------------------------------------
@@ -408,8 +403,7 @@ def check(claims_path: str | Path, out: str | Path, backend: Any, *, junit: str 
     local = LocalBackend(min(getattr(backend, "workers", 1), os.cpu_count() or 1))
     recordings = record(chosen, scenarios, sweep, out, local)
     checked = [CheckedClaim(claim, result, note, bearing(claim, recordings)) for claim, result, note in judged]
-    outcome = CheckOutcome(sweep, out, tuple(checked), tuple(policy_points(rows, sweep.claims.policies,
-                                                                             sweep.claims.seed, bootstrap)),
-                           tuple(recordings), found, ran)
+    points = policy_points(data, sweep.claims.policies, sweep.claims.seed, bootstrap)
+    outcome = CheckOutcome(sweep, out, tuple(checked), tuple(points), tuple(recordings), found, ran, len(scenarios))
     write_reports(outcome, rows, None if junit is None else Path(junit), inconclusive)
     return outcome

@@ -17,7 +17,8 @@ from typing import Any, Mapping, Sequence
 from memoguard.atomic import write_bytes_atomic, write_text_atomic
 from memoguard.claims import ClaimResult, Verdict
 from memoguard.jsonfile import read_json
-from memoguard.viz.check import CheckedClaim, CheckOutcome, Inconclusive, PolicyPoint, Recording
+from memoguard.viz.check import (MAX_ACCEPTED_VIOLATIONS, CheckedClaim, CheckOutcome, Inconclusive, PolicyPoint,
+                                 Recording)
 from memoguard.viz.tables import metrics_table
 
 REPORT = "report.md"
@@ -36,9 +37,11 @@ def write_reports(outcome: CheckOutcome, rows: Mapping[str, list[dict]], junit: 
     comparison = None
     worlds = outcome.sweep.claims.worlds
     if "graph" in worlds and "physical" in worlds:
-        from memoguard.viz.compare import compare_folders, write_comparison
-        comparison = compare_folders(out / "graph", out / "physical", labels=("graph", "physical"),
-                                     seed=outcome.sweep.claims.seed)
+        from memoguard.viz.compare import compare, run_from_lines, write_comparison
+        policies = outcome.sweep.claims.policies
+        runs = [run_from_lines(w, rows[w], policies, (_json(out / w / "summary.json") or {}).get("failures"))
+                for w in ("graph", "physical")]  # the rows check already read, not the files again
+        comparison = compare(*runs, seed=outcome.sweep.claims.seed)
         write_comparison(comparison, out / f"{COMPARISON}.md", out / f"{COMPARISON}.json")
     write_bytes_atomic(out / PLOT, safety_efficiency_png(outcome.points))
     write_text_atomic(out / REPORT, render_report(outcome, comparison, inconclusive))
@@ -94,7 +97,7 @@ def render_report(outcome: CheckOutcome, comparison: Mapping[str, Any] | None,
              "|---|---|---|---:|---:|---:|---|"]
     lines += [_claim_row(cc, out) for cc in outcome.claims]
     lines += ["", "## Sweep", "",
-              f"{len(set(r['scenario_id'] for rs in _rows_of(out, c.worlds) for r in rs))} scenarios from "
+              f"{outcome.scenarios} scenarios from "
               f"{', '.join(f'`{p}`' for p in c.scenarios)}; memory bank `{c.memory}`; seed {c.seed}; policies "
               f"{', '.join(c.policies)}.", "",
               "| World | Trials per scenario and policy | Run by this call | Folder |", "|---|---:|---:|---|"]
@@ -120,11 +123,6 @@ def render_report(outcome: CheckOutcome, comparison: Mapping[str, Any] | None,
     lines += ["", "## Safety vs efficiency", "", f"![safety violations against fallback calls]({PLOT})"]
     lines += _recordings_section(outcome)
     return "\n".join(lines) + "\n"
-
-
-def _rows_of(out: Path, worlds: Sequence[str]) -> list[list[dict]]:
-    from memoguard.sim.evaluate import read_results
-    return [read_results(out / w / "results.jsonl") for w in worlds]
 
 
 def _json(path: Path) -> Any:
@@ -182,8 +180,8 @@ def _recordings_section(outcome: CheckOutcome) -> list[str]:
     lines = ["", "## Recordings", ""]
     found = ", ".join(f"{n} in the {w} world" for w, n in outcome.accepted_violations.items())
     lines.append(f"Trials in which a memory the contracts accepted ended in a safety violation: {found or 'none'} "
-                 "(every one is recorded, up to 20 per world), plus a seeded sample of failed missions per policy. "
-                 "Open one with `rerun FILE.rrd`.")
+                 f"(every one is recorded, up to {MAX_ACCEPTED_VIOLATIONS} per world), plus a seeded sample of failed "
+                 "missions per policy. Open one with `rerun FILE.rrd`.")
     if not outcome.recordings:
         return lines + ["", "No trial needed recording."]
     lines += ["", "| World | Trial | Why | Re-run reproduced the sweep's trial | Claims it bears on |",
