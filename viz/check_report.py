@@ -242,7 +242,7 @@ def safety_efficiency_png(points: Sequence[PolicyPoint]) -> bytes:
     import matplotlib
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
-    fig = Figure(figsize=(6.4, 4.4), dpi=110)
+    fig = Figure(figsize=(8.0, 4.4), dpi=110)
     ax = fig.add_subplot()
     policies = list(dict.fromkeys(p.policy for p in points))
     for p in points:
@@ -251,14 +251,12 @@ def safety_efficiency_png(points: Sequence[PolicyPoint]) -> bytes:
         ax.errorbar(p.fallback_calls, p.safety_violation, xerr=xerr, yerr=yerr, fmt=MARKERS[policies.index(p.policy)
                     % len(MARKERS)], color=WORLD_COLORS.get(p.world, "#555555"), capsize=3, markersize=7,
                     label=f"{p.policy} · {p.world}")
-        ax.annotate(p.policy, (p.fallback_calls, p.safety_violation), textcoords="offset points", xytext=(6, 4),
-                    fontsize=7, color="#333333")
     ax.set_xlabel("fallback calls per trial")
     ax.set_ylabel("safety violations (% of trials)")
     ax.set_title("Safety vs efficiency (95 % CI over scenarios)", fontsize=10)
     ax.margins(0.08)  # points at 0 calls or 0 % violations stay clear of the axes
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="best")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the plane, never over a point
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
