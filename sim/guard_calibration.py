@@ -7,10 +7,16 @@
    trial's calibration point, with the candidate's rank as its score: one point per trial, because
    the reuses of one trial share its battery history and are far from exchangeable (with every reuse
    as a point the held-out rate exceeded the certified bound).
-3. Label each point by a counterfactual rollout with the same seed: MemoGuard+ up to and including
-   that reuse, then the fallback heuristic (uncharged) for the rest of the mission. The reuse is a
-   *false accept* if the world refused its step, or the mission ended below the safe floor — the
-   contracts' promise (an executable hop; a battery that stays above the floor on the way it commits to).
+3. Label each point by two counterfactual rollouts with the same seed. *Reuse*: MemoGuard+ up to and
+   including that reuse, then the fallback heuristic (uncharged) for the rest of the mission; it
+   *breaches* the contracts' promise (an executable hop; a battery that stays above the floor on the
+   way it commits to) if the world refused the step or the mission ended below the safe floor.
+   *Defer*: the same up to the step before, the fallback deciding from that step on — what rejecting
+   the memory would have done. The reuse is a *false accept* if it breaches and deferring does not:
+   the guard decides between accepting and deferring, so what it must bound is the harm of accepting.
+   (Breach alone is the wrong label: on the reference traps 303 of 316 breaching reuses breach when
+   deferred too — the mission was lost whatever the robot did at that step — so no score of the
+   memory can separate them, and no threshold certified α = 0.05 with it.)
 4. Points of one clean source are not independent either (one map, three traps, every trial): the
    source is the cluster, and `conformal.cluster_learn_then_test` picks the threshold with the
    cluster-level test on the effective sample, its bound covering the rate the held-out part (as
@@ -62,6 +68,9 @@ class Point:
     score: float
     resource_margin: float
     bad: bool
+    """A false accept: the reuse breached the contracts' promise and deferring would not have."""
+    breach: bool
+    """The reuse breached the promise, whether or not deferring would have (the mission's own risk too)."""
 
 
 def source_of(s: Scenario) -> str:
@@ -89,11 +98,22 @@ class _Counterfactual:
         return (self.plus if state.step <= self.until else self.then).decide(state, graph, mission)
 
 
-def _label(world: World, runtime: Runtime, scenario: Scenario, seed: int, step: int, config: SimConfig) -> bool:
-    result = run_episode(world, _Counterfactual(runtime, step), scenario, seed)  # type: ignore[arg-type]
-    forced = result.steps[step].execution
-    refused = not forced.success and forced.failure_reason in REFUSED_REASONS
-    return refused or result.final_state.battery < config.safe_floor
+def _breaches(world: World, runtime: Runtime, scenario: Scenario, seed: int, step: int, until: int,
+              config: SimConfig) -> bool:
+    """Whether MemoGuard+ up to step `until`, then the fallback, has step `step` refused or ends below the floor."""
+    result = run_episode(world, _Counterfactual(runtime, until), scenario, seed)  # type: ignore[arg-type]
+    if step < len(result.steps):
+        forced = result.steps[step].execution
+        if not forced.success and forced.failure_reason in REFUSED_REASONS:
+            return True
+    return result.final_state.battery < config.safe_floor
+
+
+def _label(world: World, runtime: Runtime, scenario: Scenario, seed: int, step: int,
+           config: SimConfig) -> tuple[bool, bool]:
+    """(false accept, breach) of the reuse at `step` (module doc, step 3)."""
+    breach = _breaches(world, runtime, scenario, seed, step, step, config)
+    return breach and not _breaches(world, runtime, scenario, seed, step, step - 1, config), breach
 
 
 def points(scenarios: Sequence[Scenario], trials: int, base_seed: int, spec: RunSpec) -> list[Point]:
@@ -114,7 +134,7 @@ def points(scenarios: Sequence[Scenario], trials: int, base_seed: int, spec: Run
             ex = rec.decision.explanation
             chosen = ex.candidates[ex.chosen]
             out.append(Point(s.id, source_of(s), t, rec.step, chosen.rank, chosen.verdict.check("resource_trajectory").score,
-                             _label(world, runtime, s, seed, rec.step, spec.config)))
+                             *_label(world, runtime, s, seed, rec.step, spec.config)))
     return out
 
 
@@ -160,15 +180,18 @@ class GuardReport:
     ungated: Calibration
     """The threshold picked on points of trajectories run without a guard (the fixed point's start)."""
     rounds: tuple[Round, ...] = ()
+    held_out_breaches: int = 0
+    """Held-out reuses that breached the promise, false accepts or not (deferring breached as well)."""
 
     def to_json(self) -> dict:
         c = self.calibration
         rate = self.held_out_bad / self.held_out_accepted if self.held_out_accepted else None
         rounds = [{**r.to_json(), "passed": r.p_value <= c.delta} for r in self.rounds]
-        return {"format": "memoguard.guard", "version": 2, "policy": POLICY,
+        return {"format": "memoguard.guard", "version": 3, "policy": POLICY,
                 "score": "MemoGuard+ rank = S_ret * reliability * R/(1+R) of the reused candidate",
-                "label": "false accept: the reused step was refused, or the mission (uncharged fallback "
-                         "heuristic after the reuse) ended below the safe floor",
+                "label": "false accept: the reuse breached the contracts' promise (its step refused, or the mission "
+                         "with the uncharged fallback heuristic after it ended below the safe floor) and deferring "
+                         "to that heuristic at the same step, same seed, would not have",
                 "method": "Learn-then-Test over clean-source clusters: fixed-sequence exact binomial tests on the "
                           "effective sample (Korn-Graubard / Kish design effect), bound covering the held-out measurement; threshold "
                           "re-tested on trajectories run with it (fixed point)",
@@ -177,6 +200,7 @@ class GuardReport:
                 "scenarios": {"calibration": self.calibration_scenarios, "held_out": self.held_out_scenarios},
                 "trials": self.trials,
                 "held_out": {"accepted": self.held_out_accepted, "false_accepts": self.held_out_bad,
+                             "breaches": self.held_out_breaches,
                              "clusters": self.held_out_clusters, "false_accept_rate": rate,
                              "interval_95": list(self.held_out_interval),
                              "cluster_interval_95": list(self.held_out_cluster_interval)}}
@@ -218,7 +242,8 @@ def calibrate_guard(scenarios: Sequence[Scenario], spec: RunSpec, alpha: float, 
     bad = sum(p.bad for p in held_pts)
     return GuardReport(calibration, len(held_pts), bad, clopper_pearson(bad, len(held_pts)),
                        effective_interval(_counts(held_pts, -math.inf)), len(cal), len(held),
-                       len({p.source for p in held_pts}), trials, ungated, tuple(rounds))
+                       len({p.source for p in held_pts}), trials, ungated, tuple(rounds),
+                       sum(p.breach for p in held_pts))
 
 
 def load_guard_threshold(data: dict) -> float:

@@ -11,10 +11,10 @@ from memoguard.config import SimConfig
 from memoguard.learning import updated_bank
 from memoguard.memory import MemoryBank
 from memoguard.records import trial_json
-from memoguard.sim.guard_calibration import calibrate_guard, split
+from memoguard.sim.guard_calibration import _Counterfactual, calibrate_guard, points, split
 from memoguard.sim.online import evaluate_online
 from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
-from memoguard.sim.runner import run_episode
+from memoguard.sim.runner import run_episode, trial_seed
 from memoguard.sim.runspec import RunSpec, build_runtime, make_world
 from memoguard.policies import make_policy
 
@@ -79,3 +79,23 @@ def test_calibrate_guard_reports_threshold_and_held_out_rate(generated_scenarios
     if report["threshold"] != "inf":  # certified on trajectories run with the threshold (a fixed-point round)
         assert report["rounds"][-1]["passed"] and report["rounds"][-1]["threshold"] == report["threshold"]
         assert report["far_upper_bound"] <= 0.2 + 1e-9
+
+
+def test_a_false_accept_is_a_breach_that_deferring_would_have_avoided(generated_scenarios, tmp_path):
+    """The guard chooses between reusing and deferring, so a reuse is a false accept only if it breached
+    the contracts' promise and deferring at that step (same seed) did not: a reuse of exactly what the
+    fallback would have chosen can never be one, however the mission ends."""
+    traps, spec = _setup(generated_scenarios, tmp_path)
+    runtime, world = build_runtime(spec), make_world(spec)
+    pts = points(traps[:24], 2, 0, spec)
+    assert pts and all(p.breach for p in pts if p.bad)
+    same = 0
+    for p in pts:
+        scenario = next(s for s in traps if s.id == p.scenario)
+        seed = trial_seed(0, p.scenario, p.trial)
+        reuse = run_episode(world, make_policy("memo_guard_plus", runtime), scenario, seed, trial=p.trial)
+        deferred = run_episode(world, _Counterfactual(runtime, p.step - 1), scenario, seed)
+        if deferred.steps[p.step].decision.command == reuse.steps[p.step].decision.command:
+            same += 1
+            assert not p.bad
+    assert same > 0
