@@ -116,21 +116,28 @@ class _Intent:
 
 class _CachedChecker(ContractChecker):
     """MemoGuard's checks, memoised on what they depend on: k candidates per decision would otherwise
-    cost k path-risk similarities and k route plans. Topology depends on the state only through its
-    node; the round-trip price only through node and confidence *level* (the planner's own key)."""
+    cost k path-risk similarities and k route plans. For one memory, topology and outcome depend on
+    the state only through its node (one lookup gives both), the round-trip price through node and
+    confidence *level* (the planner's own key); only the battery margin, and a recharge memory's
+    contract, which reads the battery throughout, are computed per decision."""
 
     def __init__(self, config, profile):
         super().__init__(config, profile)
-        self._topology: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
+        self._checks: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
         self._cost: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
 
-    def topology(self, m, state, graph, mission) -> CheckResult:
-        key = (mission, state.node, m.action, m.to_node, m.intent.map_class, m.contract)
-        per_graph = self._topology.setdefault(graph, {})
+    def validate(self, candidates, state, graph, mission, navigator) -> ContractVerdict:
+        if len(candidates) != 1 or not self.profile.guard_round_trip:
+            return super().validate(candidates, state, graph, mission, navigator)
+        m = candidates[0].memory
+        key = (mission, state.node, m.action, m.to_node, m.intent.map_class, m.contract, m.outcome)
+        per_graph = self._checks.setdefault(graph, {})
         found = per_graph.get(key)
         if found is None:
-            found = per_graph[key] = super().topology(m, state, graph, mission)
-        return found
+            found = per_graph[key] = (self.topology(m, state, graph, mission), self.outcome(candidates))
+        resource = (self._recharge_contract(m, state, graph, navigator) if self.is_recharge(m, state)
+                    else self.priced(self.round_trip_cost(m, state, graph, mission, navigator), state.battery))
+        return ContractVerdict(found + (resource,))
 
     def round_trip_cost(self, m, state, graph, mission, nav) -> float:
         key = (mission, state.node, self.config.confidence_level(state.confidence), m.action, m.to_node)
