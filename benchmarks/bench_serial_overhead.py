@@ -9,7 +9,9 @@ and wheel friction (a proxy for `sim.drive`'s `mujoco` module). Then, `--repeats
 is timed, and its recorded chunks are replayed as raw `mj_step(m, d, nstep)` on the exported scene
 (MJCF reopened, sensors off, as inside the drive's chunks) — the same steps the trial simulated,
 without the 50 Hz controller, sensing, EKF and supervisor. Printed per repeat and as medians: wall
-time of the trials and of their drives over the replayed physics, and the median trial.
+time of the trials and of their drives over the replayed physics, and the median trial. Last, the
+floor the scene's physics sets for a sweep (`--sweep` trials like these on `--cores` cores, scaling
+perfectly, with no controller at all): what any executor, batched or not, cannot beat at this timestep.
 """
 
 from __future__ import annotations
@@ -95,6 +97,8 @@ def main() -> None:
     ap.add_argument("--bank", required=True)
     ap.add_argument("--trials", type=int, default=12)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--sweep", type=int, default=720, help="trials of the sweep whose physics floor is printed")
+    ap.add_argument("--cores", type=int, default=2)
     args = ap.parse_args()
     files = sorted(Path(args.traps).rglob("*.json"))[4::8][:args.trials]
     trials = [(f, PAPER_POLICIES[i % len(PAPER_POLICIES)]) for i, f in enumerate(files)]
@@ -124,6 +128,11 @@ def main() -> None:
     med = [statistics.median(c) for c in zip(*rows)]
     print(f"median of {args.repeats}: trials/physics {med[0]:.3f}  drives/physics {med[1]:.3f}  trials {med[2]:.2f} s  "
           f"physics {med[3]:.2f} s  median trial {med[4]:.2f} s ({len(trials)} trials, one process)")
+    steps = sum(nstep for _, drives in recorded for _, chunks in drives for _, _, nstep in chunks)
+    per_trial = med[3] / len(trials)
+    print(f"bare physics: {steps / len(trials):,.0f} steps per trial at {steps / med[3]:,.0f} steps/s, {per_trial:.2f} s; "
+          f"a {args.sweep}-trial sweep on {args.cores} cores needs >= {per_trial * args.sweep / args.cores:.0f} s of "
+          f"physics alone ({args.sweep / (per_trial * args.sweep / args.cores):.2f} trials/s at most)")
 
 
 if __name__ == "__main__":
