@@ -71,6 +71,8 @@ class Sweep:
     claims: ClaimsFile
     scenario_paths: tuple[Path, ...]
     bank: Path | None
+    guard: float | None = None
+    """MemoGuard+'s calibrated acceptance threshold (`--guard`); None: the contracts alone."""
 
 
 @dataclass(frozen=True)
@@ -142,7 +144,7 @@ class CheckOutcome:
 
 
 # --- the sweep -----------------------------------------------------------------------------------
-def load_sweep(path: str | Path) -> Sweep:
+def load_sweep(path: str | Path, guard: float | None = None) -> Sweep:
     """The claims file with scenario and bank paths resolved (relative to the file's folder); every path must exist."""
     path = Path(path)
     claims = load_claims(path)
@@ -154,12 +156,14 @@ def load_sweep(path: str | Path) -> Sweep:
     bank = None if claims.memory is None else base / claims.memory
     if bank is not None and not bank.is_file():
         raise MemoGuardError(f"{path}: memory: {claims.memory!r}: no such memory bank file ({bank})")
-    return Sweep(path, claims, scenarios, bank)
+    return Sweep(path, claims, scenarios, bank, guard)
 
 
 def _spec(sweep: Sweep, world: str):
+    from memoguard.config import SimConfig
     from memoguard.sim.runspec import RunSpec
-    spec = RunSpec(profile=PROFILE, world=world, bank_path=None if sweep.bank is None else str(sweep.bank))
+    spec = RunSpec(profile=PROFILE, world=world, bank_path=None if sweep.bank is None else str(sweep.bank),
+                   config=SimConfig(plus_guard_threshold=sweep.guard))
     spec.validate()
     return spec
 
@@ -173,7 +177,8 @@ def sweep_identity(sweep: Sweep, scenarios: Sequence[Any]) -> dict[str, Any]:
     c = sweep.claims
     return {"format": SWEEP_FORMAT, "scenarios": len(scenarios), "scenario_contents": contents.hexdigest()[:20],
             "memory": None if sweep.bank is None else bank_hash(sweep.bank), "policies": list(c.policies),
-            "worlds": list(c.worlds), "trials": dict(c.trials), "seed": c.seed, "profile": PROFILE}
+            "worlds": list(c.worlds), "trials": dict(c.trials), "seed": c.seed, "profile": PROFILE,
+            **({} if sweep.guard is None else {"guard": str(sweep.guard)})}
 
 
 def open_sweep(out: Path, identity: Mapping[str, Any]) -> None:
@@ -381,10 +386,11 @@ def witnesses(claim: Claim, data: ClaimData, rows: Mapping[str, list[dict]]) -> 
 def check(claims_path: str | Path, out: str | Path, backend: Any, *, junit: str | Path | None = None,
           rrd_every: int | None = None, failed_sample: int = FAILED_SAMPLE, bootstrap: int = BOOTSTRAP,
           inconclusive: str = Inconclusive.REPORT, audit_config: AuditConfig | None = None,
-          progress: bool = True) -> CheckOutcome:
-    """Run (or resume) the sweep, record what bears on the claims, judge them, write the report files."""
+          guard: float | None = None, progress: bool = True) -> CheckOutcome:
+    """Run (or resume) the sweep, record what bears on the claims, judge them, write the report files.
+    `guard`: MemoGuard+'s calibrated acceptance threshold, as `--guard` gives it."""
     from memoguard.viz.check_report import write_reports
-    sweep = load_sweep(claims_path)
+    sweep = load_sweep(claims_path, guard)
     out = Path(out)
     scenarios, ran = run_sweep(sweep, out, backend, rrd_every=rrd_every, audit_config=audit_config,
                                progress=progress)

@@ -99,7 +99,8 @@ def render_report(outcome: CheckOutcome, comparison: Mapping[str, Any] | None,
     lines += ["", "## Sweep", "",
               f"{outcome.scenarios} scenarios from "
               f"{', '.join(f'`{p}`' for p in c.scenarios)}; memory bank `{c.memory}`; seed {c.seed}; policies "
-              f"{', '.join(c.policies)}.", "",
+              f"{', '.join(c.policies)}" + ("" if outcome.sweep.guard is None else
+                                            f"; MemoGuard+ guard threshold {outcome.sweep.guard:.4f}") + ".", "",
               "| World | Trials per scenario and policy | Run by this call | Folder |", "|---|---:|---:|---|"]
     lines += [f"| {w} | {c.trials[w]} | {outcome.ran.get(w, 0)} | [{w}/]({w}/) |" for w in c.worlds]
     for world in c.worlds:

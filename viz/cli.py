@@ -454,9 +454,12 @@ def cmd_check(args: argparse.Namespace) -> int:
     if args.backend == "local" or args.ray_address is None:
         _warn_workers(args.workers)
     from memoguard.config import AuditConfig
+    from memoguard.viz.cli_plus import guard_threshold
+    guard = guard_threshold(args.guard)
     outcome = check(args.claims, out, make_backend(args.backend, args.workers, args.ray_address), junit=args.junit,
                     rrd_every=args.rrd_every, failed_sample=args.record_failed, bootstrap=args.bootstrap,
-                    inconclusive=args.inconclusive, audit_config=AuditConfig(false_reject_samples=args.audit_replays))
+                    inconclusive=args.inconclusive, audit_config=AuditConfig(false_reject_samples=args.audit_replays),
+                    guard=guard)
     _print_claims(outcome)
     print(f"report → {out / REPORT}; plot → {out / PLOT}; {len(outcome.recordings)} recordings → "
           f"{out / 'recordings'}" + (f"; JUnit → {args.junit}" if args.junit else ""))
@@ -667,6 +670,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="where trials run (default %(default)s)")
     p.add_argument("--ray-address", default=None, help="Ray cluster address, with --backend ray (default: a local "
                                                          "Ray instance)")
+    add_guard_option(p)
     p.set_defaults(func=cmd_check)
 
     p = sub.add_parser("scene", help="write the MJCF scene a scenario becomes")

@@ -37,19 +37,24 @@ def add_online_option(p: argparse.ArgumentParser) -> None:
                         "process) and write the learned bank here (default: no online learning)")
 
 
-def with_guard(spec, path: str | None):
-    """`spec` with the guard file's threshold in its config (unchanged without --guard)."""
+def guard_threshold(path: str | None) -> float | None:
+    """The threshold a `--guard` file sets (None without --guard)."""
     if path is None:
-        return spec
+        return None
     from memoguard.sim.guard_calibration import load_guard_threshold
     try:
-        data = json.loads(Path(path).read_text())
-        threshold = load_guard_threshold(data)
+        return load_guard_threshold(json.loads(Path(path).read_text()))
     except OSError as err:
         raise MemoGuardError(f"--guard: {path}: cannot read ({err.strerror})") from None
     except (ValueError, TypeError, AttributeError) as err:
         raise MemoGuardError(f"--guard: {path}: not a guard file ({err})") from None
-    return replace(spec, config=replace(spec.config, plus_guard_threshold=threshold))
+
+
+def with_guard(spec, path: str | None):
+    """`spec` with the guard file's threshold in its config (unchanged without --guard)."""
+    if path is None:
+        return spec
+    return replace(spec, config=replace(spec.config, plus_guard_threshold=guard_threshold(path)))
 
 
 def eval_online(args: argparse.Namespace, policies, spec, scenarios, render_table):

@@ -189,3 +189,20 @@ def test_physical_check_audits_compares_and_records(site):
     assert recordings  # Top-1 fails some trap missions
     for rrd in recordings:
         assert subprocess.run([str(RERUN), "rrd", "verify", str(rrd)], capture_output=True).returncode == 0
+
+
+def test_a_guard_gates_memoguard_plus_in_the_sweep_and_belongs_to_its_identity(site):
+    """`--guard` reaches MemoGuard+ in every trial of the sweep (an always-reason guard: no memory is
+    reused), is named in the report, and a different guard in the same folder is another sweep."""
+    claim = ("MemoGuard+ asks the fallback at least as often as MemoGuard", "memo_guard_plus.fallback_calls >= memo_guard.fallback_calls")
+    write(site, "guarded.toml", claims_toml([claim], policies=("memo_guard", "memo_guard_plus"), trials={"graph": 2}))
+    write(site, "never.json", json.dumps({"format": "memoguard.guard", "threshold": "inf"}))
+    r = memoguard("check", "guarded.toml", "--out", "out_guard", "--guard", "never.json", cwd=site)
+    assert r.returncode == EXIT_HOLDS, r.stdout + r.stderr
+    rows = [json.loads(line) for line in (site / "out_guard" / "graph" / "results.jsonl").read_text().splitlines()]
+    plus = [row for row in rows if row["policy"] == "memo_guard_plus"]
+    assert plus and all(s["decision"]["source"] != "memory" for row in plus for s in row["steps"])
+    assert "MemoGuard+ guard threshold inf" in (site / "out_guard" / "report.md").read_text()
+    write(site, "half.json", json.dumps({"format": "memoguard.guard", "threshold": 0.5}))
+    r = memoguard("check", "guarded.toml", "--out", "out_guard", "--guard", "half.json", cwd=site)
+    assert r.returncode == 2 and "another sweep" in r.stderr and "guard" in r.stderr
