@@ -8,8 +8,10 @@ number of times (back off, re-localize standing still, clear the map ahead, re-a
 fails when the last approach does, or on timeout, and the robot then backs out along the mapped
 corridor to the source node (turning round is only safe in a room), so a traversal always ends in
 a room. The pose it steers by comes from a `PoseEstimator` (the EKF) when one is given, else from
-ground truth; terrain resistance and energy always use the true state. Sensors are evaluated once
-per control step, not every physics step.
+ground truth; terrain resistance and energy always use the true state. The wheel encoders and
+speeds are read every control tick (they are the joints' state); the range fan and the beacon
+detector report every `scan_every_ticks` ticks (`PhysicsConfig.scan_hz`), and only then are MuJoCo's
+sensors (the fan's ray casts) evaluated and the wall fixes, debris mapping and beacon fixes done.
 """
 
 from __future__ import annotations
@@ -248,10 +250,13 @@ class _Driver:
         self._beam_normals = np.array([[[-cy] for _, cy in self.h.range_dirs], [[cx] for cx, _ in self.h.range_dirs]])
         """(2, beams, 1): beam directions u and their left normals; u turned by θ is cos θ u + sin θ normal."""
         self._beam_angle = [math.atan2(cy, cx) for cx, cy in self.h.range_dirs]
+        self.scan_every, self.ticks = cfg.scan_every_ticks, 0
+        self.scanning = True
+        """Whether the range fan reported this tick (`sd` holds this tick's readings)."""
         self._sense()
         self.true_pose = planar_pose(data, self.h)
         self.wheel_q = (float(data.qpos[self.h.wheel_qpos[0]]), float(data.qpos[self.h.wheel_qpos[1]]))
-        self.enc = [self.sd[self.h.encoder_adr], self.sd[self.h.encoder_adr + 1]]
+        self.wheel_speed = (float(data.qvel[self.h.wheel_dof[0]]), float(data.qvel[self.h.wheel_dof[1]]))
 
     # --- physics and sensing -----------------------------------------------------------------
     def _sense(self) -> None:
@@ -290,31 +295,33 @@ class _Driver:
         if warnings[_DIVERGED[0]] or warnings[_DIVERGED[1]] or warnings[_DIVERGED[2]]:
             raise RuntimeError(f"drive in {self.scene.scenario.id}: {check_healthy(d)} (the simulation diverged)")
         self.steps += self.nstep
+        self.ticks += 1
+        self.scanning = self.ticks % self.scan_every == 0
         self.wheel_q = (float(d.qpos[h.wheel_qpos[0]]), float(d.qpos[h.wheel_qpos[1]]))
+        self.wheel_speed = (float(d.qvel[h.wheel_dof[0]]), float(d.qvel[h.wheel_dof[1]]))
         self.energy_j += (motor_energy_j(volts[0], self.wheel_q[0] - q0[0], dt, cfg)
                           + motor_energy_j(volts[1], self.wheel_q[1] - q0[1], dt, cfg)
                           + hotel_energy_j(dt, cfg))
         self.true_pose = planar_pose(d, h)
         self.distance += math.hypot(self.true_pose[0] - x0, self.true_pose[1] - y0)
-        self._sense()
-        enc = (self.sd[h.encoder_adr], self.sd[h.encoder_adr + 1])
-        if self.estimator is not None:
-            self.estimator.predict(enc[0] - self.enc[0], enc[1] - self.enc[1])
-            if self.sensor is not None:
+        if self.scanning:
+            self._sense()
+        if self.estimator is not None:  # the encoders read the wheel joints' angles
+            self.estimator.predict(self.wheel_q[0] - q0[0], self.wheel_q[1] - q0[1])
+            if self.sensor is not None and self.scanning:
                 self.estimator.update(self.sensor(self.true_pose, d.time))
-        self.enc = list(enc)
 
     def pose(self) -> tuple[float, float, float]:
         return self.true_pose if self.estimator is None else self.estimator.pose()
 
     def _volts(self, v: float, w: float) -> tuple[float, float]:
         """Unicycle command -> wheel speed references -> voltages (back-EMF feed-forward + PI, current limit)."""
-        cfg, sd, h = self.cfg, self.sd, self.h
+        cfg = self.cfg
         half_track, r = cfg.wheel_track_m / 2, cfg.wheel_radius_m
         kg, lim, ilim = self.kg, cfg.current_limit_a * cfg.motor_resistance_ohm, cfg.wheel_speed_integral_limit_rad
         out = []
         for i, ref in enumerate(((v - w * half_track) / r, (v + w * half_track) / r)):
-            speed = sd[h.wheelspeed_adr + i]
+            speed = self.wheel_speed[i]
             err = ref - speed
             self.integ[i] = max(-ilim, min(ilim, self.integ[i] + err * self.dt))
             volt = kg * ref + cfg.wheel_speed_kp * err + cfg.wheel_speed_ki * self.integ[i]
@@ -330,8 +337,8 @@ class _Driver:
         robot has stopped. A beam that hits debris reads short and fails the estimator's gate.
 
         Every beam is matched against every wall face near the sensor at once (one numpy expression
-        per quantity, beams x faces); beams without a reading are dropped afterwards."""
-        if self.estimator is None:
+        per quantity, beams x faces); beams without a reading are dropped afterwards. Only on scan ticks."""
+        if self.estimator is None or not self.scanning:
             return
         sd, h, cutoff = self.sd, self.h, self.cfg.rangefinder_cutoff_m
         adr = h.range_adr
@@ -364,7 +371,9 @@ class _Driver:
 
     # --- obstacle map --------------------------------------------------------------------------
     def _map_ranges(self, leg: _Leg, pose: tuple[float, float, float]) -> None:
-        """Beam hits that are not mapped walls become debris cells; also track sensed clearance."""
+        """Beam hits that are not mapped walls become debris cells; also track sensed clearance. Only on scan ticks."""
+        if not self.scanning:
+            return
         cfg, h, sd = self.cfg, self.h, self.sd
         x, y, th = pose
         c, s = math.cos(th), math.sin(th)

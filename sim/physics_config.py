@@ -60,6 +60,10 @@ class PhysicsConfig:
     """Forward fan of single-beam ToF sensors at the front bumper; ±90° beams see the corridor walls."""
     rangefinder_cutoff_m: float = 4.0
     """Beyond this a ToF beam reports nothing (-1); obstacles farther away do not matter yet."""
+    scan_hz: float = 10.0
+    """How often the ToF fan and the beacon detector report (wall fixes, debris mapping, sensed
+    clearance, beacon fixes): nine multiplexed single-beam ToF sensors at a 20–33 ms timing budget
+    each give about ten full scans a second. Wheel odometry and the wheel-speed loop run at control_hz."""
 
     # --- wheel motors (MuJoCo dcmotor, quasi-static: v = iR + Ke*w, tau = Kt*i) ---------------
     motor_kt: float = 0.045
@@ -222,6 +226,11 @@ class PhysicsConfig:
     @property
     def control_dt_s(self) -> float:
         return self.control_substeps * self.timestep_s
+
+    @property
+    def scan_every_ticks(self) -> int:
+        """Control ticks per scan of the range fan and the beacon detector."""
+        return max(1, round(self.control_hz / self.scan_hz))
 
     @property
     def robot_mass_kg(self) -> float:

@@ -129,8 +129,9 @@ def test_the_controller_steers_by_the_estimator_when_given():
         t = drive_edge(scene, data, "Base", "Hallway", pose_estimator=est,
                        landmark_sensor=lambda pose, now: [("beacon", pose)])
         assert t.success and est.ticks == t.physics_steps // CFG.control_substeps
-        assert est.updates == est.ticks
-        assert est.wall_beams > est.ticks  # the ±90° beams see both side walls on most ticks
+        scans = est.ticks // CFG.scan_every_ticks  # odometry every tick, the range fan and beacons at scan_hz
+        assert est.updates == scans and scans > 0
+        assert est.wall_beams > scans  # the ±90° beams see both side walls on most scans
         assert est.wheel_rad * CFG.wheel_radius_m == pytest.approx(t.distance_m, rel=0.02)  # encoder deltas
         finals[bias] = planar_pose(data, scene.handles)[1]
     # the real robot ends off the centre line by the estimate's bias (a larger bias would also make
