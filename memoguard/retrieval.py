@@ -109,7 +109,8 @@ class _Group:
                                                   + self.obs_table[obstacles[self.env_hop], self.key_index])
         costs = [e.battery_cost if e else NO_COST for e in edges]
         cost = costs[0] if len(costs) == 1 else np.array(costs)[self.env_hop]  # one hop: a scalar, same floats
-        edge_sim = _unit(1.0 - np.abs(self.edge_cost - cost) / np.maximum(self.cost_floor, cost))
+        # 1 − (≥ 0) is ≤ 1 already: only the lower clamp of _unit can act (the same floats, one ufunc fewer)
+        edge_sim = np.maximum(1.0 - np.abs(self.edge_cost - cost) / np.maximum(self.cost_floor, cost), 0.0)
         return (vis_obs + edge_sim) / 3.0
 
     def agent_part(self, lo: int, hi: int, level: ConfidenceLevel, w_agent: float) -> tuple[np.ndarray, np.ndarray]:
