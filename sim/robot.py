@@ -93,11 +93,9 @@ class RobotHandles:
     qvel_adr: int
     wheel_qpos: tuple[int, int]
     wheel_dof: tuple[int, int]
+    """The wheel hinges' qpos and dof addresses: the drive reads its encoders (angle) and wheel speeds
+    there, the values the model's jointpos / jointvel sensors report."""
     motors: tuple[int, int]
-    encoder_adr: int
-    """sensordata[adr:adr+2]: left, right wheel angle (rad)."""
-    wheelspeed_adr: int
-    gyro_adr: int
     range_adr: int
     """sensordata[adr:adr+n]: ranges of the fan (m; -1 when nothing within cutoff)."""
     n_ranges: int
@@ -120,7 +118,6 @@ class RobotHandles:
             qpos_adr=int(root.qposadr[0]), qvel_adr=int(root.dofadr[0]),
             wheel_qpos=tuple(int(w.qposadr[0]) for w in wheels), wheel_dof=tuple(int(w.dofadr[0]) for w in wheels),
             motors=tuple(model.actuator(f"motor_{s}").id for s in WHEELS),
-            encoder_adr=sensor("encoder_left"), wheelspeed_adr=sensor("wheelspeed_left"), gyro_adr=sensor("gyro"),
             range_adr=sensor("range_0"), n_ranges=n,
             range_origin=(float(model.site_pos[site.id][0]), float(model.site_pos[site.id][1])),
             range_dirs=tuple((math.cos(math.radians(a)), math.sin(math.radians(a))) for a in cfg.rangefinder_angles_deg))
