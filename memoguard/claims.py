@@ -452,7 +452,7 @@ def evaluate(claim: Claim, samples: ClaimData, *, bootstrap: int = 2000, seed: i
     if not 0.0 < confidence < 1.0:
         raise MemoGuardError(f"confidence: expected a number between 0 and 1, got {quoted(confidence)}")
     expr = claim.expr
-    values = _values(claim, samples, bootstrap, seed)
+    values = resampled(claim.expr.refs(), samples, bootstrap, seed, claim.name)
     with np.errstate(divide="ignore", invalid="ignore"):  # 0/0 → NaN (inconclusive), x/0 → ±inf
         sides = [_evaluate_term(t, values) for t in expr.terms]
         margins = [_margin(op, lhs, rhs) for op, lhs, rhs in zip(expr.ops, sides, sides[1:])]
@@ -511,10 +511,6 @@ def scenario_resamples(k: int, bootstrap: int, seed: int) -> np.ndarray:
     One draw per replicate, shared by every policy and world it is applied to, keeps paired data paired."""
     rng = np.random.default_rng(seed)
     return rng.multinomial(k, np.full(k, 1.0 / k), size=bootstrap).astype(float)
-
-
-def _values(claim: Claim, samples: ClaimData, bootstrap: int, seed: int) -> dict[Ref, np.ndarray]:
-    return resampled(claim.expr.refs(), samples, bootstrap, seed, claim.name)
 
 
 def resampled(refs: Iterable[Ref], samples: ClaimData, bootstrap: int, seed: int,
@@ -576,7 +572,7 @@ def margin_gradient(claim: Claim, samples: ClaimData) -> dict[Ref, float]:
     decides the claim, as `evaluate` picks it). Negative: a larger value of that metric weighs against
     the claim — so the trial with the largest value is the one to look at when it fails."""
     refs = sorted((r for r in claim.expr.refs() if r.subject != AUDIT), key=str)
-    point = {r: v[:1] for r, v in _values(claim, samples, 1, 0).items()}
+    point = {r: v[:1] for r, v in resampled(claim.expr.refs(), samples, 1, 0, claim.name).items()}
     expr = claim.expr
 
     def margins(values: Mapping[Ref, np.ndarray]) -> list[float]:

@@ -407,8 +407,7 @@ class _Driver:
         `from_room`: the robot starts in the source room, where it first turns in place to face the leg.
         """
         cfg, dt = self.cfg, self.dt
-        for cx, cy in self.cells:  # debris mapped on an earlier leg (the way out, when coming back)
-            leg.add_point(*leg.to_local(cx * cfg.obstacle_cell_m, cy * cfg.obstacle_cell_m))
+        self._remap(leg)  # debris mapped on an earlier leg (the way out, when coming back)
         sign = -1.0 if leg.reverse else 1.0
         yaw_e = math.atan2(leg.e[1], leg.e[0]) + (math.pi if leg.reverse else 0.0)
         t_end = self.d.time + timeout_s
@@ -502,6 +501,11 @@ class _Driver:
         ahead = {k for k in self.cells if leg.to_local(k[0] * cell, k[1] * cell)[0] > s_rear}
         self.cells -= ahead
         leg.clear()
+        self._remap(leg)
+
+    def _remap(self, leg: _Leg) -> None:
+        """Mark every debris cell mapped so far on `leg`'s occupancy."""
+        cell = self.cfg.obstacle_cell_m
         for cx, cy in self.cells:
             leg.add_point(*leg.to_local(cx * cell, cy * cell))
 

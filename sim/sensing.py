@@ -108,17 +108,22 @@ class VisibilityField:
                 worst = max(worst, int(self._rank[self._a[k]]))
             if t[k] >= 1.0 - self._reach:
                 worst = max(worst, int(self._rank[self._b[k]]))
-            if len(dist2) > 1:
-                first, second = np.sqrt(np.partition(dist2, 1)[:2])
-                margins.append(0.5 * float(second - first))
+            margins += _half_gap(dist2)
             length = math.sqrt(float(self._len2[k]))
             margins += [abs(float(t_raw[k]) - self._reach) * length, abs(float(t_raw[k]) - 1.0 + self._reach) * length]
         if worst < 0:
             worst = int(self._rank[np.argmin(d2)])
-            if len(d2) > 1:
-                first, second = np.sqrt(np.partition(d2, 1)[:2])
-                margins.append(0.5 * float(second - first))
+            margins += _half_gap(d2)
         return VISIBILITIES[worst], 0.5 * min(margins) - ROUNDING_M
+
+
+def _half_gap(squared: np.ndarray) -> list[float]:
+    """[half the gap between the nearest and second-nearest of squared distances], or [] with fewer than two:
+    how far the point may move before which one is nearest can change."""
+    if len(squared) < 2:
+        return []
+    first, second = np.sqrt(np.partition(squared, 1)[:2])
+    return [0.5 * float(second - first)]
 
 
 def wheel_odometry(d_left_rad: float, d_right_rad: float, rng: np.random.Generator,
