@@ -123,7 +123,8 @@ def cmd_memory_calibrate_guard(args: argparse.Namespace, run_spec) -> None:
               f"≤ {data['far_upper_bound']:.4f} with probability ≥ {1 - args.delta:.2f}; held out: "
               f"{held['false_accepts']}/{held['accepted']} = {'n/a' if rate is None else f'{rate:.4f}'} "
               f"(95 % {lo:.4f}–{hi:.4f} over points, {clo:.4f}–{chi:.4f} over {held['clusters']} clusters); "
-              f"{held['breaches']} reuses breached the promise, the rest also when deferred → {args.out}")
+              f"{held['breaches']} reuses breached the promise, {held['breaches'] - held['false_accepts']} of them "
+              f"also when deferred → {args.out}")
     else:
         print(f"no threshold achieves α = {args.alpha} at δ = {args.delta} on {data['ungated']['calibration_points']} "
               f"calibration points of {data['ungated']['calibration_clusters']} clean sources: the guard always "
