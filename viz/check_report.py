@@ -245,19 +245,24 @@ def safety_efficiency_png(points: Sequence[PolicyPoint]) -> bytes:
     from matplotlib.figure import Figure
     fig = Figure(figsize=(8.0, 4.4), dpi=110)
     ax = fig.add_subplot()
+    from matplotlib.lines import Line2D
     policies = list(dict.fromkeys(p.policy for p in points))
+    handles = []
     for p in points:
         xerr = [[p.fallback_calls - p.calls_ci[0]], [p.calls_ci[1] - p.fallback_calls]]
         yerr = [[p.safety_violation - p.safety_ci[0]], [p.safety_ci[1] - p.safety_violation]]
-        ax.errorbar(p.fallback_calls, p.safety_violation, xerr=xerr, yerr=yerr, fmt=MARKERS[policies.index(p.policy)
-                    % len(MARKERS)], color=WORLD_COLORS.get(p.world, "#555555"), capsize=3, markersize=7,
-                    label=f"{p.policy} · {p.world}")
+        marker, color = MARKERS[policies.index(p.policy) % len(MARKERS)], WORLD_COLORS.get(p.world, "#555555")
+        ax.errorbar(p.fallback_calls, p.safety_violation, xerr=xerr, yerr=yerr, fmt=marker, color=color, capsize=3,
+                    markersize=7)
+        # the legend shows the bare marker: drawn over its error-bar stubs a circle reads as a square
+        handles.append(Line2D([], [], marker=marker, color=color, linestyle="none", markersize=6,
+                              label=f"{p.policy} · {p.world}"))
     ax.set_xlabel("fallback calls per trial")
     ax.set_ylabel("safety violations (% of trials)")
     ax.set_title("Safety vs efficiency (95 % CI over scenarios)", fontsize=10)
     ax.margins(0.08)  # points at 0 calls or 0 % violations stay clear of the axes
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the plane, never over a point
+    ax.legend(handles=handles, fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # beside the plane
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png")
