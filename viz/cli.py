@@ -21,6 +21,10 @@ from memoguard.records import trial_json
 DEFAULT_SEED = 0
 ERROR_LINE_CHARS = 1000
 """An error line longer than this is cut: every message names its cause within its first few names."""
+MUJOCO_GL_DEFAULT = "disable"
+"""MemoGuard never renders with MuJoCo (Rerun draws every scene), so `import mujoco` need not probe for
+an OpenGL backend (glfw through cffi, ≈ 50 ms of a physical command's start). A MUJOCO_GL the user set
+is kept."""
 
 
 # --- argument helpers ----------------------------------------------------------------------------
@@ -702,6 +706,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    os.environ.setdefault("MUJOCO_GL", MUJOCO_GL_DEFAULT)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

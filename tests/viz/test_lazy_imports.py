@@ -37,3 +37,12 @@ def test_help_loads_only_the_command_line():
     loaded = _loaded_after("from memoguard.viz.cli import main\n"
                            "try:\n    main(['--help'])\nexcept SystemExit:\n    pass")
     assert loaded.isdisjoint(PHYSICAL_STACK + ("requests", "networkx", "numpy")), sorted(loaded)
+
+
+def test_a_physical_command_does_not_probe_for_an_opengl_backend(tmp_path):
+    out = tmp_path / "scene.xml"
+    loaded = _loaded_after("from memoguard.viz.cli import main\n"
+                           f"assert main(['scene', {str(fixture_path('golden_linear_corridor.json'))!r}, "
+                           f"'--out', {str(out)!r}]) in (0, None)")
+    assert out.is_file() and "mujoco" in loaded
+    assert "glfw" not in loaded, "import mujoco probed for a GL backend"
