@@ -12,6 +12,13 @@ without the 50 Hz controller, sensing, EKF and supervisor. Printed per repeat an
 time of the trials and of their drives over the replayed physics, and the median trial. Last, the
 floor the scene's physics sets for a sweep (`--sweep` trials like these on `--cores` cores, scaling
 perfectly, with no controller at all): what any executor, batched or not, cannot beat at this timestep.
+
+Then the same recorded physics stepped in lockstep through `mujoco.batch.Batch` (`--batch-sizes`,
+`--cores` C threads, persistent): each of N simulations of a trial's scene replays that trial's chunks
+(controls through `bind('ctrl')`, wheel friction through `expand('dof_frictionloss')`, one `step` per
+50 Hz tick), trials in turn until N × steps reaches `--batch-steps`. Simulation 0 must end every drive
+bit-identical to the serial replay (checked). Printed per N: simulated steps/s and the physical trials/s
+they amount to — the ceiling of a batched executor whose controller, sensing and EKF cost nothing.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+from mujoco.batch import Batch
 
 import memoguard.sim.drive as drive_module
 import memoguard.sim.physical_world as physical_world
@@ -91,6 +99,39 @@ def _replay(xml: str, drives) -> float:
     return wall
 
 
+def _batched(xml: str, drives, nsim: int, nthread: int, budget: int) -> tuple[int, float]:
+    """(steps, seconds) of `nsim` lockstep copies replaying `drives` until nsim × steps ≥ `budget`."""
+    m = mujoco.MjModel.from_xml_string(xml)
+    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    batch = Batch(m, nsim, nthread=nthread, persistent=True)
+    ctrl, friction_loss = batch.bind("ctrl"), batch.expand("dof_frictionloss")
+    d, steps, wall = mujoco.MjData(m), 0, 0.0
+    for state, chunks in drives:
+        mujoco.mj_setState(m, d, state, _STATE)
+        for field in ("qpos", "qvel", "act", "qacc_warmstart", "time", "ctrl"):
+            batch.bind(field)[:] = getattr(d, field)
+        batch.forward()
+        t0 = time.perf_counter()
+        for c, f, nstep in chunks:
+            ctrl[:] = c
+            friction_loss[:] = f
+            batch.step(nstep=nstep)
+            steps += nstep
+        wall += time.perf_counter() - t0
+        serial = mujoco.MjData(m)  # the same drive, one mj_step loop
+        mujoco.mj_setState(m, serial, state, _STATE)
+        mujoco.mj_forward(m, serial)
+        for c, f, nstep in chunks:
+            serial.ctrl[:] = c
+            m.dof_frictionloss[:] = f
+            mujoco.mj_step(m, serial, nstep)
+        if not np.array_equal(batch.bind("qpos")[0], serial.qpos):
+            raise SystemExit(f"batched physics differs from the serial replay (nsim {nsim})")
+        if steps * nsim >= budget:
+            break
+    return steps * nsim, wall
+
+
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("traps")
@@ -99,6 +140,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--sweep", type=int, default=720, help="trials of the sweep whose physics floor is printed")
     ap.add_argument("--cores", type=int, default=2)
+    ap.add_argument("--batch-sizes", default="1,8,32,128", help="lockstep batch sizes of the batched-physics part")
+    ap.add_argument("--batch-steps", type=int, default=3_000_000, help="simulated steps per batch size")
     args = ap.parse_args()
     files = sorted(Path(args.traps).rglob("*.json"))[4::8][:args.trials]
     trials = [(f, PAPER_POLICIES[i % len(PAPER_POLICIES)]) for i, f in enumerate(files)]
@@ -133,6 +176,18 @@ def main() -> None:
     print(f"bare physics: {steps / len(trials):,.0f} steps per trial at {steps / med[3]:,.0f} steps/s, {per_trial:.2f} s; "
           f"a {args.sweep}-trial sweep on {args.cores} cores needs >= {per_trial * args.sweep / args.cores:.0f} s of "
           f"physics alone ({args.sweep / (per_trial * args.sweep / args.cores):.2f} trials/s at most)")
+    serial_rate = steps / med[3]
+    for nsim in (int(n) for n in args.batch_sizes.split(",")):
+        total, wall = 0, 0.0
+        for xml, drives in recorded:
+            s, w = _batched(xml, drives, nsim, args.cores, args.batch_steps - total)
+            total, wall = total + s, wall + w
+            if total >= args.batch_steps:
+                break
+        rate = total / wall
+        print(f"batched physics, {nsim:>3} simulations on {args.cores} threads: {rate:,.0f} steps/s "
+              f"({rate / serial_rate:.2f}x serial mj_step), {rate / (steps / len(trials)):.2f} physical trials/s "
+              f"with a free controller")
 
 
 if __name__ == "__main__":
