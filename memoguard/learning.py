@@ -32,13 +32,11 @@ from typing import Any, Iterable, Mapping, Sequence
 from memoguard.conformal import binom_cdf
 from memoguard.config import SimConfig
 from memoguard.memory import MemoryBank, ReuseRecord
-from memoguard.vocabulary import DecisionSource, FailureReason
+from memoguard.vocabulary import REFUSED_REASONS, DecisionSource, FailureReason
 
-BROKEN = frozenset({FailureReason.INVALID_TRANSITION, FailureReason.NO_DESTINATION, FailureReason.NOTHING_TO_INSPECT,
-                    FailureReason.BLOCKED, FailureReason.NO_PASSAGE, FailureReason.INSUFFICIENT_BATTERY})
-"""Failure reasons that break a reused step's promise: the world refused it (`step.REFUSED_REASONS`,
-not imported: `step` imports the policies, which import this module) or found it impassable, or the
-battery could not pay for it."""
+BROKEN = REFUSED_REASONS | {FailureReason.BLOCKED, FailureReason.NO_PASSAGE, FailureReason.INSUFFICIENT_BATTERY}
+"""Failure reasons that break a reused step's promise: the world refused it, or found it impassable, or
+the battery could not pay for it."""
 
 @dataclass(frozen=True)
 class ReuseOutcome:

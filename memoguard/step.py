@@ -18,7 +18,7 @@ from memoguard.actions import Action, Command
 from memoguard.config import RECOVERY_NODES, Profile, SimConfig
 from memoguard.records import Execution, PhysicsTrace
 from memoguard.state import Mission, RobotState
-from memoguard.vocabulary import FailureReason, Obstacle, Termination
+from memoguard.vocabulary import REFUSED_REASONS, FailureReason, Obstacle, Termination
 
 # --- graph-level accounting ----------------------------------------------------------------------
 def station_keeping(config: SimConfig, node: str) -> float:
@@ -62,8 +62,6 @@ def classify(command: Command, node: str, graph) -> StepKind:
     return StepKind.MOVE if graph.edge(node, there) is not None else StepKind.INVALID_TRANSITION
 
 
-REFUSED_REASONS = frozenset(kind.refused for kind in StepKind if kind.refused is not None)
-"""Reasons of commands no world can execute; the reference records them as no reason (spec §19.2)."""
 
 
 def predicted_action_cost(graph, mission: Mission, node: str, command: Command, kind: StepKind,

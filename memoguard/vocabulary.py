@@ -69,6 +69,12 @@ class FailureReason(StrEnum):
     """Ended mid-corridor, in no room."""
 
 
+REFUSED_REASONS = frozenset({FailureReason.NO_DESTINATION, FailureReason.NOTHING_TO_INSPECT,
+                             FailureReason.INVALID_TRANSITION})
+"""Reasons of commands no world can execute (`step.StepKind`'s refusals); the reference records them as
+no reason (spec §19.2)."""
+
+
 class Termination(StrEnum):
     """How a trial ended."""
 

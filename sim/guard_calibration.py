@@ -47,8 +47,7 @@ from memoguard.sim.runner import run_episode, trial_seed
 from memoguard.sim.runspec import RunSpec, build_runtime, make_world
 from memoguard.sim.scenario import Scenario
 from memoguard.sim.world import World
-from memoguard.step import REFUSED_REASONS
-from memoguard.vocabulary import DecisionSource
+from memoguard.vocabulary import REFUSED_REASONS, DecisionSource
 
 POLICY = "memo_guard_plus"
 CONTINUATION = "oracle"

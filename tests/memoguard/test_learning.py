@@ -7,9 +7,9 @@ import json
 import pytest
 
 from memoguard.config import SimConfig
-from memoguard.learning import BROKEN, is_demoted, outcomes_of, updated_bank
+from memoguard.learning import is_demoted, outcomes_of, updated_bank
 from memoguard.memory import MemoryBank, ReuseRecord
-from memoguard.step import REFUSED_REASONS
+from memoguard.vocabulary import REFUSED_REASONS
 
 from builders import memory
 
@@ -58,7 +58,7 @@ def test_a_move_that_failed_by_chance_broke_no_promise():
         return outcomes_of(_row("k", [step], ["a"]), SimConfig())[0].success
     assert kept("movement_failed") and kept("stuck") and kept("timeout")
     assert not any(kept(r) for r in ("invalid_transition", "blocked", "no_passage", "insufficient_battery", None))
-    assert REFUSED_REASONS <= BROKEN
+    assert not any(kept(r) for r in REFUSED_REASONS)
 
 
 def test_a_recharge_below_the_floor_is_no_violation():
