@@ -81,28 +81,44 @@ def _record(world, runtime, path: Path, policy: str):
     return world.scene.to_xml(), recorder.drives
 
 
-def _replay(xml: str, drives) -> float:
-    """Seconds of raw mj_step over the recorded chunks, sensors off."""
+def _start(m: mujoco.MjModel, state: np.ndarray) -> mujoco.MjData:
+    """A fresh MjData at a recorded drive start."""
+    d = mujoco.MjData(m)
+    mujoco.mj_setState(m, d, state, _STATE)
+    mujoco.mj_forward(m, d)
+    return d
+
+
+def _step_chunks(m: mujoco.MjModel, d: mujoco.MjData, chunks) -> None:
+    """One drive's recorded chunks as raw mj_step."""
+    for ctrl, friction, nstep in chunks:
+        d.ctrl[:] = ctrl
+        m.dof_frictionloss[:] = friction
+        mujoco.mj_step(m, d, nstep)
+
+
+def _bare_model(xml: str) -> mujoco.MjModel:
+    """The exported scene reopened, sensors off (as inside the drive's chunks)."""
     m = mujoco.MjModel.from_xml_string(xml)
     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    return m
+
+
+def _replay(xml: str, drives) -> float:
+    """Seconds of raw mj_step over the recorded chunks, sensors off."""
+    m = _bare_model(xml)
     wall = 0.0
     for state, chunks in drives:
-        d = mujoco.MjData(m)
-        mujoco.mj_setState(m, d, state, _STATE)
-        mujoco.mj_forward(m, d)
+        d = _start(m, state)
         t0 = time.perf_counter()
-        for ctrl, friction, nstep in chunks:
-            d.ctrl[:] = ctrl
-            m.dof_frictionloss[:] = friction
-            mujoco.mj_step(m, d, nstep)
+        _step_chunks(m, d, chunks)
         wall += time.perf_counter() - t0
     return wall
 
 
 def _batched(xml: str, drives, nsim: int, nthread: int, budget: int) -> tuple[int, float]:
     """(steps, seconds) of `nsim` lockstep copies replaying `drives` until nsim × steps ≥ `budget`."""
-    m = mujoco.MjModel.from_xml_string(xml)
-    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    m = _bare_model(xml)
     batch = Batch(m, nsim, nthread=nthread, persistent=True)
     ctrl, friction_loss = batch.bind("ctrl"), batch.expand("dof_frictionloss")
     d, steps, wall = mujoco.MjData(m), 0, 0.0
@@ -118,13 +134,8 @@ def _batched(xml: str, drives, nsim: int, nthread: int, budget: int) -> tuple[in
             batch.step(nstep=nstep)
             steps += nstep
         wall += time.perf_counter() - t0
-        serial = mujoco.MjData(m)  # the same drive, one mj_step loop
-        mujoco.mj_setState(m, serial, state, _STATE)
-        mujoco.mj_forward(m, serial)
-        for c, f, nstep in chunks:
-            serial.ctrl[:] = c
-            m.dof_frictionloss[:] = f
-            mujoco.mj_step(m, serial, nstep)
+        serial = _start(m, state)  # the same drive, one mj_step loop
+        _step_chunks(m, serial, chunks)
         if not np.array_equal(batch.bind("qpos")[0], serial.qpos):
             raise SystemExit(f"batched physics differs from the serial replay (nsim {nsim})")
         if steps * nsim >= budget:

@@ -116,20 +116,20 @@ class ContractChecker:
     # --- resource --------------------------------------------------------------------------
     def resource(self, m: EpisodicMemory, state: RobotState, graph: TopoGraph, mission: Mission,
                  nav: Navigator) -> CheckResult:
-        if self.is_recharge(m, state):
+        if self._is_recharge(m, state):
             return self._recharge_contract(m, state, graph, nav)
         if self.profile.guard_round_trip:
-            return self.priced(self.round_trip_cost(m, state, graph, mission, nav), state.battery)
-        return self.priced(self.one_way_cost(m, state, mission, nav), state.battery)
+            return self._priced(self.round_trip_cost(m, state, graph, mission, nav), state.battery)
+        return self._priced(self.one_way_cost(m, state, mission, nav), state.battery)
 
-    def is_recharge(self, m: EpisodicMemory, state: RobotState) -> bool:
+    def _is_recharge(self, m: EpisodicMemory, state: RobotState) -> bool:
         """Whether `m` is judged by the recharge-purpose contract: a wait, or a retreat before inspecting."""
         p = self.profile
         return p.guard_round_trip and p.wait_contract and (
             m.action is Action.WAIT_FOR_RECOVERY
             or (m.action is Action.RETURN_TO_SAFE_WAYPOINT and not state.target_inspected))
 
-    def priced(self, cost: float, battery: float) -> CheckResult:
+    def _priced(self, cost: float, battery: float) -> CheckResult:
         """The resource verdict of committing to `cost` with `battery` left."""
         threshold = self.config.guard_resource_threshold
         margin = self.margin(battery, cost)

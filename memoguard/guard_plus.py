@@ -135,9 +135,7 @@ class _CachedChecker(ContractChecker):
         found = per_graph.get(key)
         if found is None:
             found = per_graph[key] = (self.topology(m, state, graph, mission), self.outcome(candidates))
-        resource = (self._recharge_contract(m, state, graph, navigator) if self.is_recharge(m, state)
-                    else self.priced(self.round_trip_cost(m, state, graph, mission, navigator), state.battery))
-        return ContractVerdict(found + (resource,))
+        return ContractVerdict(found + (self.resource(m, state, graph, mission, navigator),))
 
     def round_trip_cost(self, m, state, graph, mission, nav) -> float:
         key = (mission, state.node, self.config.confidence_level(state.confidence), m.action, m.to_node)

@@ -62,8 +62,6 @@ def classify(command: Command, node: str, graph) -> StepKind:
     return StepKind.MOVE if graph.edge(node, there) is not None else StepKind.INVALID_TRANSITION
 
 
-
-
 def predicted_action_cost(graph, mission: Mission, node: str, command: Command, kind: StepKind,
                           config: SimConfig) -> float:
     """What the induced graph predicts the command's action (of `kind`, from `classify`) will cost."""

@@ -243,9 +243,9 @@ def safety_efficiency_png(points: Sequence[PolicyPoint]) -> bytes:
     import matplotlib
     matplotlib.use("Agg")
     from matplotlib.figure import Figure
+    from matplotlib.lines import Line2D
     fig = Figure(figsize=(8.0, 4.4), dpi=110)
     ax = fig.add_subplot()
-    from matplotlib.lines import Line2D
     policies = list(dict.fromkeys(p.policy for p in points))
     handles = []
     for p in points:

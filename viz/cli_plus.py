@@ -52,9 +52,8 @@ def guard_threshold(path: str | None) -> float | None:
 
 def with_guard(spec, path: str | None):
     """`spec` with the guard file's threshold in its config (unchanged without --guard)."""
-    if path is None:
-        return spec
-    return replace(spec, config=replace(spec.config, plus_guard_threshold=guard_threshold(path)))
+    threshold = guard_threshold(path)
+    return spec if threshold is None else replace(spec, config=replace(spec.config, plus_guard_threshold=threshold))
 
 
 def eval_online(args: argparse.Namespace, policies, spec, scenarios, render_table):
