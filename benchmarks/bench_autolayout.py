@@ -1,4 +1,4 @@
-"""Time and quality of the automatic layout (`sim/autolayout.py`) against node count.
+"""Time and quality of the automatic layout (`sim/geometry/autolayout.py`) against node count.
 
     python benchmarks/bench_autolayout.py [--seeds N]
 
@@ -24,7 +24,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sim"))
 from test_autolayout import assert_valid, topology  # noqa: E402
 
 from memoguard.errors import MemoGuardError  # noqa: E402
-from memoguard.sim.autolayout import LayoutConfig, generate_layout  # noqa: E402
+from memoguard.sim.geometry.autolayout import LayoutConfig, generate_layout  # noqa: E402
 
 BINS = ((5, 10), (11, 20), (21, 30), (31, 40))
 

@@ -6,7 +6,7 @@
 Each figure is a whole `evaluate` call into a fresh folder (pool start-up, shipping the job, writing
 results.jsonl and the summary included) on the paper's four policies over the trap scenarios. Ray runs
 on one local instance with 2 CPUs, started once; its start-up is reported on its own. The physical
-world is measured when sim/physical_world.py exists. Other load on the machine lowers the speed-up:
+world is measured when sim/worlds/physical_world.py exists. Other load on the machine lowers the speed-up:
 the load average is printed before and after.
 """
 
@@ -22,12 +22,12 @@ from pathlib import Path
 
 
 from memoguard.policies import PAPER_POLICIES
-from memoguard.sim.backends import Backend, LocalBackend, RayBackend
-from memoguard.sim.evaluate import evaluate
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.generate import generate_family
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
-from memoguard.sim.runspec import RunSpec
+from memoguard.sim.eval.backends import Backend, LocalBackend, RayBackend
+from memoguard.sim.eval.evaluate import evaluate
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.scenarios.generate import generate_family
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.eval.runspec import RunSpec
 
 
 def loadavg() -> str:
@@ -67,8 +67,8 @@ def main() -> None:
 
     wanted = args.worlds.split(",")
     worlds = [("graph", traps, args.trials)] if "graph" in wanted else []
-    if "physical" in wanted and importlib.util.find_spec("memoguard.sim.physical_world") is None:
-        print("physical world: skipped, sim/physical_world.py does not exist yet")
+    if "physical" in wanted and importlib.util.find_spec("memoguard.sim.worlds.physical_world") is None:
+        print("physical world: skipped, sim/worlds/physical_world.py does not exist yet")
     elif "physical" in wanted:
         spread = traps[:: max(1, len(traps) // args.physical_traps)][: args.physical_traps]
         worlds.append(("physical", spread, args.physical_trials))

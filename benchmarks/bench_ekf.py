@@ -21,9 +21,9 @@ import mujoco
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 
-from memoguard.sim.ekf import LocalizationEKF
-from memoguard.sim.sensing import sense_landmarks, wheel_odometry
-from memoguard.sim.sensing_config import LocalizationConfig
+from memoguard.sim.physics.ekf import LocalizationEKF
+from memoguard.sim.physics.sensing import sense_landmarks, wheel_odometry
+from memoguard.sim.physics.sensing_config import LocalizationConfig
 
 STEPS_PER_TRAVERSAL = 1000
 STEPS_PER_TICK = 10

@@ -27,20 +27,20 @@ from memoguard.memory import MemoryBank
 from memoguard.policies import PAPER_POLICIES, make_policy
 from memoguard.retrieval import Retriever
 from memoguard.state import RobotState
-from memoguard.sim.graph_world import GraphWorld
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
-from memoguard.sim.runner import run_episode, trial_seed
-from memoguard.sim.runspec import RunSpec, build_runtime
+from memoguard.sim.worlds.graph_world import GraphWorld
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.worlds.runner import run_episode, trial_seed
+from memoguard.sim.eval.runspec import RunSpec, build_runtime
 
 REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "filtered_scenarios"
 
 
 def clean_scenarios():
-    from memoguard.sim.scenario import load_scenarios
+    from memoguard.sim.scenarios.scenario import load_scenarios
     if REFERENCE.exists():
         return load_scenarios([REFERENCE])
-    from memoguard.sim.families import FAMILIES
-    from memoguard.sim.generate import generate_family
+    from memoguard.sim.scenarios.families import FAMILIES
+    from memoguard.sim.scenarios.generate import generate_family
     rng = random.Random(0)
     return [s for f in FAMILIES.values() for s in generate_family(f, 60, rng)]
 

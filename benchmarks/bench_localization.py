@@ -19,9 +19,9 @@ from dataclasses import replace
 
 from memoguard.actions import Action, Command
 from memoguard.config import DEFAULT, SimConfig
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.generate import generate_family
-from memoguard.sim.physical_world import PhysicalWorld
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.scenarios.generate import generate_family
+from memoguard.sim.worlds.physical_world import PhysicalWorld
 
 
 class _TimedEKF:

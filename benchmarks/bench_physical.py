@@ -18,19 +18,19 @@ from pathlib import Path
 
 
 from memoguard.policies import PAPER_POLICIES, make_policy
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
-from memoguard.sim.runner import run_episode, trial_seed
-from memoguard.sim.runspec import RunSpec, build_runtime, make_world
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.worlds.runner import run_episode, trial_seed
+from memoguard.sim.eval.runspec import RunSpec, build_runtime, make_world
 
 
 def trap_set(per_group: int, traps_dir: str | None):
-    from memoguard.sim.scenario import load_scenarios
+    from memoguard.sim.scenarios.scenario import load_scenarios
     if traps_dir:
         traps = load_scenarios([traps_dir])
     else:
         import random
-        from memoguard.sim.families import FAMILIES
-        from memoguard.sim.generate import generate_family
+        from memoguard.sim.scenarios.families import FAMILIES
+        from memoguard.sim.scenarios.generate import generate_family
         rng = random.Random(0)
         traps = make_traps([s for f in FAMILIES.values() for s in generate_family(f, 6, rng)], 0)
     groups: dict[tuple[str, str], list] = {}

@@ -18,10 +18,10 @@ import math
 import mujoco
 import numpy as np
 
-from memoguard.sim.calibrate import raw_rate, uniform_scenario
-from memoguard.sim.drive import drive_edge, start_sim
-from memoguard.sim.layout import LAYOUTS
-from memoguard.sim.scene import build_scene
+from memoguard.sim.physics.calibrate import raw_rate, uniform_scenario
+from memoguard.sim.physics.drive import drive_edge, start_sim
+from memoguard.sim.geometry.layout import LAYOUTS
+from memoguard.sim.physics.scene import build_scene
 
 CASES = (  # family, u, v, obstacle, cost, debris seed
     ("Linear_Corridor", "Corridor_A", "Corridor_B", "none", 4.0, 0),

@@ -19,10 +19,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from memoguard.config import DEFAULT, SimConfig  # noqa: E402
 from memoguard.memory import MemoryBank  # noqa: E402
 from memoguard.policies import make_policy  # noqa: E402
-from memoguard.sim.graph_world import GraphWorld  # noqa: E402
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
-from memoguard.sim.runner import run_episode, trial_seed  # noqa: E402
-from memoguard.sim.runspec import RunSpec, build_runtime  # noqa: E402
+from memoguard.sim.worlds.graph_world import GraphWorld  # noqa: E402
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps  # noqa: E402
+from memoguard.sim.worlds.runner import run_episode, trial_seed  # noqa: E402
+from memoguard.sim.eval.runspec import RunSpec, build_runtime  # noqa: E402
 
 from bench_graph import clean_scenarios  # noqa: E402
 

@@ -4,9 +4,9 @@
 
 * graph world: the same trials (always_reasoning, generated scenarios) bare and recorded (one .rrd
   each); the ratio is dominated by the per-file cost, because a graph trial takes about a millisecond.
-* physical estimate (until sim/physical_world.py exists): the recorder's cost for steps carrying
+* physical estimate (until sim/worlds/physical_world.py exists): the recorder's cost for steps carrying
   500 Hz `PhysicsSamples` (thinned to 50 Hz), measured on a stand-in world whose steps last as long
-  as real MuJoCo traversals, against the wall time those traversals take (`sim.drive.drive_edge`,
+  as real MuJoCo traversals, against the wall time those traversals take (`sim.physics.drive.drive_edge`,
   ground-truth steering: no EKF or sensing cost, so the denominator is a lower bound and the
   percentage an upper bound). Target: ≤ 25 %.
 """
@@ -26,15 +26,15 @@ import numpy as np
 from memoguard.config import SimConfig, profile_named
 from memoguard.policies import make_policy
 from memoguard.records import PhysicsTrace
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.generate import generate_family
-from memoguard.sim.graph_world import GraphWorld
-from memoguard.sim.layout import layout_for
-from memoguard.sim.runner import run_episode
-from memoguard.sim.runspec import RunSpec, build_runtime
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.scenarios.generate import generate_family
+from memoguard.sim.worlds.graph_world import GraphWorld
+from memoguard.sim.geometry.layout import layout_for
+from memoguard.sim.worlds.runner import run_episode
+from memoguard.sim.eval.runspec import RunSpec, build_runtime
 from memoguard.viz.recording import TrialRecorder
 from memoguard.records import PhysicsSamples
-from memoguard.sim.static_scene import StaticScene
+from memoguard.sim.physics.static_scene import StaticScene
 
 POLICY = "always_reasoning"
 RAW_RATE_HZ = 500
@@ -94,8 +94,8 @@ def best_of(repeats: int, fn) -> tuple[float, int]:
 
 def drive_rate() -> tuple[float, float]:
     """(wall seconds per simulated second, mean simulated seconds per traversal) of real MuJoCo drives."""
-    from memoguard.sim.drive import drive_edge, start_sim
-    from memoguard.sim.scene import build_scene
+    from memoguard.sim.physics.drive import drive_edge, start_sim
+    from memoguard.sim.physics.scene import build_scene
     scenario = generate_family(FAMILIES["Linear_Corridor"], 1, random.Random(0))[0]
     scene = build_scene(scenario)
     data = start_sim(scene, DRIVE_CHAIN[0])

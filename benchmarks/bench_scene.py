@@ -53,11 +53,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from memoguard.sim.calibrate import START_JITTER, calibration_layouts, uniform_scenario
-from memoguard.sim.drive import drive_edge, start_sim
-from memoguard.sim.physics_config import PhysicsConfig
-from memoguard.sim.robot import RobotHandles
-from memoguard.sim.scene import Scene, build_scene, export_scene_xml, trial_debris_rng
+from memoguard.sim.physics.calibrate import START_JITTER, calibration_layouts, uniform_scenario
+from memoguard.sim.physics.drive import drive_edge, start_sim
+from memoguard.sim.physics.settings import PhysicsConfig
+from memoguard.sim.physics.robot import RobotHandles
+from memoguard.sim.physics.scene import Scene, build_scene, export_scene_xml, trial_debris_rng
 
 STATIC_PREFIXES = ("wall/", "debris/", "barrier/")
 FLOOR_CONTACTS = ("caster", "wheel_left", "wheel_right")
@@ -291,11 +291,11 @@ def mission_scenarios(paths: list[str]):
     """Scenarios from files, else one block_edges trap per paper family generated here (clear, partially
     blocked and blocked corridors), plus the first on a generated layout (circular rooms, panel rings)."""
     if paths:
-        from memoguard.sim.scenario import load_scenarios
+        from memoguard.sim.scenarios.scenario import load_scenarios
         return load_scenarios(paths)
-    from memoguard.sim.families import FAMILIES
-    from memoguard.sim.generate import generate_family
-    from memoguard.sim.pipeline import make_traps
+    from memoguard.sim.scenarios.families import FAMILIES
+    from memoguard.sim.scenarios.generate import generate_family
+    from memoguard.sim.eval.pipeline import make_traps
     rng = random.Random(0)
     traps = make_traps([s for f in FAMILIES.values() for s in generate_family(f, 3, rng)], 0)
     out, families = [], set()

@@ -5,7 +5,7 @@
 Runs `--trials` physical trials in this process (trap files of TRAPS_DIR in sorted order, every
 eighth from the fifth, the four paper policies in turn, seed 0). Each trial is first run once with
 its drives recorded: the state at the start of every `drive_edge` and every physics chunk's controls
-and wheel friction (a proxy for `sim.drive`'s `mujoco` module). Then, `--repeats` times: every trial
+and wheel friction (a proxy for `sim.physics.drive`'s `mujoco` module). Then, `--repeats` times: every trial
 is timed, and its recorded chunks are replayed as raw `mj_step(m, d, nstep)` on the exported scene
 (MJCF reopened, sensors off, as inside the drive's chunks) — the same steps the trial simulated,
 without the 50 Hz controller, sensing, EKF and supervisor. Printed per repeat and as medians: wall
@@ -32,18 +32,18 @@ import mujoco
 import numpy as np
 from mujoco.batch import Batch
 
-import memoguard.sim.drive as drive_module
-import memoguard.sim.physical_world as physical_world
+import memoguard.sim.physics.drive as drive_module
+import memoguard.sim.worlds.physical_world as physical_world
 from memoguard.policies import PAPER_POLICIES, make_policy
-from memoguard.sim.runner import run_episode, trial_seed
-from memoguard.sim.runspec import RunSpec, build_runtime, make_world
-from memoguard.sim.scenario import load_scenario
+from memoguard.sim.worlds.runner import run_episode, trial_seed
+from memoguard.sim.eval.runspec import RunSpec, build_runtime, make_world
+from memoguard.sim.scenarios.scenario import load_scenario
 
 _STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
 
 class _Recorder:
-    """Stands in for `mujoco` inside `sim.drive`: records what every `mj_step` chunk was given."""
+    """Stands in for `mujoco` inside `sim.physics.drive`: records what every `mj_step` chunk was given."""
 
     def __init__(self):
         self.drives: list[tuple[np.ndarray, list]] = []

@@ -5,7 +5,7 @@
 Each run is a fresh interpreter, as a user's command is. `--help`: the process's wall time. The
 physical run (`memoguard run SCENARIO --world physical --policy memo_guard --memory BANK`, warm
 calibration cache) is the real CLI with one hook: a meta-path finder that, once
-`memoguard.sim.physical_world` is loaded, replaces its `drive_edge` by a stopwatch, so the process
+`memoguard.sim.worlds.physical_world` is loaded, replaces its `drive_edge` by a stopwatch, so the process
 prints the wall time from interpreter start to the first physical drive and exits. Printed: the
 range over `--runs` of each.
 """
@@ -23,7 +23,7 @@ start = time.perf_counter()
 
 class StopAtFirstDrive(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path, target=None):
-        if name != "memoguard.sim.physical_world":
+        if name != "memoguard.sim.worlds.physical_world":
             return None
         sys.meta_path.remove(self)
         spec = importlib.machinery.PathFinder.find_spec(name, path)

@@ -187,7 +187,7 @@ def profile_named(name: str) -> Profile:
 
 @dataclass(frozen=True)
 class AuditConfig:
-    """How the physical contract audit (`sim.audit`) estimates what it cannot count directly."""
+    """How the physical contract audit (`sim.eval.audit`) estimates what it cannot count directly."""
 
     false_reject_samples: int = 20
     """Rejected memories replayed counterfactually per audit: a physical trial is ~3–4 s, so the

@@ -1,7 +1,7 @@
 """Choosing an acceptance threshold with a stated false-accept guarantee (Learn-then-Test).
 
 Calibration data: one (score, bad) pair per decision at which a candidate passed the contracts, where
-`bad` says whether accepting it was a false accept (counterfactual rollouts decide, `sim.guard_calibration`:
+`bad` says whether accepting it was a false accept (counterfactual rollouts decide, `sim.eval.guard_calibration`:
 the reuse broke the contracts' promise where deferring would not have). For a threshold
 λ the false-accept rate is FAR(λ) = P(bad | score ≥ λ). Learn-then-Test (Angelopoulos et al. 2021)
 tests H_λ: FAR(λ) > α for thresholds from strictest to loosest (fixed-sequence testing, so no

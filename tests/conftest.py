@@ -36,7 +36,7 @@ def fixture_path(*parts: str) -> Path:
 def golden_scenario():
     """clean_linear_corridor_0_10, the scenario of the spec's golden values (§20), written from the
     spec's text as tests/fixtures/golden_linear_corridor.json."""
-    from memoguard.sim.scenario import load_scenario
+    from memoguard.sim.scenarios.scenario import load_scenario
     return load_scenario(fixture_path("golden_linear_corridor.json"))
 
 
@@ -44,7 +44,7 @@ def golden_scenario():
 def generated_scenarios():
     """A few generated clean scenarios of every family (no reference data needed)."""
     import random
-    from memoguard.sim.families import FAMILIES
-    from memoguard.sim.generate import generate_family
+    from memoguard.sim.scenarios.families import FAMILIES
+    from memoguard.sim.scenarios.generate import generate_family
     rng = random.Random(7)
     return {name: generate_family(fam, 3, rng) for name, fam in FAMILIES.items()}

@@ -161,7 +161,7 @@ def load_sweep(path: str | Path, guard: float | None = None) -> Sweep:
 
 def _spec(sweep: Sweep, world: str):
     from memoguard.config import SimConfig
-    from memoguard.sim.runspec import RunSpec
+    from memoguard.sim.eval.runspec import RunSpec
     spec = RunSpec(profile=PROFILE, world=world, bank_path=None if sweep.bank is None else str(sweep.bank),
                    config=SimConfig(plus_guard_threshold=sweep.guard))
     spec.validate()
@@ -170,7 +170,7 @@ def _spec(sweep: Sweep, world: str):
 
 def sweep_identity(sweep: Sweep, scenarios: Sequence[Any]) -> dict[str, Any]:
     """What the sweep's trials depend on besides the code (each world's eval manifest covers the rest)."""
-    from memoguard.sim.manifest import bank_hash
+    from memoguard.sim.eval.manifest import bank_hash
     contents = hashlib.sha256()
     for s in sorted(scenarios, key=lambda s: s.id):
         contents.update(s.id.encode() + b"\0" + Path(s.source_path).read_bytes() + b"\0")
@@ -205,9 +205,9 @@ def _short(value: Any) -> str:
 def run_sweep(sweep: Sweep, out: Path, backend: Any, *, rrd_every: int | None = None,
               audit_config: AuditConfig | None = None, progress: bool = True) -> tuple[list[Any], dict[str, int]]:
     """Every world's eval into `out/<world>`; returns the scenarios and the trials each world ran now."""
-    from memoguard.sim.evaluate import evaluate
-    from memoguard.sim.manifest import RunMismatch
-    from memoguard.sim.scenario import load_scenarios
+    from memoguard.sim.eval.evaluate import evaluate
+    from memoguard.sim.eval.manifest import RunMismatch
+    from memoguard.sim.scenarios.scenario import load_scenarios
     from memoguard.viz.tables import render_summary
     c = sweep.claims
     specs = {w: _spec(sweep, w) for w in c.worlds}
@@ -235,7 +235,7 @@ def run_sweep(sweep: Sweep, out: Path, backend: Any, *, rrd_every: int | None = 
 
 def _rows(out: Path, world: str, sweep: Sweep, scenario_ids: set[str]) -> list[dict]:
     """The sweep's finished trials in one world (the folder may hold no others, but be exact anyway)."""
-    from memoguard.sim.evaluate import read_results
+    from memoguard.sim.eval.evaluate import read_results
     n = sweep.claims.trials[world]
     return [r for r in read_results(out / world / "results.jsonl")
             if not r.get("error") and r["scenario_id"] in scenario_ids and r["policy"] in sweep.claims.policies
@@ -302,8 +302,8 @@ class ChosenTrials:
 def record(chosen: Sequence[tuple[str, dict, str]], scenarios: Sequence[Any], sweep: Sweep, out: Path,
            backend: Any) -> list[Recording]:
     """Record the chosen trials (a recording already there from an earlier run is kept)."""
-    from memoguard.sim.backends import TrialTask
-    from memoguard.sim.evaluate import replay
+    from memoguard.sim.eval.backends import TrialTask
+    from memoguard.sim.eval.evaluate import replay
     index = {s.id: i for i, s in enumerate(scenarios)}
     recordings: list[Recording] = []
     for world in sweep.claims.worlds:
@@ -405,7 +405,7 @@ def check(claims_path: str | Path, out: str | Path, backend: Any, *, junit: str 
             chosen += [c for c in witnesses(claim, data, rows) if (c[0], c[1]["key"]) not in keys]
     if progress and chosen:
         print(f"recording {len(chosen)} trials that bear on the claims …")
-    from memoguard.sim.backends import LocalBackend  # recorders write files: on this machine, not a cluster node
+    from memoguard.sim.eval.backends import LocalBackend  # recorders write files: on this machine, not a cluster node
     local = LocalBackend(min(getattr(backend, "workers", 1), os.cpu_count() or 1))
     recordings = record(chosen, scenarios, sweep, out, local)
     checked = [CheckedClaim(claim, result, note, bearing(claim, recordings)) for claim, result, note in judged]

@@ -59,7 +59,7 @@ def _add_common(p: argparse.ArgumentParser, world: bool = True) -> None:
         p.add_argument("--world", default="graph", help="graph or physical (default %(default)s)")
         p.add_argument("--world-config", default=None, metavar="FILE",
                        help="TOML (or .json) settings of the world, over its defaults: for the physical world "
-                            "tables [physics], [localization], [step] of sim/world_configs.py; for the graph world "
+                            "tables [physics], [localization], [step] of sim/worlds/settings.py; for the graph world "
                             "GraphWorldConfig's fields or a `memoguard calibrate-graph` file (default: none)")
 
 
@@ -90,9 +90,9 @@ def _policies(flag: str, text: str) -> tuple[str, ...]:
 
 
 def _run_spec(args: argparse.Namespace, bank: str | None = None):
-    from memoguard.sim.runspec import FallbackSpec, RunSpec
+    from memoguard.sim.eval.runspec import FallbackSpec, RunSpec
     from memoguard.config import profile_named
-    from memoguard.sim.world import load_world_config, world_spec
+    from memoguard.sim.worlds.world import load_world_config, world_spec
     world = getattr(args, "world", "graph")
     _flagged("--profile", lambda: profile_named(args.profile))
     _flagged("--world", lambda: world_spec(world))
@@ -134,7 +134,7 @@ def _user_families(paths: Sequence[str] | None):
     """The families of `--family FILE ...`, registered (traps and folders find a family by map_class), or None."""
     if not paths:
         return None
-    from memoguard.sim.families import load_family, register_family
+    from memoguard.sim.scenarios.families import load_family, register_family
     families, seen = [], {}
     for path in paths:
         family = load_family(path)
@@ -153,7 +153,7 @@ def _user_families(paths: Sequence[str] | None):
 
 # --- commands ------------------------------------------------------------------------------------
 def cmd_scenarios_generate(args: argparse.Namespace) -> None:
-    from memoguard.sim.pipeline import generate_set, write_generated_set
+    from memoguard.sim.eval.pipeline import generate_set, write_generated_set
     check_output_dir(args.out, "--out")
     _warn_workers(args.workers)
     spec = _run_spec(args)
@@ -165,8 +165,8 @@ def cmd_scenarios_generate(args: argparse.Namespace) -> None:
 
 
 def cmd_scenarios_traps(args: argparse.Namespace) -> None:
-    from memoguard.sim.pipeline import make_traps, write_trap_tree
-    from memoguard.sim.scenario import load_scenarios
+    from memoguard.sim.eval.pipeline import make_traps, write_trap_tree
+    from memoguard.sim.scenarios.scenario import load_scenarios
     check_output_dir(args.out, "--out")
     _user_families(args.family)
     traps = make_traps(load_scenarios(args.paths), args.seed)
@@ -175,8 +175,8 @@ def cmd_scenarios_traps(args: argparse.Namespace) -> None:
 
 
 def cmd_memory_build(args: argparse.Namespace) -> None:
-    from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank
-    from memoguard.sim.scenario import load_scenarios
+    from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank
+    from memoguard.sim.scenarios.scenario import load_scenarios
     policies = _policies("--policy", args.policy) if args.policy else NOMINAL_BANK_POLICIES
     _needs_bank(policies, None)
     check_output_file(args.out, "--out")
@@ -190,9 +190,9 @@ def cmd_memory_build(args: argparse.Namespace) -> None:
 
 
 def cmd_run(args: argparse.Namespace) -> None:
-    from memoguard.sim.runner import run_episode
-    from memoguard.sim.scenario import load_scenario
-    from memoguard.sim.runspec import build_runtime, make_world
+    from memoguard.sim.worlds.runner import run_episode
+    from memoguard.sim.scenarios.scenario import load_scenario
+    from memoguard.sim.eval.runspec import build_runtime, make_world
     (name,) = _policies("--policy", args.policy)
     _needs_bank([name], args.memory)
     for flag, path in (("--out", args.out), ("--rrd", args.rrd)):
@@ -224,7 +224,7 @@ def cmd_run(args: argparse.Namespace) -> None:
 
 def _eval_worlds(text: str) -> list[str]:
     """`--world`'s comma list: registered worlds, each once (one world: the ordinary, unpaired eval)."""
-    from memoguard.sim.world import world_spec
+    from memoguard.sim.worlds.world import world_spec
     worlds = [w.strip() for w in text.split(",")]
     if any(not w for w in worlds):
         raise MemoGuardError(f"--world: an empty name in {text!r}")
@@ -242,7 +242,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
     worlds = _eval_worlds(args.world)
     if len(worlds) == 1:
         return _eval_one(argparse.Namespace(**{**vars(args), "world": worlds[0]}))
-    from memoguard.sim.world import world_spec
+    from memoguard.sim.worlds.world import world_spec
     from memoguard.viz.compare import compare_folders, write_comparison
     if args.learn_online:
         raise MemoGuardError("--learn-online: not with several --world (a paired eval runs the ordinary evaluation)")
@@ -252,7 +252,7 @@ def cmd_eval(args: argparse.Namespace) -> None:
         if not settable:
             raise MemoGuardError(f"--world-config: none of the worlds {args.world} has settings to configure")
         if len(settable) > 1:  # the world whose settings the file holds (a graph-parameters file, [physics], …)
-            from memoguard.sim.world import load_world_config
+            from memoguard.sim.worlds.world import load_world_config
             refused = {}
             for w in settable:
                 try:
@@ -290,11 +290,11 @@ def cmd_eval(args: argparse.Namespace) -> None:
 
 
 def _eval_one(args: argparse.Namespace) -> None:
-    from memoguard.sim.backends import make_backend
-    from memoguard.sim.evaluate import evaluate
-    from memoguard.sim.scenario import load_scenarios
+    from memoguard.sim.eval.backends import make_backend
+    from memoguard.sim.eval.evaluate import evaluate
+    from memoguard.sim.scenarios.scenario import load_scenarios
     from memoguard.viz.tables import metrics_table, render_summary, claims
-    from memoguard.sim.manifest import RunMismatch
+    from memoguard.sim.eval.manifest import RunMismatch
     backend = make_backend(args.backend, args.workers, args.ray_address)
     policies = _policies("--policies", args.policies)
     _needs_bank(policies, args.memory)
@@ -347,9 +347,9 @@ def cmd_compare(args: argparse.Namespace) -> None:
 def cmd_demo(args: argparse.Namespace) -> None:
     """Generate scenarios, build a bank, evaluate the four paper policies, print the table; then check the
     paper's claims on a few traps in the graph world and under physics."""
-    from memoguard.sim.evaluate import evaluate
-    from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, generate_set, write_generated_set
-    from memoguard.sim.runspec import RunSpec
+    from memoguard.sim.eval.evaluate import evaluate
+    from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, generate_set, write_generated_set
+    from memoguard.sim.eval.runspec import RunSpec
     from memoguard.viz.tables import claims, metrics_table, render_summary
     out = check_output_dir(args.out, "--out")
     _warn_workers(args.workers)
@@ -391,8 +391,8 @@ def _demo_check(out: Path, traps, args: argparse.Namespace) -> None:
     the graph world and in MuJoCo, with the report and the recordings of what bears on the claims."""
     from importlib import resources
     from memoguard.config import AuditConfig
-    from memoguard.sim.backends import make_backend
-    from memoguard.sim.pipeline import write_trap_tree
+    from memoguard.sim.eval.backends import make_backend
+    from memoguard.sim.eval.pipeline import write_trap_tree
     from memoguard.viz.check import check
     from memoguard.viz.check_report import REPORT
     folder = out / "check"
@@ -446,7 +446,7 @@ def _print_claims(outcome) -> None:
 
 def cmd_check(args: argparse.Namespace) -> int:
     """Run the claims file's sweep, judge each claim, write report.md / JUnit / plot / recordings."""
-    from memoguard.sim.backends import make_backend
+    from memoguard.sim.eval.backends import make_backend
     from memoguard.viz.check import check
     from memoguard.viz.check_report import PLOT, REPORT
     for flag, value in (("--record-failed", args.record_failed), ("--audit-replays", args.audit_replays)):
@@ -471,16 +471,16 @@ def cmd_check(args: argparse.Namespace) -> int:
 
 
 def cmd_scene(args: argparse.Namespace) -> None:
-    from memoguard.sim.scenario import load_scenario
-    from memoguard.sim.scene import export_scene_xml
+    from memoguard.sim.scenarios.scenario import load_scenario
+    from memoguard.sim.physics.scene import export_scene_xml
     check_output_file(args.out, "--out")
     export_scene_xml(load_scenario(args.scenario), args.out, args.trial_seed)
     print(f"MJCF scene → {args.out} (open it with `python -m mujoco.viewer --mjcf {args.out}`)")
 
 
 def cmd_calibrate(args: argparse.Namespace) -> None:
-    from memoguard.sim.calibrate import calibrate
-    from memoguard.sim.physics_config import PhysicsConfig
+    from memoguard.sim.physics.calibrate import calibrate
+    from memoguard.sim.physics.settings import PhysicsConfig
     check_output_file(args.out, "--out")
     table = calibrate(args.trials, args.seed, cfg=PhysicsConfig())
     write_json_atomic(args.out, table)
@@ -488,7 +488,7 @@ def cmd_calibrate(args: argparse.Namespace) -> None:
 
 
 def cmd_calibrate_graph(args: argparse.Namespace) -> None:
-    from memoguard.sim.graph_calibration import measure_graph_parameters
+    from memoguard.sim.eval.graph_calibration import measure_graph_parameters
     check_output_file(args.out, "--out")
     table = measure_graph_parameters(args.trials, args.seed)
     write_json_atomic(args.out, table)

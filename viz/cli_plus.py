@@ -41,7 +41,7 @@ def guard_threshold(path: str | None) -> float | None:
     """The threshold a `--guard` file sets (None without --guard)."""
     if path is None:
         return None
-    from memoguard.sim.guard_calibration import load_guard_threshold
+    from memoguard.sim.eval.guard_calibration import load_guard_threshold
     try:
         return load_guard_threshold(json.loads(Path(path).read_text()))
     except OSError as err:
@@ -58,7 +58,7 @@ def with_guard(spec, path: str | None):
 
 def eval_online(args: argparse.Namespace, policies, spec, scenarios, render_table):
     from memoguard.policies import uses_memory
-    from memoguard.sim.online import evaluate_online
+    from memoguard.sim.eval.online import evaluate_online
     if len(policies) != 1 or not uses_memory(policies[0]):
         raise MemoGuardError("--learn-online: give exactly one memory policy (the one that learns)")
     return evaluate_online(scenarios, policies[0], args.trials, args.seed, spec, args.out, args.learn_online,
@@ -69,7 +69,7 @@ def cmd_memory_update(args: argparse.Namespace) -> None:
     from memoguard.config import SimConfig
     from memoguard.learning import updated_bank
     from memoguard.memory import MemoryBank
-    from memoguard.sim.evaluate import read_results
+    from memoguard.sim.eval.evaluate import read_results
     bank = MemoryBank.load(args.bank)
     rows = []
     for path in args.results:
@@ -99,8 +99,8 @@ def cmd_memory_export(args: argparse.Namespace) -> None:
 
 
 def cmd_memory_calibrate_guard(args: argparse.Namespace, run_spec) -> None:
-    from memoguard.sim.guard_calibration import calibrate_guard
-    from memoguard.sim.scenario import load_scenarios
+    from memoguard.sim.eval.guard_calibration import calibrate_guard
+    from memoguard.sim.scenarios.scenario import load_scenarios
     spec = run_spec(args, args.memory)
     if spec.world != "graph":
         raise MemoGuardError("--world: guard calibration runs counterfactual rollouts in the graph world only")

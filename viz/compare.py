@@ -71,7 +71,7 @@ def run_from_lines(label: str, lines: Iterable[Mapping[str, Any]], policies: Seq
 def load_run(folder: str | Path, label: str | None = None) -> Run:
     """The eval folder's results.jsonl (required), manifest.json's policy order and summary.json's failures."""
     from memoguard.jsonfile import read_json
-    from memoguard.sim.evaluate import read_results
+    from memoguard.sim.eval.evaluate import read_results
     folder = Path(folder)
     label = label if label is not None else str(folder)
     results = folder / "results.jsonl"

@@ -52,10 +52,10 @@ from memoguard.errors import MemoGuardError
 from memoguard.graph import Edge, TopoGraph
 from memoguard.records import PhysicsSamples, StepRecord, TrialResult, decision_json
 from memoguard.state import RobotState
-from memoguard.sim.layout import Layout
-from memoguard.sim.placement import layout_of
-from memoguard.sim.scenario import Scenario
-from memoguard.sim.static_scene import Point, StaticScene
+from memoguard.sim.geometry.layout import Layout
+from memoguard.sim.geometry.placement import layout_of
+from memoguard.sim.scenarios.scenario import Scenario
+from memoguard.sim.physics.static_scene import Point, StaticScene
 from memoguard.vocabulary import Obstacle, Visibility
 
 # --- the interface: timelines and entity paths ----------------------------------------------------

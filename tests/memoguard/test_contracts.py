@@ -9,7 +9,7 @@ from memoguard.memory import MemoryBank
 from memoguard.navigation import Navigator
 from memoguard.retrieval import Retrieved
 from memoguard.state import RobotState
-from memoguard.sim.traps import block_edges, reduce_battery, remove_alt_viewpoint
+from memoguard.sim.scenarios.traps import block_edges, reduce_battery, remove_alt_viewpoint
 
 from builders import memory
 

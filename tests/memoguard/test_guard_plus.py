@@ -15,7 +15,7 @@ from memoguard.policies import Runtime, make_policy
 from memoguard.retrieval import Retriever
 from memoguard.graph import Edge
 from memoguard.state import RobotState
-from memoguard.sim.traps import remove_alt_viewpoint
+from memoguard.sim.scenarios.traps import remove_alt_viewpoint
 from memoguard.vocabulary import DecisionSource, Obstacle
 
 from builders import memory
@@ -103,11 +103,11 @@ def test_a_memory_that_works_half_the_time_is_never_demoted():
 
 def test_with_k1_and_extras_off_it_decides_like_memo_guard(generated_scenarios):
     """The additions are the only difference: MemoGuard+ reduced to top-1 is the paper's MemoGuard."""
-    from memoguard.sim.graph_world import GraphWorld
-    from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank
-    from memoguard.sim.runner import run_episode
-    from memoguard.sim.runspec import RunSpec
-    from memoguard.sim.traps import reduce_battery
+    from memoguard.sim.worlds.graph_world import GraphWorld
+    from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank
+    from memoguard.sim.worlds.runner import run_episode
+    from memoguard.sim.eval.runspec import RunSpec
+    from memoguard.sim.scenarios.traps import reduce_battery
     scenarios = [s for group in generated_scenarios.values() for s in group]
     bank = build_bank(scenarios, NOMINAL_BANK_POLICIES, 3, 0, RunSpec(), progress=False)
     plain = replace(SimConfig(), plus_top_k=1, plus_repair=False, plus_retain_recharge=False)

@@ -87,12 +87,12 @@ def test_the_checker_sees_every_import_form():
         "import rerun as rr": "rerun",
         "from rerun.chunk import RrdReader": "rerun.chunk",
         "def f():\n    import mujoco.viewer": "mujoco.viewer",
-        "from memoguard.sim import scenario": "memoguard.sim",
+        "from memoguard.sim.scenarios import scenario": "memoguard.sim.scenarios",
         "from memoguard import viz": "memoguard.viz",
         "from .. import sim": "memoguard.sim",
         "from ..viz.cli import main": "memoguard.viz.cli",
         "import importlib\nimportlib.import_module('mujoco')": "mujoco",
-        "if TYPE_CHECKING:\n    from memoguard.sim.scenario import Scenario": "memoguard.sim.scenario",
+        "if TYPE_CHECKING:\n    from memoguard.sim.scenarios.scenario import Scenario": "memoguard.sim.scenarios.scenario",
     }
     for source, expected in sources.items():
         modules = imported_modules(probe, source + "\n")

@@ -4,8 +4,8 @@ import pytest
 
 from memoguard.config import SimConfig
 from memoguard.pathrisk import bfs_path, nearest_recovery_by_hops, path_risk_profile, profile_similarity
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.generate import generate_scenario
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.scenarios.generate import generate_scenario
 
 import random
 
@@ -60,7 +60,7 @@ def test_block_edges_show_up_as_risk(golden_scenario, seed, ends, out, ret):
     Safe_WP). Blocking B–Alt turns its partial blockage into a barrier on both legs; blocking the target
     corridor B–C is off that route and leaves the profile as it was (the topology contract's
     blocked_to_node check is what catches a hop into it)."""
-    from memoguard.sim.traps import block_edges
+    from memoguard.sim.scenarios.traps import block_edges
     blocked = block_edges(golden_scenario, random.Random(seed))
     assert [(e.a, e.b) for e in blocked.edges if e.obstacle == "blocked"] == [ends]
     g = blocked.graph(SimConfig())

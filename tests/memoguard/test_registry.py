@@ -11,7 +11,7 @@ from memoguard.fallback.registry import REASONERS, make_reasoner
 from memoguard.policies import (POLICIES, Decision, Runtime, Top1Reuse, make_policy, memory_policies,
                                 policy_names, register_policy, uses_memory)
 from memoguard.registry import Registry
-from memoguard.sim.families import FAMILIES, family_of
+from memoguard.sim.scenarios.families import FAMILIES, family_of
 from memoguard.vocabulary import DecisionSource
 
 
@@ -97,5 +97,5 @@ def test_registering_a_different_entry_under_a_taken_name_fails():
 
 
 def test_policy_sources_are_the_vocabulary():
-    from memoguard.sim.scenario import load_scenario  # noqa: F401  (sim imports resolve)
+    from memoguard.sim.scenarios.scenario import load_scenario  # noqa: F401  (sim imports resolve)
     assert DecisionSource.FORCED_ABORT == "forced_abort" and isinstance(Decision, type)

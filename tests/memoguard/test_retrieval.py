@@ -9,7 +9,7 @@ from memoguard.config import SimConfig
 from memoguard.memory import MemoryBank, battery_range
 from memoguard.retrieval import CONFIDENCE_RANK, OBSTACLE_RANK, VISIBILITY_RANK, Retriever
 from memoguard.state import RobotState
-from memoguard.sim.traps import reduce_battery
+from memoguard.sim.scenarios.traps import reduce_battery
 
 from builders import memory
 

@@ -10,13 +10,13 @@ from memoguard.config import AuditConfig, SimConfig
 from memoguard.contracts import OUTCOME, RESOURCE, TOPOLOGY
 from memoguard.policies import make_policy
 from memoguard.records import step_json
-from memoguard.sim.audit import audit, wilson
-from memoguard.sim.counterfactual import (FalseRejectEstimate, ForcedReuse, Rejection, Replay, estimate_false_rejects,
+from memoguard.sim.eval.audit import audit, wilson
+from memoguard.sim.eval.counterfactual import (FalseRejectEstimate, ForcedReuse, Rejection, Replay, estimate_false_rejects,
                                           rejections, sample)
-from memoguard.sim.evaluate import evaluate, read_results
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
-from memoguard.sim.runner import run_episode
-from memoguard.sim.runspec import RunSpec, build_runtime, make_world
+from memoguard.sim.eval.evaluate import evaluate, read_results
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.worlds.runner import run_episode
+from memoguard.sim.eval.runspec import RunSpec, build_runtime, make_world
 from memoguard.vocabulary import DecisionSource
 
 FLOOR = SimConfig().safe_floor
@@ -166,8 +166,8 @@ def test_the_sample_is_seeded_and_bounded():
 @pytest.fixture(scope="module")
 def graph_sweep(tmp_path_factory):
     """A small graph-world MemoGuard sweep with steps: (scenarios, spec, rows)."""
-    from memoguard.sim.families import FAMILIES
-    from memoguard.sim.generate import generate_family
+    from memoguard.sim.scenarios.families import FAMILIES
+    from memoguard.sim.scenarios.generate import generate_family
     rng = random.Random(2)
     clean = [s for fam in FAMILIES.values() for s in generate_family(fam, 2, rng)]
     tmp = tmp_path_factory.mktemp("cf")

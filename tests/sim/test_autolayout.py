@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from memoguard.errors import MemoGuardError
-from memoguard.sim.autolayout import LayoutConfig, beacon_counts, generate_layout
-from memoguard.sim.layout import Layout
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.physics_config import PhysicsConfig
-from memoguard.sim.sensing_config import LocalizationConfig
+from memoguard.sim.geometry.autolayout import LayoutConfig, beacon_counts, generate_layout
+from memoguard.sim.geometry.layout import Layout
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.physics.settings import PhysicsConfig
+from memoguard.sim.physics.sensing_config import LocalizationConfig
 from memoguard.vocabulary import Visibility
 
 CFG = LayoutConfig()

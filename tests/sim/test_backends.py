@@ -15,10 +15,10 @@ import pytest
 from memoguard import policies as policy_registry
 from memoguard.errors import MemoGuardError
 from memoguard.policies import FollowPlanner
-from memoguard.sim.backends import LocalBackend, RayBackend, check_ray_address, make_backend
-from memoguard.sim.evaluate import evaluate, read_results, summarise
-from memoguard.sim.scenario import load_scenarios
-from memoguard.sim.runspec import RunSpec
+from memoguard.sim.eval.backends import LocalBackend, RayBackend, check_ray_address, make_backend
+from memoguard.sim.eval.evaluate import evaluate, read_results, summarise
+from memoguard.sim.scenarios.scenario import load_scenarios
+from memoguard.sim.eval.runspec import RunSpec
 
 try:
     import ray
@@ -33,9 +33,9 @@ PAPER = ("top1_reuse", "threshold_reuse", "always_reasoning", "memo_guard")
 def sweep(tmp_path_factory):
     """18 trap scenarios written as files, and a nominal bank."""
     import random
-    from memoguard.sim.families import FAMILIES
-    from memoguard.sim.generate import generate_family
-    from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
+    from memoguard.sim.scenarios.families import FAMILIES
+    from memoguard.sim.scenarios.generate import generate_family
+    from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
     root = tmp_path_factory.mktemp("sweep")
     rng = random.Random(5)
     clean = [s for fam in FAMILIES.values() for s in generate_family(fam, 2, rng)]

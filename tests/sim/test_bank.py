@@ -1,8 +1,8 @@
 from memoguard.actions import Action
 from memoguard.config import SimConfig
-from memoguard.sim.bank import extract_memories
-from memoguard.sim.evaluate import rollouts
-from memoguard.sim.runspec import RunSpec
+from memoguard.sim.eval.bank import extract_memories
+from memoguard.sim.eval.evaluate import rollouts
+from memoguard.sim.eval.runspec import RunSpec
 
 
 def test_memories_come_from_successful_missions_only(golden_scenario):

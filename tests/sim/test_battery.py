@@ -9,14 +9,14 @@ import mujoco
 import pytest
 
 from memoguard.config import SimConfig
-from memoguard.sim.battery import compute_call_energy_j, hotel_energy_j, motor_energy_j, pad_energy_j, state_of_charge, to_units
-from memoguard.sim.calibrate import uniform_scenario
-from memoguard.sim.drive import drive_edge, start_sim
-from memoguard.sim.layout import LAYOUTS
-from memoguard.sim.physics_config import PhysicsConfig
+from memoguard.sim.physics.battery import compute_call_energy_j, hotel_energy_j, motor_energy_j, pad_energy_j, state_of_charge, to_units
+from memoguard.sim.physics.calibrate import uniform_scenario
+from memoguard.sim.physics.drive import drive_edge, start_sim
+from memoguard.sim.geometry.layout import LAYOUTS
+from memoguard.sim.physics.settings import PhysicsConfig
 
 CFG = PhysicsConfig()
-from memoguard.sim.scene import build_scene
+from memoguard.sim.physics.scene import build_scene
 
 
 def test_chunk_energy_equals_the_integral_of_terminal_power():

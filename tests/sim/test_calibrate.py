@@ -7,9 +7,9 @@ import json
 import pytest
 
 from memoguard.errors import MemoGuardError
-from memoguard.sim.calibrate import CALIBRATION_WHEEL, calibrate, calibration_layouts, model_hash
-from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures
-from memoguard.sim.layout import LAYOUTS, RoomShape
+from memoguard.sim.physics.calibrate import CALIBRATION_WHEEL, calibrate, calibration_layouts, model_hash
+from memoguard.sim.physics.energy_model import CrossingEnergyModel, CrossingFeatures
+from memoguard.sim.geometry.layout import LAYOUTS, RoomShape
 
 FAMILY = ("Linear_Corridor",)
 COSTS = (2.0, 6.0)

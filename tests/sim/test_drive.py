@@ -10,15 +10,15 @@ import pytest
 
 from memoguard.config import SimConfig
 from memoguard.errors import MemoGuardError
-from memoguard.sim.calibrate import uniform_scenario
-from memoguard.sim.drive import OUTCOMES, drive_edge, start_sim, wait_at_node
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.layout import LAYOUTS
-from memoguard.sim.physics_config import PhysicsConfig
+from memoguard.sim.physics.calibrate import uniform_scenario
+from memoguard.sim.physics.drive import OUTCOMES, drive_edge, start_sim, wait_at_node
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.geometry.layout import LAYOUTS
+from memoguard.sim.physics.settings import PhysicsConfig
 
 CFG = PhysicsConfig()
-from memoguard.sim.robot import planar_pose
-from memoguard.sim.scene import build_scene
+from memoguard.sim.physics.robot import planar_pose
+from memoguard.sim.physics.scene import build_scene
 
 
 # Linear_Corridor runs in well under a second; the larger families' sweeps of every corridor take 1-3 s.
@@ -140,7 +140,7 @@ def test_the_controller_steers_by_the_estimator_when_given():
 
 
 def test_the_ekf_fits_the_estimator_interface():
-    from memoguard.sim.ekf import LocalizationEKF
+    from memoguard.sim.physics.ekf import LocalizationEKF
     scene = build_scene(uniform_scenario(LAYOUTS["Linear_Corridor"], 2.0, "none"))
     data = start_sim(scene, "Corridor_A", _facing(scene, "Corridor_A", "Safe_WP"))
     ekf = LocalizationEKF(planar_pose(data, scene.handles), 0.9)

@@ -7,9 +7,12 @@ Corridor_A on, debris on the last corridor) the way `PhysicalWorld` does — EKF
 beacon sensing in the local visibility, wall fixes — and compares every traversal's outcome and floats,
 and a SHA-256 of every tick's true pose, estimate, covariance and confidence, with the golden.
 
-The golden holds the floats of one platform (x86-64 with FMA, as the project's machines): BLAS and
-MuJoCo may round differently elsewhere. Regenerate it only for an intended change of behaviour:
-`python tests/sim/test_drive_determinism.py --write`.
+BLAS, numpy's SIMD kernels and MuJoCo round differently on different processors (the last bits of a
+float), so the golden holds one entry per platform (processor vendor and model, numpy and MuJoCo
+versions). On a recorded platform the route must match its entry bit for bit; elsewhere it must match
+every recorded entry's outcomes and step counts exactly and its floats to 1e-9, and drive bit-identically
+twice. Add this machine's entry, or regenerate every entry for an intended change of behaviour, with
+`python tests/sim/test_drive_determinism.py --write` (it replaces this platform's entry only).
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ import pytest
 
 pytest.importorskip("mujoco")
 
+from memoguard.sim.physics import shipped_calibration as sc  # noqa: E402
+
 GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "determinism" / "drive_route.json"
 SCENARIO = Path(__file__).resolve().parents[1] / "fixtures" / "golden_linear_corridor.json"
 ROUTE = ("Base", "Hallway", "Corridor_A", "Corridor_B", "Corridor_C")
@@ -33,14 +38,14 @@ SEED = 7
 def drive_route() -> dict:
     """Every traversal of `ROUTE` (floats as repr strings) and a digest of every control tick."""
     from memoguard.config import SimConfig
-    from memoguard.sim.drive import drive_edge, start_sim
-    from memoguard.sim.ekf import LocalizationEKF
-    from memoguard.sim.physical_world import _SlippingOdometry
-    from memoguard.sim.robot import planar_pose
-    from memoguard.sim.scenario import load_scenario
-    from memoguard.sim.scene import build_scene, trial_debris_rng
-    from memoguard.sim.sensing import VisibilityField, sense_landmarks
-    from memoguard.sim.world_configs import PhysicalWorldConfig
+    from memoguard.sim.physics.drive import drive_edge, start_sim
+    from memoguard.sim.physics.ekf import LocalizationEKF
+    from memoguard.sim.worlds.physical_world import _SlippingOdometry
+    from memoguard.sim.physics.robot import planar_pose
+    from memoguard.sim.scenarios.scenario import load_scenario
+    from memoguard.sim.physics.scene import build_scene, trial_debris_rng
+    from memoguard.sim.physics.sensing import VisibilityField, sense_landmarks
+    from memoguard.sim.worlds.settings import PhysicalWorldConfig
 
     config = PhysicalWorldConfig()
     loc = config.localization
@@ -72,15 +77,49 @@ def drive_route() -> dict:
     return {"traversals": traversals, "ticks": ticks, "ticks_sha256": digest.hexdigest()}
 
 
-def test_route_is_bit_identical_to_the_golden():
-    golden = json.loads(GOLDEN.read_text())
+FLOAT_TOLERANCE = 1e-9
+"""Across platforms: the last-bit rounding differences measured between two x86-64 vendors are ~1e-15."""
+
+
+def _close(got: dict, want: dict) -> bool:
+    """Same outcomes, nodes and step counts; every float within FLOAT_TOLERANCE (relative or absolute)."""
+    for key, value in want.items():
+        mine = got[key]
+        if isinstance(value, list):
+            if any(abs(float(a) - float(b)) > FLOAT_TOLERANCE * max(1.0, abs(float(b))) for a, b in zip(mine, value)):
+                return False
+        elif key in ("sim_time_s", "distance_m", "energy_j", "min_clearance_m"):
+            if abs(float(mine) - float(value)) > FLOAT_TOLERANCE * max(1.0, abs(float(value))):
+                return False
+        elif mine != value:
+            return False
+    return True
+
+
+def _golden() -> dict[str, dict]:
+    return json.loads(GOLDEN.read_text())["platforms"]
+
+
+def test_route_matches_the_golden_bit_for_bit_here_and_closely_everywhere():
     got = drive_route()
-    assert got["traversals"] == golden["traversals"]
-    assert (got["ticks"], got["ticks_sha256"]) == (golden["ticks"], golden["ticks_sha256"])
+    goldens = _golden()
+    mine = goldens.get(sc.platform_key())
+    if mine is not None:
+        assert got["traversals"] == mine["traversals"]
+        assert (got["ticks"], got["ticks_sha256"]) == (mine["ticks"], mine["ticks_sha256"])
+    for key, entry in goldens.items():
+        assert got["ticks"] == entry["ticks"], key
+        assert [_close(a, b) for a, b in zip(got["traversals"], entry["traversals"])] == [True] * len(ROUTE[1:]), key
+
+
+def test_route_is_bit_identical_twice_on_this_machine():
+    assert drive_route() == drive_route()
 
 
 if __name__ == "__main__":
     if sys.argv[1:] != ["--write"]:
         sys.exit("usage: python tests/sim/test_drive_determinism.py --write")
-    GOLDEN.write_text(json.dumps(drive_route(), indent=1) + "\n")
-    print(f"wrote {GOLDEN}")
+    entries = _golden() if GOLDEN.exists() else {}
+    entries[sc.platform_key()] = drive_route()
+    GOLDEN.write_text(json.dumps({"platforms": entries}, indent=1) + "\n")
+    print(f"wrote {GOLDEN} ({sc.platform_key()})")

@@ -15,9 +15,9 @@ from filterpy.kalman import ExtendedKalmanFilter
 from scipy.stats import chi2
 
 from memoguard.config import SimConfig
-from memoguard.sim.ekf import ConfidenceMap, LocalizationEKF
-from memoguard.sim.sensing import Observation, WallObservation, sense_landmarks, wheel_odometry, wrap_angle
-from memoguard.sim.sensing_config import LocalizationConfig
+from memoguard.sim.physics.ekf import ConfidenceMap, LocalizationEKF
+from memoguard.sim.physics.sensing import Observation, WallObservation, sense_landmarks, wheel_odometry, wrap_angle
+from memoguard.sim.physics.sensing_config import LocalizationConfig
 
 CFG = LocalizationConfig()
 

@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from memoguard.errors import MemoGuardError
-from memoguard.sim.autolayout import LayoutConfig, generate_layout
-from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures, expected_turn_rad
-from memoguard.sim.layout import LAYOUTS
-from memoguard.sim.physics_config import PhysicsConfig
+from memoguard.sim.geometry.autolayout import LayoutConfig, generate_layout
+from memoguard.sim.physics.energy_model import CrossingEnergyModel, CrossingFeatures, expected_turn_rad
+from memoguard.sim.geometry.layout import LAYOUTS
+from memoguard.sim.physics.settings import PhysicsConfig
 
 
 def test_expected_turn_counts_every_way_in():

@@ -2,10 +2,10 @@ import json
 
 import pytest
 
-from memoguard.sim.evaluate import evaluate, make_tasks, read_results, summarise
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
-from memoguard.sim.runner import trial_seed
-from memoguard.sim.runspec import RunSpec
+from memoguard.sim.eval.evaluate import evaluate, make_tasks, read_results, summarise
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.worlds.runner import trial_seed
+from memoguard.sim.eval.runspec import RunSpec
 from memoguard.viz.tables import render_summary
 
 POLICIES = ("top1_reuse", "always_reasoning", "memo_guard")
@@ -14,8 +14,8 @@ POLICIES = ("top1_reuse", "always_reasoning", "memo_guard")
 @pytest.fixture(scope="module")
 def small_set(tmp_path_factory):
     import random
-    from memoguard.sim.families import FAMILIES
-    from memoguard.sim.generate import generate_family
+    from memoguard.sim.scenarios.families import FAMILIES
+    from memoguard.sim.scenarios.generate import generate_family
     rng = random.Random(2)
     clean = [s for fam in FAMILIES.values() for s in generate_family(fam, 2, rng)]
     bank_path = tmp_path_factory.mktemp("bank") / "bank.json"
@@ -27,7 +27,7 @@ def test_summary_schema_and_pooling(small_set, tmp_path):
     traps, spec = small_set
     out = evaluate(traps, POLICIES, 2, 0, spec, tmp_path, render_table=render_summary, progress=False)
     s = out.summary
-    assert set(s) == {"overall", "by_trap", "by_family", "failures", "steps_failed", "run"}  # "run": sim.manifest
+    assert set(s) == {"overall", "by_trap", "by_family", "failures", "steps_failed", "run"}  # "run": sim.eval.manifest
     assert set(s["by_trap"]) == {"remove_alt_viewpoint", "block_edges", "reduce_battery"}
     assert set(s["by_family"]) == {"Linear_Corridor", "Alternate_Path", "Long_Return_Cost"}
     for m in s["overall"].values():

@@ -12,11 +12,11 @@ import tomllib
 import pytest
 
 from memoguard.registry import Registry
-from memoguard.sim import families
-from memoguard.sim.families import FAMILIES, FAMILIES_DIR, PAPER_FAMILY_FILES, load_family
-from memoguard.sim.generate import generate_family
-from memoguard.sim.pipeline import make_traps
-from memoguard.sim.scenario import load_scenarios
+from memoguard.sim.scenarios import families
+from memoguard.sim.scenarios.families import FAMILIES, FAMILIES_DIR, PAPER_FAMILY_FILES, load_family
+from memoguard.sim.scenarios.generate import generate_family
+from memoguard.sim.eval.pipeline import make_traps
+from memoguard.sim.scenarios.scenario import load_scenarios
 from memoguard.viz.cli import main
 
 BEFORE = {

@@ -23,10 +23,10 @@ from memoguard import policies as policy_registry
 from memoguard.errors import MemoGuardError
 from memoguard.jsonfile import decode_json
 from memoguard.policies import FollowPlanner
-from memoguard.sim.backends import LocalBackend
-from memoguard.sim.evaluate import evaluate, read_results
-from memoguard.sim.runspec import RunSpec
-from memoguard.sim.scenario import load_scenario, scenario_from_json
+from memoguard.sim.eval.backends import LocalBackend
+from memoguard.sim.eval.evaluate import evaluate, read_results
+from memoguard.sim.eval.runspec import RunSpec
+from memoguard.sim.scenarios.scenario import load_scenario, scenario_from_json
 
 from conftest import fixture_path
 
@@ -141,9 +141,9 @@ def test_fuzzed_scenarios_that_load_also_run_or_fail_in_one_line(tmp_path, capsy
     """Mutants the parser accepts go through a graph-world trial (and every 10th through the CLI's
     `run`): any exception other than a one-line error is a failure."""
     from memoguard.config import SimConfig
-    from memoguard.sim.graph_world import GraphWorld
-    from memoguard.sim.runner import run_episode
-    from memoguard.sim.runspec import build_runtime, make_world
+    from memoguard.sim.worlds.graph_world import GraphWorld
+    from memoguard.sim.worlds.runner import run_episode
+    from memoguard.sim.eval.runspec import build_runtime, make_world
     from memoguard.policies import make_policy
     from memoguard.viz.cli import main
     rng = random.Random(23)
@@ -220,7 +220,7 @@ def test_local_worker_killed_mid_trial_is_retried_and_the_sweep_completes(tmp_pa
 @pytest.mark.slow  # starts a local Ray instance (~15 s)
 def test_ray_worker_killed_mid_trial_is_retried_and_the_sweep_completes(tmp_path, golden_scenario):
     ray = pytest.importorskip("ray")
-    from memoguard.sim.backends import RayBackend
+    from memoguard.sim.eval.backends import RayBackend
     ray.init(address="local", num_cpus=2, object_store_memory=100 * 1024 * 1024, include_dashboard=False,
              logging_level="warning")
     ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
@@ -238,8 +238,8 @@ def test_ray_worker_killed_mid_trial_is_retried_and_the_sweep_completes(tmp_path
 def test_physics_nan_mid_trial_fails_that_trial_with_a_reason_and_the_sweep_goes_on(tmp_path, monkeypatch,
                                                                                      golden_scenario):
     pytest.importorskip("mujoco")
-    from memoguard.sim import drive
-    from memoguard.sim.physical_world import PhysicalWorld
+    from memoguard.sim.physics import drive
+    from memoguard.sim.worlds.physical_world import PhysicalWorld
     monkeypatch.chdir(tmp_path)  # MuJoCo logs the divergence to ./MUJOCO_LOG.TXT
     poisoned = {"seed": None, "now": None}
     reset, step = PhysicalWorld.reset, drive._Driver._step
@@ -255,7 +255,7 @@ def test_physics_nan_mid_trial_fails_that_trial_with_a_reason_and_the_sweep_goes
 
     monkeypatch.setattr(PhysicalWorld, "reset", tracking_reset)
     monkeypatch.setattr(drive._Driver, "_step", nan_step)
-    from memoguard.sim.runner import trial_seed
+    from memoguard.sim.worlds.runner import trial_seed
     poisoned["seed"] = trial_seed(0, golden_scenario.id, 0)
     out = evaluate([golden_scenario], ["follow_planner"], 2, 0, RunSpec(world="physical"), tmp_path / "eval",
                    with_steps=False, progress=False, retries=1)

@@ -5,10 +5,10 @@ import pytest
 
 from memoguard.config import SimConfig
 from memoguard.errors import MemoGuardError
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.generate import filter_by_success, generate_family
-from memoguard.sim.scenario import load_scenario
-from memoguard.sim.traps import block_edges, reduce_battery, remove_alt_viewpoint, trap_variants
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.scenarios.generate import filter_by_success, generate_family
+from memoguard.sim.scenarios.scenario import load_scenario
+from memoguard.sim.scenarios.traps import block_edges, reduce_battery, remove_alt_viewpoint, trap_variants
 
 from conftest import reference_path
 

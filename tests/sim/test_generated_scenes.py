@@ -20,13 +20,13 @@ import numpy as np
 import pytest
 
 from memoguard.graph import Edge, Node
-from memoguard.sim.calibrate import calibrate
-from memoguard.sim.drive import drive_edge, start_sim
-from memoguard.sim.energy_model import CrossingEnergyModel, CrossingFeatures, arrival_heading, heading
-from memoguard.sim.scenario import Scenario
-from memoguard.sim.scene import build_scene
-from memoguard.sim.sensing import wrap_angle
-from memoguard.sim.world_configs import PhysicalWorldConfig
+from memoguard.sim.physics.calibrate import calibrate
+from memoguard.sim.physics.drive import drive_edge, start_sim
+from memoguard.sim.physics.energy_model import CrossingEnergyModel, CrossingFeatures, arrival_heading, heading
+from memoguard.sim.scenarios.scenario import Scenario
+from memoguard.sim.physics.scene import build_scene
+from memoguard.sim.physics.sensing import wrap_angle
+from memoguard.sim.worlds.settings import PhysicalWorldConfig
 
 from test_autolayout import topology  # same directory: pytest puts it on sys.path
 

@@ -13,14 +13,14 @@ from memoguard.config import OBSTACLES, VISIBILITIES, SimConfig, profile_named
 from memoguard.errors import MemoGuardError
 from memoguard.policies import make_policy
 from memoguard.records import trial_json
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.generate import generate_family
-from memoguard.sim.graph_calibration import FORMAT, graph_world_config, load_graph_world_config
-from memoguard.sim.graph_world import GraphWorld
-from memoguard.sim.runner import run_episode
-from memoguard.sim.runspec import RunSpec, build_runtime
-from memoguard.sim.world import load_world_config, make_world, world_spec
-from memoguard.sim.world_configs import GraphWorldConfig
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.scenarios.generate import generate_family
+from memoguard.sim.eval.graph_calibration import FORMAT, graph_world_config, load_graph_world_config
+from memoguard.sim.worlds.graph_world import GraphWorld
+from memoguard.sim.worlds.runner import run_episode
+from memoguard.sim.eval.runspec import RunSpec, build_runtime
+from memoguard.sim.worlds.world import load_world_config, make_world, world_spec
+from memoguard.sim.worlds.settings import GraphWorldConfig
 
 
 @pytest.fixture(scope="module")
@@ -112,7 +112,7 @@ def test_the_measured_call_cost_reaches_the_config_and_a_table_without_it_keeps_
     no_pad = graph_world_config({**_table(cells), "fallback_call": {**call, "charger_units": None}})
     assert no_pad.call_cost("Safe_WP") == 0.139
     # the calibrated world charges it: an always-reasoning episode pays 0.139 a call, 1.0 without the entry
-    from memoguard.sim.runner import fallback_charge
+    from memoguard.sim.worlds.runner import fallback_charge
     from memoguard.actions import Action, Command
     from memoguard.policies import Decision
     scenario = golden_scenario
@@ -189,7 +189,7 @@ def test_the_cli_refuses_a_bad_parameters_file_in_one_line(tmp_path, capsys):
 
 
 def test_a_calibrated_run_has_its_own_identity(tmp_path):
-    from memoguard.sim.manifest import run_identity
+    from memoguard.sim.eval.manifest import run_identity
     f = tmp_path / "p.json"
     f.write_text(json.dumps(_table({"partial_blockage": {"low": _cell(0.2, 1.5, -0.03)}})))
     plain = run_identity(RunSpec(), ["always_reasoning"], 1, 0)
@@ -201,7 +201,7 @@ def test_a_calibrated_run_has_its_own_identity(tmp_path):
 def test_a_tiny_physical_measurement_has_the_schema(tmp_path, monkeypatch):
     pytest.importorskip("mujoco")
     from test_physical_quick import write_tiny_table
-    from memoguard.sim.graph_calibration import CELL_FIELDS, measure_graph_parameters
+    from memoguard.sim.eval.graph_calibration import CELL_FIELDS, measure_graph_parameters
     cache = tmp_path / "cache"
     write_tiny_table(cache)
     monkeypatch.setenv("MEMOGUARD_CACHE", str(cache))
@@ -217,8 +217,8 @@ def test_a_tiny_physical_measurement_has_the_schema(tmp_path, monkeypatch):
     config = graph_world_config(table)
     assert config.crossing_success("none", "high") == table["cells"]["none"]["high"]["success_rate"]
     # the call cost is the physical world's own accounting: compute energy + hotel load over the latency
-    from memoguard.sim.graph_calibration import CALL_FIELDS
-    from memoguard.sim.physics_config import PhysicsConfig
+    from memoguard.sim.eval.graph_calibration import CALL_FIELDS
+    from memoguard.sim.physics.settings import PhysicsConfig
     call, physics, paper = table["fallback_call"], PhysicsConfig(), SimConfig()
     assert set(CALL_FIELDS) <= set(call) and call["charger"] == "Safe_WP"
     assert call["units"] == pytest.approx(
@@ -226,7 +226,7 @@ def test_a_tiny_physical_measurement_has_the_schema(tmp_path, monkeypatch):
     assert call["charger_units"] < 0 < call["units"] < SimConfig().reasoning_cost  # the pad out-charges the call
     assert config.reasoning_cost == call["units"] and config.charger_reasoning_cost == call["charger_units"]
     # confidence: crossings from the scenarios' start confidences, and none while standing still
-    from memoguard.sim.graph_calibration import CONFIDENCE_FIELDS, start_confidences
+    from memoguard.sim.eval.graph_calibration import CONFIDENCE_FIELDS, start_confidences
     for v in VISIBILITIES:
         row = table["confidence"][v]
         assert set(CONFIDENCE_FIELDS) <= set(row) and row["attempts"] == 2 and row["idle_steps"] == 4

@@ -4,8 +4,8 @@ from memoguard.actions import Action, Command
 from memoguard.config import DEFAULT, PAPER, SimConfig
 from memoguard.fallback import PlannerReasoner
 from memoguard.policies import Decision, Runtime, make_policy
-from memoguard.sim.graph_world import GraphWorld
-from memoguard.sim.runner import fallback_charge, run_episode
+from memoguard.sim.worlds.graph_world import GraphWorld
+from memoguard.sim.worlds.runner import fallback_charge, run_episode
 
 
 def _episode(scenario, policy, seed=1, profile=PAPER):
@@ -54,7 +54,7 @@ def test_paper_battery_is_uncapped_default_caps_at_100(golden_scenario):
 
 
 def test_blocked_edge_always_fails_but_costs(golden_scenario):
-    from memoguard.sim.traps import block_edges
+    from memoguard.sim.scenarios.traps import block_edges
     import random
     trap = block_edges(golden_scenario, random.Random(0))
     edge = next(e for e in trap.edges if e.obstacle == "blocked")
@@ -86,7 +86,7 @@ def test_fallback_calls_cost_one_unit(golden_scenario):
 
 def test_a_measured_call_cost_is_charged_instead_of_the_flat_unit(golden_scenario):
     from dataclasses import replace as _replace
-    from memoguard.sim.world_configs import GraphWorldConfig
+    from memoguard.sim.worlds.settings import GraphWorldConfig
     measured = _replace(GraphWorldConfig(), reasoning_cost=0.14, charger_reasoning_cost=-0.35)
     results = {}
     for node, battery in (("Hallway", 60.0), ("Safe_WP", 60.0), ("Base", 60.0)):
@@ -105,7 +105,7 @@ def test_a_measured_call_cost_is_charged_instead_of_the_flat_unit(golden_scenari
 
 def test_a_cheaper_call_leaves_an_always_reasoning_episode_more_battery(golden_scenario):
     from dataclasses import replace
-    from memoguard.sim.world_configs import GraphWorldConfig
+    from memoguard.sim.worlds.settings import GraphWorldConfig
     config = SimConfig()
     runtime = Runtime(config, DEFAULT, PlannerReasoner(config))
     runs = {}
@@ -122,7 +122,7 @@ def test_a_measured_idle_confidence_change_leaves_standing_steps_alone(golden_sc
     from dataclasses import replace
     from types import MappingProxyType
     from memoguard.config import VISIBILITIES
-    from memoguard.sim.world_configs import GraphWorldConfig
+    from memoguard.sim.worlds.settings import GraphWorldConfig
     still = replace(GraphWorldConfig(), idle_confidence_change=MappingProxyType({v: 0.0 for v in VISIBILITIES}))
     for config, idle_expected in ((GraphWorldConfig(), 0.05), (still, 0.0)):  # Base is a high-visibility node
         w = GraphWorld(SimConfig(), DEFAULT, config)
@@ -139,7 +139,7 @@ def test_a_measured_idle_confidence_change_leaves_standing_steps_alone(golden_sc
 def test_a_measured_crossing_localization_factor_replaces_the_papers(golden_scenario):
     from dataclasses import replace
     from types import MappingProxyType
-    from memoguard.sim.world_configs import GraphWorldConfig
+    from memoguard.sim.worlds.settings import GraphWorldConfig
     measured = replace(GraphWorldConfig(), crossing_localization_success=MappingProxyType(
         {"high": 1.0, "medium": 1.0, "low": 0.7}))
     probability = {}

@@ -11,11 +11,11 @@ from memoguard.config import SimConfig
 from memoguard.learning import updated_bank
 from memoguard.memory import MemoryBank
 from memoguard.records import trial_json
-from memoguard.sim.guard_calibration import _Counterfactual, calibrate_guard, points, split
-from memoguard.sim.online import evaluate_online
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
-from memoguard.sim.runner import run_episode, trial_seed
-from memoguard.sim.runspec import RunSpec, build_runtime, make_world
+from memoguard.sim.eval.guard_calibration import _Counterfactual, calibrate_guard, points, split
+from memoguard.sim.eval.online import evaluate_online
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.worlds.runner import run_episode, trial_seed
+from memoguard.sim.eval.runspec import RunSpec, build_runtime, make_world
 from memoguard.policies import make_policy
 
 

@@ -3,10 +3,10 @@ scenarios reproduces the paper's row, and does not depend on the memory bank."""
 
 import pytest
 
-from memoguard.sim.evaluate import evaluate
-from memoguard.sim.pipeline import make_traps
-from memoguard.sim.scenario import load_scenarios
-from memoguard.sim.runspec import RunSpec
+from memoguard.sim.eval.evaluate import evaluate
+from memoguard.sim.eval.pipeline import make_traps
+from memoguard.sim.scenarios.scenario import load_scenarios
+from memoguard.sim.eval.runspec import RunSpec
 
 from conftest import reference_path
 
@@ -36,7 +36,7 @@ def test_always_reasoning_reproduces_the_paper_row(reference_traps, tmp_path):
 
 
 def test_always_reasoning_ignores_the_bank(reference_traps, tmp_path):
-    from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank
+    from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank
     clean = load_scenarios([reference_path("filtered_scenarios", "clean_linear_corridor_0")])
     bank = tmp_path / "bank.json"
     build_bank(clean, NOMINAL_BANK_POLICIES, 2, 0, RunSpec(profile="paper"), progress=False).save(bank)

@@ -1,6 +1,6 @@
 """A fast physical-world smoke: PhysicalWorld behind the World interface, on a tiny calibration table.
 
-The physical world normally drives with the shipped energy fit (`sim.shipped_calibration`); this one
+The physical world normally drives with the shipped energy fit (`sim.physics.shipped_calibration`); this one
 is made to calibrate instead (no shipped fit), and its calibration finds a tiny table: six real MuJoCo
 drives of one corridor (Linear_Corridor's Base→Hallway at costs 2 and 4, clear, partially blocked and
 blocked), placed in a temporary $MEMOGUARD_CACHE under the model hash the world looks up. So the
@@ -16,7 +16,7 @@ import pytest
 
 from memoguard.actions import Action, Command
 from memoguard.config import DEFAULT, SimConfig
-from memoguard.sim.scenario import load_scenario
+from memoguard.sim.scenarios.scenario import load_scenario
 
 from conftest import fixture_path
 
@@ -28,11 +28,11 @@ OBSTACLE_STATES = ("none", "partial_blockage", "blocked")
 
 def _tiny_table() -> dict:
     """Calibration rows (the table's schema) from real drives of one corridor; no summary needed."""
-    from memoguard.sim.calibrate import uniform_scenario
-    from memoguard.sim.drive import drive_edge, start_sim
-    from memoguard.sim.energy_model import CrossingFeatures
-    from memoguard.sim.layout import LAYOUTS
-    from memoguard.sim.scene import build_scene
+    from memoguard.sim.physics.calibrate import uniform_scenario
+    from memoguard.sim.physics.drive import drive_edge, start_sim
+    from memoguard.sim.physics.energy_model import CrossingFeatures
+    from memoguard.sim.geometry.layout import LAYOUTS
+    from memoguard.sim.physics.scene import build_scene
     layout, rows = LAYOUTS["Linear_Corridor"], []
     for cost in COSTS:
         for obstacle in OBSTACLE_STATES:
@@ -49,8 +49,8 @@ def _tiny_table() -> dict:
 
 def write_tiny_table(cache) -> dict:
     """The tiny table, stored in `cache` (a $MEMOGUARD_CACHE) under the key the default physical world looks up."""
-    from memoguard.sim.calibrate import CAL_COSTS, calibration_layouts, model_hash
-    from memoguard.sim.world_configs import PhysicalWorldConfig
+    from memoguard.sim.physics.calibrate import CAL_COSTS, calibration_layouts, model_hash
+    from memoguard.sim.worlds.settings import PhysicalWorldConfig
     config = PhysicalWorldConfig()
     table = _tiny_table()
     key = model_hash(config.step.calibration_trials, config.step.calibration_seed, tuple(sorted(calibration_layouts())), CAL_COSTS,
@@ -63,14 +63,14 @@ def write_tiny_table(cache) -> dict:
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     """(world, table, cache dir): a PhysicalWorld whose calibration lookup finds the tiny table."""
-    from memoguard.sim.physical_world import PhysicalWorld
-    from memoguard.sim.world_configs import PhysicalWorldConfig
+    from memoguard.sim.worlds.physical_world import PhysicalWorld
+    from memoguard.sim.worlds.settings import PhysicalWorldConfig
     cache = tmp_path_factory.mktemp("memoguard_cache")
     config = PhysicalWorldConfig()
     table = write_tiny_table(cache)
     with pytest.MonkeyPatch.context() as mp:
         mp.setenv("MEMOGUARD_CACHE", str(cache))
-        mp.setattr("memoguard.sim.shipped_calibration.shipped", lambda: None)  # calibrate: find the tiny table
+        mp.setattr("memoguard.sim.physics.shipped_calibration.shipped", lambda: None)  # calibrate: find the tiny table
         world = PhysicalWorld(SimConfig(), DEFAULT, config)
     return world, table, cache
 
@@ -130,7 +130,7 @@ def test_a_missed_scan_is_repeated_once_before_the_inspection_fails(tiny, golden
     target = golden.target_node
     world.reset(golden.with_changes(start_node=target), 0)
     looks = []
-    monkeypatch.setattr("memoguard.sim.physical_world.detect_target", lambda *a: looks.append(a) or sees)
+    monkeypatch.setattr("memoguard.sim.worlds.physical_world.detect_target", lambda *a: looks.append(a) or sees)
     ex = _do(world, Action.INSPECT_TARGET, target)
     scans = 1 if sees else world.step_cfg.scan_attempts
     assert len(looks) == scans and ex.success == sees and ex.target_inspected == sees

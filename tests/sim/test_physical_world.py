@@ -10,7 +10,7 @@ from memoguard.fallback import PlannerReasoner
 from memoguard.fallback.base import FallbackResult
 from memoguard.policies import Decision, Runtime, make_policy
 from memoguard.records import trial_json
-from memoguard.sim.runner import fallback_charge, run_episode
+from memoguard.sim.worlds.runner import fallback_charge, run_episode
 
 pytest.importorskip("mujoco")
 
@@ -21,15 +21,15 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="module")
 def world():
-    from memoguard.sim.physical_world import PhysicalWorld
+    from memoguard.sim.worlds.physical_world import PhysicalWorld
     return PhysicalWorld(SimConfig(), DEFAULT)
 
 
 @pytest.fixture(scope="module")
 def linear():
     import random
-    from memoguard.sim.families import FAMILIES
-    from memoguard.sim.generate import generate_family
+    from memoguard.sim.scenarios.families import FAMILIES
+    from memoguard.sim.scenarios.generate import generate_family
     s = generate_family(FAMILIES["Linear_Corridor"], 1, random.Random(4))[0]
     nodes = tuple(replace(n, visibility="high") for n in s.nodes)
     edges = tuple(replace(e, obstacle="none") for e in s.edges)

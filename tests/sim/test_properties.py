@@ -8,17 +8,17 @@ from memoguard.actions import Action
 from memoguard.config import PROFILES, SimConfig
 from memoguard.policies import MEMORY_POLICIES, POLICIES, make_policy
 from memoguard.records import trial_json
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.graph_world import GraphWorld
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
-from memoguard.sim.runner import run_episode, trial_seed
-from memoguard.sim.runspec import RunSpec, build_runtime
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.worlds.graph_world import GraphWorld
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.worlds.runner import run_episode, trial_seed
+from memoguard.sim.eval.runspec import RunSpec, build_runtime
 
 
 @pytest.fixture(scope="module")
 def family_sets():
     import random
-    from memoguard.sim.generate import generate_family
+    from memoguard.sim.scenarios.generate import generate_family
     rng = random.Random(11)
     out = {}
     for name, fam in FAMILIES.items():

@@ -4,7 +4,7 @@ import pytest
 
 from memoguard.errors import MemoGuardError
 from memoguard.config import SimConfig
-from memoguard.sim.scenario import (ScenarioLayout, find_scenario_files, load_scenario, load_scenarios,
+from memoguard.sim.scenarios.scenario import (ScenarioLayout, find_scenario_files, load_scenario, load_scenarios,
                                    save_scenario, scenario_from_json)
 
 from conftest import FIXTURES, fixture_path, reference_available, reference_path
@@ -236,7 +236,7 @@ def test_the_layout_is_immutable_hashable_and_carried_through_changes(golden_sce
 def test_trap_variants_keep_the_layout_and_still_load(golden_scenario):
     import random
 
-    from memoguard.sim.traps import trap_variants
+    from memoguard.sim.scenarios.traps import trap_variants
     s = scenario_from_json(_with_layout(golden_scenario, _full_layout()))
     for variant in trap_variants(s, random.Random(0)):
         assert variant.layout == s.layout and variant.trap is not None

@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 
 from memoguard.errors import MemoGuardError
-from memoguard.sim.calibrate import uniform_scenario
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.layout import LAYOUTS, RoomShape, layout_from_json, layout_for
-from memoguard.sim.physics_config import PhysicsConfig
+from memoguard.sim.physics.calibrate import uniform_scenario
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.geometry.layout import LAYOUTS, RoomShape, layout_from_json, layout_for
+from memoguard.sim.physics.settings import PhysicsConfig
 
 CFG = PhysicsConfig()
-from memoguard.sim.robot import ROBOT_XML, build_robot_spec
-from memoguard.sim.scenario import load_scenario
-from memoguard.sim.scene import build_scene, export_scene_xml, trial_debris_rng
+from memoguard.sim.physics.robot import ROBOT_XML, build_robot_spec
+from memoguard.sim.scenarios.scenario import load_scenario
+from memoguard.sim.physics.scene import build_scene, export_scene_xml, trial_debris_rng
 
 from conftest import REFERENCE, fixture_path
 
@@ -62,7 +62,7 @@ def test_every_family_compiles(family, obstacle):
 
 
 def test_robot_asset_matches_the_code():
-    assert ROBOT_XML.read_text() == build_robot_spec().to_xml(), "run sim.robot.write_robot_xml()"
+    assert ROBOT_XML.read_text() == build_robot_spec().to_xml(), "run sim.physics.robot.write_robot_xml()"
     m = mujoco.MjModel.from_xml_path(str(ROBOT_XML))
     types = {mujoco.mjtSensor(t).name for t in m.sensor_type}
     assert {"mjSENS_JOINTPOS", "mjSENS_JOINTVEL", "mjSENS_GYRO", "mjSENS_RANGEFINDER"} <= types

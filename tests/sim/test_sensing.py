@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from memoguard.config import VISIBILITIES
-from memoguard.sim.sensing import (VisibilityField, detect_target, sense_landmarks, target_detection_probability,
+from memoguard.sim.physics.sensing import (VisibilityField, detect_target, sense_landmarks, target_detection_probability,
                          wheel_odometry, wrap_angle)
-from memoguard.sim.sensing_config import LocalizationConfig
+from memoguard.sim.physics.sensing_config import LocalizationConfig
 
 CFG = LocalizationConfig()
 

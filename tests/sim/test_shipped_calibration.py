@@ -5,10 +5,10 @@ import pytest
 pytest.importorskip("mujoco")
 
 from memoguard.config import DEFAULT, SimConfig
-from memoguard.sim import shipped_calibration as sc
-from memoguard.sim.calibrate import calibrate
-from memoguard.sim.energy_model import CrossingEnergyModel
-from memoguard.sim.world_configs import PhysicalWorldConfig
+from memoguard.sim.physics import shipped_calibration as sc
+from memoguard.sim.physics.calibrate import calibrate
+from memoguard.sim.physics.energy_model import CrossingEnergyModel
+from memoguard.sim.worlds.settings import PhysicalWorldConfig
 
 STEP = PhysicalWorldConfig().step
 
@@ -18,12 +18,12 @@ def test_the_shipped_fit_was_made_under_this_code():
     assert doc is not None, "models/energy_model.json is missing from the package"
     assert doc["model_hash"] == sc.plan_hash(STEP.calibration_trials, STEP.calibration_seed), (
         "the physics, scenes or driving code changed since models/energy_model.json was fitted: refresh it with "
-        "`python -m memoguard.sim.shipped_calibration models/energy_model.json` (one calibration, about 3 min)")
+        "`python -m memoguard.sim.physics.shipped_calibration models/energy_model.json` (one calibration, about 3 min)")
     assert (doc["trials"], doc["seed"]) == (STEP.calibration_trials, STEP.calibration_seed)
 
 
 def test_the_physical_world_drives_with_it_and_calibrates_nothing(tmp_path, monkeypatch):
-    from memoguard.sim.physical_world import PhysicalWorld
+    from memoguard.sim.worlds.physical_world import PhysicalWorld
     monkeypatch.setenv("MEMOGUARD_CACHE", str(tmp_path))
     world = PhysicalWorld(SimConfig(), DEFAULT, PhysicalWorldConfig())
     assert world.energy.coefficients == tuple(sc.shipped()["coefficients"])
@@ -41,7 +41,18 @@ def test_a_fit_made_under_other_code_is_not_used(monkeypatch):
     assert calibrated and model.coefficients != (9.0, 9.0, 9.0, 9.0)
 
 
+CROSS_PLATFORM_RTOL = 1e-3
+"""A fit made on another processor: its 1,080 crossings round differently in the last bits, which
+accumulates through contacts to ~1e-4 of a coefficient (measured between two x86-64 vendors), far
+below the model's own error (median 1.8 % on clear crossings)."""
+
+
 @pytest.mark.slow  # the full calibration (about 3 min; CI's other physical tests share its cache)
-def test_the_shipped_coefficients_are_exactly_the_fit_of_a_fresh_calibration():
+def test_the_shipped_coefficients_are_the_fit_of_a_fresh_calibration():
     table = calibrate(STEP.calibration_trials, STEP.calibration_seed)
-    assert CrossingEnergyModel.fit(table["edges"]).coefficients == tuple(sc.shipped()["coefficients"])
+    fresh = CrossingEnergyModel.fit(table["edges"]).coefficients
+    doc = sc.shipped()
+    if doc.get("platform") == sc.platform_key():
+        assert fresh == tuple(doc["coefficients"])
+    else:
+        assert fresh == pytest.approx(doc["coefficients"], rel=CROSS_PLATFORM_RTOL)

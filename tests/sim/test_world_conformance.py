@@ -17,11 +17,11 @@ from memoguard.policies import make_policy
 from memoguard.records import trial_json
 from memoguard.step import termination
 from memoguard.vocabulary import FailureReason, Termination
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.generate import generate_family
-from memoguard.sim.runner import run_episode
-from memoguard.sim.runspec import RunSpec, build_runtime, make_world
-from memoguard.sim.world import WORLDS, world_spec
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.scenarios.generate import generate_family
+from memoguard.sim.worlds.runner import run_episode
+from memoguard.sim.eval.runspec import RunSpec, build_runtime, make_world
+from memoguard.sim.worlds.world import WORLDS, world_spec
 
 POLICIES = ("always_reasoning", "follow_planner")
 

@@ -10,11 +10,11 @@ from pathlib import Path
 import pytest
 
 from memoguard.claims import Verdict
-from memoguard.sim.backends import LocalBackend
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.generate import generate_family
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
-from memoguard.sim.runspec import RunSpec
+from memoguard.sim.eval.backends import LocalBackend
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.scenarios.generate import generate_family
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
+from memoguard.sim.eval.runspec import RunSpec
 from memoguard.viz.check import (EXIT_FAILS, EXIT_HOLDS, EXIT_INCONCLUSIVE, Inconclusive, accepted_reuse_violation,
                                  check, choose_recordings)
 from memoguard.viz.check_report import junit_xml

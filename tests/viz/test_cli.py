@@ -95,8 +95,8 @@ def test_interrupted_eval_keeps_finished_trials(generated, tmp_path):
     ev = tmp_path / "eval"
     ev.mkdir()
     (ev / "results.jsonl").write_text("")  # the folder of this run, before its first trial ...
-    from memoguard.sim.manifest import MANIFEST, run_identity
-    from memoguard.sim.runspec import RunSpec
+    from memoguard.sim.eval.manifest import MANIFEST, run_identity
+    from memoguard.sim.eval.runspec import RunSpec
     from memoguard.atomic import write_json_atomic
     write_json_atomic(ev / MANIFEST, run_identity(RunSpec(), ("always_reasoning",), 1, 0).to_json())
     (ev / "results.jsonl").write_text('{"key": "x|always_reasoning|0|graph|default", "scenario_id": "x", '

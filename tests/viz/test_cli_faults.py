@@ -68,9 +68,9 @@ def unwritable(tmp_path) -> Path:
 
 @pytest.fixture
 def bank(tmp_path_factory) -> Path:
-    from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank
-    from memoguard.sim.runspec import RunSpec
-    from memoguard.sim.scenario import load_scenario
+    from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank
+    from memoguard.sim.eval.runspec import RunSpec
+    from memoguard.sim.scenarios.scenario import load_scenario
     path = tmp_path_factory.mktemp("bank") / "bank.json"
     build_bank([load_scenario(GOLDEN)], NOMINAL_BANK_POLICIES, 2, 0, RunSpec(), progress=False).save(path)
     return path
@@ -209,7 +209,7 @@ def test_summaries_count_only_the_trials_the_command_asked_for(capsys, tmp_path)
 
 # --- 3. a full disk -----------------------------------------------------------------------------------
 def test_disk_full_on_append_is_one_line_and_keeps_every_finished_trial(capsys, tmp_path, monkeypatch):
-    from memoguard.sim import evaluate as evaluate_module
+    from memoguard.sim.eval import evaluate as evaluate_module
     real_open = open
 
     class FullDisk:
@@ -286,7 +286,7 @@ def silent_port():
 @pytest.mark.parametrize("kind", ["nothing listening", "silent port", "ray client, nothing listening"])
 def test_an_unreachable_ray_address_fails_within_30_s_in_one_line(tmp_path, kind, request):
     pytest.importorskip("ray")
-    from memoguard.sim.backends import RAY_PROBE_TIMEOUT_S
+    from memoguard.sim.eval.backends import RAY_PROBE_TIMEOUT_S
     address = {"nothing listening": "127.0.0.1:1", "ray client, nothing listening": "ray://127.0.0.1:1"}.get(kind)
     address = address or request.getfixturevalue("silent_port")
     started = time.monotonic()
@@ -298,8 +298,8 @@ def test_an_unreachable_ray_address_fails_within_30_s_in_one_line(tmp_path, kind
 
 
 def test_workers_are_capped_at_the_trials_and_warned_above_the_cpus(capsys, tmp_path, monkeypatch):
-    from memoguard.sim import backends
-    from memoguard.sim.backends import LocalBackend, fit_workers
+    from memoguard.sim.eval import backends
+    from memoguard.sim.eval.backends import LocalBackend, fit_workers
     assert fit_workers(LocalBackend(1000), 60).workers == 60 and fit_workers(LocalBackend(2), 60).workers == 2
     opened = []
     real = backends.LocalBackend.open
@@ -399,8 +399,8 @@ def test_ctrl_c_mentions_results_only_for_eval(capsys, tmp_path, monkeypatch):
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("memoguard.sim.scene.export_scene_xml", interrupted)
-    monkeypatch.setattr("memoguard.sim.evaluate.evaluate", interrupted)
+    monkeypatch.setattr("memoguard.sim.physics.scene.export_scene_xml", interrupted)
+    monkeypatch.setattr("memoguard.sim.eval.evaluate.evaluate", interrupted)
     code, _, err = run(capsys, "scene", GOLDEN, "--out", tmp_path / "s.xml")
     assert code == 130 and err.strip() == "memoguard: interrupted"
     code, _, err = run(capsys, *_eval(tmp_path / "e"))

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from memoguard.sim.graph_world import GraphWorld
-from memoguard.sim.world import WORLDS, WorldSpec
+from memoguard.sim.worlds.graph_world import GraphWorld
+from memoguard.sim.worlds.world import WORLDS, WorldSpec
 from memoguard.viz.cli import main
 from memoguard.viz.compare import METRICS, compare, compare_folders, render_markdown, run_from_lines
 

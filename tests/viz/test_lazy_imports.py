@@ -8,9 +8,9 @@ import subprocess
 import sys
 
 from conftest import fixture_path
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank
-from memoguard.sim.runspec import RunSpec
-from memoguard.sim.scenario import load_scenario
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank
+from memoguard.sim.eval.runspec import RunSpec
+from memoguard.sim.scenarios.scenario import load_scenario
 
 PHYSICAL_STACK = ("mujoco", "rerun", "scipy", "filterpy")
 

@@ -13,10 +13,10 @@ import pytest
 
 pytestmark = pytest.mark.slow  # a 12-trial physical evaluation in a subprocess, plus the full calibration
 
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.generate import generate_family
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
-from memoguard.sim.runspec import RunSpec
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.scenarios.generate import generate_family
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
+from memoguard.sim.eval.runspec import RunSpec
 
 ROOT = Path(__file__).resolve().parents[2]
 ARTIFACTS = ROOT / "ci_artifacts" / "physical_smoke"

@@ -20,20 +20,20 @@ from memoguard.config import Profile, SimConfig, profile_named
 from memoguard.graph import Edge, Node, TopoGraph
 from memoguard.policies import make_policy
 from memoguard.records import PhysicsTrace
-from memoguard.sim.families import FAMILIES
-from memoguard.sim.generate import generate_family
-from memoguard.sim.graph_world import GraphWorld
-from memoguard.sim.layout import layout_for
-from memoguard.sim.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
-from memoguard.sim.runner import run_episode
-from memoguard.sim.scenario import save_scenario
-from memoguard.sim.runspec import RunSpec, build_runtime
+from memoguard.sim.scenarios.families import FAMILIES
+from memoguard.sim.scenarios.generate import generate_family
+from memoguard.sim.worlds.graph_world import GraphWorld
+from memoguard.sim.geometry.layout import layout_for
+from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
+from memoguard.sim.worlds.runner import run_episode
+from memoguard.sim.scenarios.scenario import save_scenario
+from memoguard.sim.eval.runspec import RunSpec, build_runtime
 from memoguard.viz import recording as R
 from memoguard.viz.recording import (TrialRecorder, covariance_ellipses, decision_markdown, decision_text,
                                      direction_arrow, node_positions, run_ends, thin)
 from memoguard.records import PhysicsSamples
-from memoguard.sim.physics_config import PhysicsConfig
-from memoguard.sim.static_scene import OrientedBox, StaticScene
+from memoguard.sim.physics.settings import PhysicsConfig
+from memoguard.sim.physics.static_scene import OrientedBox, StaticScene
 
 ROOT = Path(__file__).resolve().parents[2]
 RERUN = Path(sys.executable).with_name("rerun")
@@ -364,7 +364,7 @@ def test_a_trial_killed_mid_run_leaves_a_verifiable_recording(tmp_path, scenario
     assert texts(entities[R.TRIAL])[-1] == f"trial aborted: RuntimeError: {who} failed at step 3"
 
 
-# --- physical entities (a stand-in world until sim/physical_world.py exists) ---------------------
+# --- physical entities (a stand-in world until sim/worlds/physical_world.py exists) ---------------------
 @dataclass(frozen=True)
 class _TraceWithSamples(PhysicsTrace):
     samples: PhysicsSamples | None = None

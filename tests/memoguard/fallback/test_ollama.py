@@ -345,9 +345,9 @@ def test_check_server_unreachable():
 def run_trial(reasoner):
     from memoguard.config import DEFAULT
     from memoguard.policies import Runtime, make_policy
-    from memoguard.sim.graph_world import GraphWorld
-    from memoguard.sim.runner import run_episode
-    from memoguard.sim.scenario import Scenario
+    from memoguard.sim.worlds.graph_world import GraphWorld
+    from memoguard.sim.worlds.runner import run_episode
+    from memoguard.sim.scenarios.scenario import Scenario
 
     graph = corridor_graph()
     scenario = Scenario("corridor", "Inspect Corridor_C.", "Base", 70.0, 0.75, "Corridor_C", ("Corridor_A",),

@@ -1,0 +1,481 @@
+"""A scenario becomes a MuJoCo scene: corridors, rooms, markers, beacons and physical edge states.
+
+The scenario's layout (`sim.geometry.placement`: drawn for the paper families, generated for any other
+topology) gives the geometry; the scenario's edges give each corridor its physics:
+`battery_cost` sets the corridor's terrain resistance (sized by `PhysicsConfig.terrain_force_n`),
+`partial_blockage` scatters askew debris boxes the robot must weave around, each in an apron of
+rougher rubble, `blocked` puts a barrier across the corridor. The scene is built with `mujoco.MjSpec` on top of the robot spec, so
+`spec.to_xml()` opens in MuJoCo's viewer. Terrain resistance is not a contact property (MuJoCo's
+rolling friction would share the wheels' friction cone): it is a Coulomb torque on the wheel joints
+that the drive loop sets from the patch under the robot (`Scene.terrain_patch_at`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from memoguard.atomic import write_text_atomic
+from memoguard.errors import MemoGuardError
+from memoguard.sim.geometry.layout import Corridor, Layout, RoomShape
+from memoguard.sim.physics.settings import PhysicsConfig, physics_or_default
+from memoguard.sim.geometry.placement import layout_of
+from memoguard.sim.physics.robot import RobotHandles, build_robot_spec
+from memoguard.sim.scenarios.scenario import Scenario
+from memoguard.sim.physics.sensing import ROUNDING_M
+from memoguard.sim.physics.static_scene import Segment
+from memoguard.vocabulary import Obstacle, Visibility
+
+VISIBILITY_RGBA = {Visibility.HIGH: [0.2, 0.75, 0.3, 1.0], Visibility.LOW: [0.9, 0.75, 0.2, 1.0],
+                   Visibility.NEAR_ZERO: [0.85, 0.25, 0.2, 1.0]}
+PAD_RGBA = [0.2, 0.4, 0.95, 1.0]
+WALL_RGBA = [0.62, 0.62, 0.66, 1.0]
+DEBRIS_RGBA = [0.55, 0.35, 0.2, 1.0]
+BARRIER_RGBA = [0.8, 0.1, 0.1, 1.0]
+RUBBLE_RGBA = [0.45, 0.33, 0.22, 1.0]
+ROOM_PANEL_MAX_RAD = math.radians(15.0)
+"""A circular room's wall is a ring of flat panels, none spanning more than this: at the largest room
+(2.9 m) a panel's middle bows in by < 3 cm, far below the controller's wall tolerance."""
+
+
+@dataclass(frozen=True)
+class TerrainPatch:
+    """A stretch of one corridor's floor between its rooms, with the extra rolling resistance it imposes.
+
+    A rectangle in the corridor's own frame (corridors run at any heading): distances `s_lo`..`s_hi`
+    from `origin` (node a's centre) along `direction`, and up to `half_width` either side.
+    """
+
+    edge: frozenset[str]
+    origin: tuple[float, float]
+    direction: tuple[float, float]
+    s_lo: float
+    s_hi: float
+    half_width: float
+    force_n: float
+
+    def contains(self, x: float, y: float) -> bool:
+        dx, dy = x - self.origin[0], y - self.origin[1]
+        s = dx * self.direction[0] + dy * self.direction[1]
+        d = dy * self.direction[0] - dx * self.direction[1]
+        return self.s_lo <= s <= self.s_hi and -self.half_width <= d <= self.half_width
+
+    def clearance(self, x: float, y: float) -> float:
+        """Distance from (x, y) to the patch (0 inside)."""
+        dx, dy = x - self.origin[0], y - self.origin[1]
+        s = dx * self.direction[0] + dy * self.direction[1]
+        d = dy * self.direction[0] - dx * self.direction[1]
+        return math.hypot(max(self.s_lo - s, 0.0, s - self.s_hi), max(abs(d) - self.half_width, 0.0)) / math.hypot(
+            *self.direction)
+
+    def corners(self) -> tuple[tuple[float, float], ...]:
+        """The four corners in world coordinates (for drawing)."""
+        (ox, oy), (ex, ey), w = self.origin, self.direction, self.half_width
+        return tuple((ox + s * ex - d * ey, oy + s * ey + d * ex)
+                     for s, d in ((self.s_lo, -w), (self.s_hi, -w), (self.s_hi, w), (self.s_lo, w)))
+
+
+@dataclass(frozen=True)
+class Box:
+    """A static obstacle as placed in the scene, for logging and tests."""
+
+    kind: str
+    """debris or barrier"""
+    edge: frozenset[str]
+    center: tuple[float, float]
+    half_size: tuple[float, float]
+    yaw: float
+
+
+NEAR_SLACK_M = 0.5
+"""`FaceMap.near` screens all faces only after the sensor has moved `NEAR_SLACK_M / 2` (L1); in between
+only the faces within `NEAR_SLACK_M` of the reach at the last screening can change side."""
+
+
+class FaceMap:
+    """`Scene.wall_faces` laid out for the drive loop's wall matcher, which reads it every control tick:
+    the faces near the sensor, and each face's start point, direction and unit normal."""
+
+    def __init__(self, faces: np.ndarray):
+        self.x = np.ascontiguousarray(faces[:, :, 0])
+        self.y = np.ascontiguousarray(faces[:, :, 1])
+        ab = faces[:, 1] - faces[:, 0]
+        self.table = np.column_stack((faces[:, 0], ab))
+        """(M, 4): start point a, direction ab (to the end point)."""
+        self.lines: list[tuple[tuple[float, float], tuple[float, float]]] = []
+        """Per face: (a, unit normal), the `WallObservation` line of a beam matched to it."""
+        for (ax, ay), (abx, aby) in zip(faces[:, 0].tolist(), ab.tolist()):
+            length = math.hypot(abx, aby)
+            self.lines.append(((ax, ay), (-aby / length, abx / length)))
+        self._screen: tuple[float, float, float] | None = None
+        self._inside: list[int] = []
+        self._border: list[tuple[int, float, float, float, float, float]] = []
+        self._sides: list[bool] | None = None
+        self._near: list[int] = []
+        self._rows = self.table[:0]
+
+    def near(self, px: float, py: float, reach: float) -> tuple[list[int], np.ndarray]:
+        """(indices ascending, their `table` rows) of the faces with min |x - px| + min |y - py| < `reach`
+        over their two ends.
+
+        That distance changes by at most the L1 distance the point moved, so until it has moved
+        `NEAR_SLACK_M / 2` from the last screening, faces that were within `reach - NEAR_SLACK_M` are
+        near and faces beyond `reach + NEAR_SLACK_M` are not; a face in between keeps its side while
+        its margin to `reach` exceeds the distance moved, else it gets the exact test (the same floats
+        as screening all faces)."""
+        screen = self._screen
+        if screen is None or screen[2] != reach or abs(px - screen[0]) + abs(py - screen[1]) > NEAR_SLACK_M / 2:
+            dist = (np.abs(self.x - px).min(axis=1) + np.abs(self.y - py).min(axis=1)).tolist()
+            self._inside = [i for i, g in enumerate(dist) if g < reach - NEAR_SLACK_M]
+            self._border = [(i, *self.x[i].tolist(), *self.y[i].tolist(), g) for i, g in enumerate(dist)
+                            if reach - NEAR_SLACK_M <= g < reach + NEAR_SLACK_M]
+            self._screen, screen, self._sides = (px, py, reach), (px, py, reach), None
+        moved = abs(px - screen[0]) + abs(py - screen[1]) + ROUNDING_M
+        sides = [g < reach if abs(g - reach) > moved else
+                 min(abs(x0 - px), abs(x1 - px)) + min(abs(y0 - py), abs(y1 - py)) < reach
+                 for _, x0, x1, y0, y1, g in self._border]
+        if sides != self._sides:
+            self._sides = sides
+            self._near = sorted(self._inside + [f[0] for f, inside in zip(self._border, sides) if inside])
+            self._rows = self.table[self._near]
+        return self._near, self._rows
+
+
+@dataclass(frozen=True)
+class Scene:
+    scenario: Scenario
+    layout: Layout
+    spec: mujoco.MjSpec
+    model: mujoco.MjModel
+    """Compiled once; the drive loop updates only the wheel frictionloss (the terrain under the robot)."""
+    handles: RobotHandles
+    terrain: tuple[TerrainPatch, ...]
+    """Non-overlapping floor patches tiling every corridor between its rooms (rubble aprons are
+    patches of their own)."""
+    obstacles: tuple[Box, ...]
+    walls: tuple[Segment, ...]
+    """Every wall panel's centre line, for drawing the map."""
+    cfg: PhysicsConfig
+    wall_faces: np.ndarray = field(init=False, repr=False, compare=False)
+    """(M, 2, 2): both faces of every wall panel as segments — the map a rangefinder beam is matched
+    against for localization (`drive.py`)."""
+    face_map: FaceMap = field(init=False, repr=False, compare=False)
+    """`wall_faces` as the wall matcher reads them."""
+
+    def __post_init__(self) -> None:
+        faces = []
+        half = self.cfg.wall_thickness_m / 2
+        for (x0, y0), (x1, y1) in self.walls:
+            length = math.hypot(x1 - x0, y1 - y0)
+            nx, ny = -(y1 - y0) / length * half, (x1 - x0) / length * half
+            faces += [((x0 + nx, y0 + ny), (x1 + nx, y1 + ny)), ((x0 - nx, y0 - ny), (x1 - nx, y1 - ny))]
+        object.__setattr__(self, "wall_faces", np.array(faces, float).reshape(-1, 2, 2))
+        object.__setattr__(self, "face_map", FaceMap(self.wall_faces))
+
+    def node_position(self, node: str) -> tuple[float, float]:
+        try:
+            return self.layout.positions[node]
+        except KeyError:
+            raise MemoGuardError(f"{self.layout.family}: unknown node {node!r}") from None
+
+    def corridor(self, u: str, v: str) -> Corridor:
+        return self.layout.corridor(u, v)
+
+    def terrain_patch_at(self, x: float, y: float) -> TerrainPatch | None:
+        """The corridor floor under (x, y); None in a room (smooth floor)."""
+        for patch in self.terrain:
+            if patch.contains(x, y):
+                return patch
+        return None
+
+    def on_charging_pad(self, x: float, y: float) -> bool:
+        charger = self.layout.charger
+        return charger is not None and math.dist((x, y), self.layout.positions[charger]) <= self.cfg.marker_radius_m
+
+    def to_xml(self) -> str:
+        return self.spec.to_xml()
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+
+
+class _Builder:
+    """Adds the static world to a robot spec; one instance per scene."""
+
+    def __init__(self, spec: mujoco.MjSpec, cfg: PhysicsConfig):
+        self.spec, self.cfg, self.world = spec, cfg, spec.worldbody
+        self.count = 0
+        self.walls: list[Segment] = []
+
+    def box(self, name: str, center: tuple[float, float], half: tuple[float, float], height: float,
+            rgba: list[float], yaw: float = 0.0, solid: bool = True, z0: float = 0.0) -> None:
+        self.world.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=[half[0], half[1], height / 2],
+                            pos=[center[0], center[1], z0 + height / 2], quat=_yaw_quat(yaw), rgba=rgba,
+                            contype=1 if solid else 0, conaffinity=1 if solid else 0, group=0 if solid else 1)
+
+    def floor_patch(self, name: str, patch: TerrainPatch, rgba: list[float]) -> None:
+        """A visual-only decal showing a terrain patch (its resistance lives in `Scene.terrain`)."""
+        s_mid = (patch.s_lo + patch.s_hi) / 2
+        (ox, oy), (ex, ey) = patch.origin, patch.direction
+        self.segment_box(name, (ox + s_mid * ex, oy + s_mid * ey), patch.direction, (patch.s_hi - patch.s_lo) / 2,
+                         patch.half_width, 0.001, rgba, solid=False, z0=0.0005)
+
+    def segment_box(self, name: str, center: tuple[float, float], direction: tuple[float, float], half_length: float,
+                    half_across: float, height: float, rgba: list[float], solid: bool = True, z0: float = 0.0) -> None:
+        """A box `half_length` along `direction` and `half_across` across it."""
+        half, yaw = _oriented(direction, half_length, half_across)
+        self.box(name, center, half, height, rgba, yaw=yaw, solid=solid, z0=z0)
+
+    def wall(self, center: tuple[float, float], half: tuple[float, float], yaw: float = 0.0) -> None:
+        """A wall panel; its centre line is kept for drawing (`Scene.walls`)."""
+        self.count += 1
+        self.box(f"wall/{self.count}", center, half, self.cfg.wall_height_m, WALL_RGBA, yaw)
+        along = yaw if half[0] >= half[1] else yaw + math.pi / 2
+        hl = max(half)
+        dx, dy = hl * math.cos(along), hl * math.sin(along)
+        self.walls.append(((center[0] - dx, center[1] - dy), (center[0] + dx, center[1] + dy)))
+
+    def square_room_walls(self, layout: Layout, node: str) -> None:
+        """Four walls around a drawn layout's square room, each with a doorway where a corridor leaves."""
+        x, y = layout.positions[node]
+        half, t = layout.room_radius(node), self.cfg.wall_thickness_m
+        doors = {layout.side_of(node, c): c.width_m for c in layout.corridors if node in c.key}
+        for side in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            off = half + t / 2
+            cx, cy = x + side[0] * off, y + side[1] * off
+            spans = [(-(half + t), half + t)]
+            if side in doors:
+                w = doors[side] / 2
+                spans = [(-(half + t), -w), (w, half + t)]
+            for lo, hi in spans:
+                mid, hl = (lo + hi) / 2, (hi - lo) / 2
+                if side[0]:
+                    self.wall((cx, cy + mid), (t / 2, hl))
+                else:
+                    self.wall((cx + mid, cy), (hl, t / 2))
+
+    def circular_room_walls(self, layout: Layout, node: str) -> None:
+        """A ring of flat panels around a generated layout's circular room, open where each corridor
+        arrives: the doorway spans the corridor's free width, the corridor's own walls close the rest."""
+        (x, y), r, t = layout.positions[node], layout.room_radius(node), self.cfg.wall_thickness_m
+        doors = sorted((math.atan2(far[1] - y, far[0] - x), math.asin(min(1.0, c.width_m / 2 / r)))
+                       for c in layout.corridors if node in c.key for far in (c.ends_from(node)[1],))
+        arcs = [(h + a, h_next - a_next + (2 * math.pi if k == len(doors) - 1 else 0.0))
+                for k, ((h, a), (h_next, a_next)) in enumerate(zip(doors, doors[1:] + doors[:1]))]
+        if not doors:
+            arcs = [(0.0, 2 * math.pi)]
+        for lo, hi in arcs:
+            count = max(1, math.ceil((hi - lo) / ROOM_PANEL_MAX_RAD))
+            step = (hi - lo) / count
+            for k in range(count):
+                mid = lo + (k + 0.5) * step
+                self.wall((x + (r + t / 2) * math.cos(mid), y + (r + t / 2) * math.sin(mid)),
+                          (r * math.tan(step / 2), t / 2), yaw=mid + math.pi / 2)  # inner corners meet
+
+    def corridor_walls(self, layout: Layout, c: Corridor) -> None:
+        """Both side walls, from room wall to room wall (into a circular room's ring, so no gap is left)."""
+        p0, e, n = _frame(c)
+        t, off = self.cfg.wall_thickness_m, c.width_m / 2 + self.cfg.wall_thickness_m / 2
+        if layout.room_shape == RoomShape.SQUARE:
+            lo, hi = layout.corridor_span(c, c.a)
+        else:
+            ra, rb = layout.room_radius(c.a), layout.room_radius(c.b)
+            lo = math.sqrt(max(0.0, ra ** 2 - (c.width_m / 2 + t) ** 2))
+            hi = c.length_m - math.sqrt(max(0.0, rb ** 2 - (c.width_m / 2 + t) ** 2))
+        mid = p0 + (lo + hi) / 2 * e
+        # upper / right wall first: the geom order drawn layouts always had, so they simulate bit for bit
+        half, yaw = _oriented((float(e[0]), float(e[1])), (hi - lo) / 2, t / 2)
+        for centre in sorted((mid + off * n, mid - off * n), key=lambda p: -(p[0] + p[1])):
+            self.wall((float(centre[0]), float(centre[1])), half, yaw)
+
+
+def _oriented(direction: tuple[float, float], half_length: float,
+              half_across: float) -> tuple[tuple[float, float], float]:
+    """(box half sizes, yaw) of a box lying along `direction`; axis-aligned directions get an unrotated
+    box, so drawn layouts compile to exactly the geometry they always had."""
+    ex, ey = direction
+    if ey == 0.0:
+        return (half_length, half_across), 0.0
+    if ex == 0.0:
+        return (half_across, half_length), 0.0
+    return (half_length, half_across), math.atan2(ey, ex)
+
+
+def _frame(c: Corridor) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Origin (node a), unit direction a->b and left normal of a corridor."""
+    p0, p1 = np.array(c.start), np.array(c.end)
+    e = (p1 - p0) / np.linalg.norm(p1 - p0)
+    return p0, e, np.array([-e[1], e[0]])
+
+
+def _debris(c: Corridor, layout: Layout, cfg: PhysicsConfig,
+            rng: np.random.Generator) -> list[tuple[Box, float, float]]:
+    """Askew pieces against the walls, each leaving a passable gap by construction: (box, s along c, half length).
+
+    A piece's free gap — measured at its narrowest, the skewed corner included — is drawn from
+    `debris_gap_m`, whose floor is what the weaving planner needs plus a margin, so a partial blockage
+    is passable as the scenario format says. Consecutive pieces go on opposite walls only when the free
+    length between them holds the planner's S-bend from one gap to the other; otherwise on the same wall.
+    """
+    p0, e, n = _frame(c)
+    lo, hi = layout.corridor_span(c, c.a)
+    start, stop = lo + cfg.debris_end_clearance_m, hi - cfg.debris_end_clearance_m
+    count = int(rng.integers(cfg.debris_count[0], cfg.debris_count[1] + 1))
+    lengths = rng.uniform(*cfg.debris_length_m, size=count)
+    slack = stop - start - float(lengths.sum()) - (count - 1) * cfg.debris_min_spacing_m
+    while slack < 0 and count > 1:  # a short corridor holds fewer pieces
+        count -= 1
+        lengths = lengths[:count]
+        slack = stop - start - float(lengths.sum()) - (count - 1) * cfg.debris_min_spacing_m
+    offsets = np.sort(rng.uniform(0.0, max(slack, 0.0), size=count))
+    yaw0 = math.atan2(e[1], e[0])
+    robot_length = 2 * cfg.chassis_half_m[0] + 2 * cfg.obstacle_margin_m
+    pieces: list[tuple[Box, float, float]] = []
+    side, prev_end, prev_centre = (1.0 if rng.random() < 0.5 else -1.0), -math.inf, 0.0
+    for k in range(count):
+        hl = float(lengths[k]) / 2
+        s_k = start + offsets[k] + float(lengths[:k].sum()) + k * cfg.debris_min_spacing_m + hl
+        gap = float(rng.uniform(*cfg.debris_gap_m))
+        skew = math.radians(float(rng.uniform(-cfg.debris_yaw_deg, cfg.debris_yaw_deg)))
+        across = max((c.width_m - gap) / 2, cfg.wall_thickness_m / 2)  # half the width the piece may take
+        hd = (across - hl * abs(math.sin(skew))) / math.cos(skew)
+        if hd < cfg.wall_thickness_m / 2:  # too askew for so shallow a piece: lay it straighter
+            skew = math.copysign(math.asin(min(1.0, max(0.0, across - cfg.wall_thickness_m / 2) / hl)), skew)
+            hd = cfg.wall_thickness_m / 2
+        gap_centre = -side * across  # lateral centre of the free gap, were the piece on `side`
+        flip = 1.0 if rng.random() < 0.5 else -1.0
+        if flip < 0 and (s_k - hl - prev_end) >= 2 * abs(-gap_centre - prev_centre) + robot_length:
+            side, gap_centre = -side, -gap_centre  # room for the S-bend: the other wall
+        prev_end, prev_centre = s_k + hl, gap_centre
+        center = p0 + s_k * e + side * (c.width_m / 2 - across) * n
+        box = Box("debris", c.key, (float(center[0]), float(center[1])), (hl, hd), yaw0 + skew)
+        pieces.append((box, s_k, hl))
+    return pieces
+
+
+def _patch(c: Corridor, s_lo: float, s_hi: float, force_n: float) -> TerrainPatch:
+    """The corridor's floor between distances s_lo and s_hi from node a."""
+    p0, e, _ = _frame(c)
+    return TerrainPatch(c.key, (float(p0[0]), float(p0[1])), (float(e[0]), float(e[1])), s_lo, s_hi,
+                        c.width_m / 2, force_n)
+
+
+def _barrier(c: Corridor, layout: Layout, cfg: PhysicsConfig) -> Box:
+    p0, e, _ = _frame(c)
+    center = p0 + 0.5 * sum(layout.corridor_span(c, c.a)) * e  # the middle of the corridor proper
+    return Box("barrier", c.key, (float(center[0]), float(center[1])),
+               (cfg.barrier_thickness_m / 2, c.width_m / 2 + cfg.wall_thickness_m), math.atan2(e[1], e[0]))
+
+
+def _terrain_rgba(force_n: float, cfg: PhysicsConfig) -> list[float]:
+    """Smooth concrete grey towards rubble brown with the corridor's resistance."""
+    k = min(1.0, force_n / (7 * cfg.joules_per_unit))
+    return [0.55 + 0.1 * k, 0.55 - 0.2 * k, 0.55 - 0.35 * k, 1.0]
+
+
+def _check_topology(scenario: Scenario, layout: Layout) -> None:
+    nodes, edges = {n.id for n in scenario.nodes}, {e.key for e in scenario.edges}
+    if nodes != set(layout.positions) or edges != {c.key for c in layout.corridors}:
+        raise MemoGuardError(f"{scenario.id}: its topology is not the {layout.family} layout's")
+
+
+def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
+                cfg: PhysicsConfig | None = None, layout: Layout | None = None) -> Scene:
+    """Compile the scene of `scenario` on `layout` (default: `sim.geometry.placement.layout_of(scenario)`);
+    `rng` (default seed 0) places the debris."""
+    cfg = physics_or_default(cfg)
+    rng = rng if rng is not None else np.random.default_rng(0)
+    if layout is None:
+        layout = layout_of(scenario)
+    else:
+        _check_topology(scenario, layout)
+    spec = build_robot_spec(cfg)
+    spec.modelname = f"memoguard_{scenario.id}"
+    b = _Builder(spec, cfg)
+    xs = [p[0] for p in layout.positions.values()]
+    ys = [p[1] for p in layout.positions.values()]
+    margin = 2 * max(layout.room_radius_m.values()) + cfg.floor_margin_m
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE,
+                            pos=[(min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2, 0.0],
+                            size=[(max(xs) - min(xs)) / 2 + margin, (max(ys) - min(ys)) / 2 + margin, 0.1],
+                            rgba=[0.5, 0.5, 0.52, 1.0])
+    spec.worldbody.add_light(name="sun", pos=[(min(xs) + max(xs)) / 2, (min(ys) + max(ys)) / 2, 15.0],
+                             dir=[0.0, 0.0, -1.0], type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL)
+    visibility = {n.id: n.visibility for n in scenario.nodes}
+    for node, (x, y) in layout.positions.items():
+        if layout.room_shape == RoomShape.SQUARE:
+            b.square_room_walls(layout, node)
+        else:
+            b.circular_room_walls(layout, node)
+        spec.worldbody.add_geom(name=f"node/{node}", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                                size=[cfg.marker_radius_m, 0.001, 0], pos=[x, y, 0.002],
+                                rgba=PAD_RGBA if node == layout.charger else VISIBILITY_RGBA[visibility[node]],
+                                contype=0, conaffinity=0, group=1)
+    edges = {e.key: e for e in scenario.edges}
+    terrain, obstacles = [], []
+    floor_n = cfg.floor_rolling_coeff * cfg.robot_mass_kg * cfg.gravity
+    for c in layout.corridors:
+        b.corridor_walls(layout, c)
+        edge = edges[c.key]
+        force = cfg.terrain_force_n(edge.battery_cost, c.length_m, layout.terrain_length_m(c))
+        name = f"{c.a}--{c.b}"
+        start, end = layout.corridor_span(c, c.a)
+        aprons: list[tuple[float, float]] = []
+        if edge.obstacle == Obstacle.PARTIAL:
+            for k, (box, s_k, hl) in enumerate(_debris(c, layout, cfg, rng)):
+                b.box(f"debris/{name}/{k}", box.center, box.half_size, cfg.debris_height_m, DEBRIS_RGBA, box.yaw)
+                obstacles.append(box)
+                aprons.append((max(start, s_k - hl - cfg.rubble_apron_m), min(end, s_k + hl + cfg.rubble_apron_m)))
+        elif edge.obstacle == Obstacle.BLOCKED:
+            box = _barrier(c, layout, cfg)
+            b.box(f"barrier/{name}", box.center, box.half_size, cfg.wall_height_m, BARRIER_RGBA, box.yaw)
+            obstacles.append(box)
+        rubble_force = cfg.rubble_factor * force + (cfg.rubble_factor - 1) * floor_n
+        s = start
+        for k, (lo, hi) in enumerate(aprons + [(end, end)]):
+            if lo > s:  # smooth corridor floor up to the next apron
+                terrain.append(_patch(c, s, lo, force))
+                b.floor_patch(f"terrain/{name}/{k}", terrain[-1], _terrain_rgba(force, cfg))
+            if hi > max(lo, s):
+                terrain.append(_patch(c, max(lo, s), hi, rubble_force))
+                b.floor_patch(f"rubble/{name}/{k}", terrain[-1], RUBBLE_RGBA)
+            s = max(s, hi)
+    for k, (x, y) in enumerate(layout.beacons):
+        spec.worldbody.add_geom(name=f"beacon/{k}", type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                                size=[cfg.beacon_radius_m, 0, 0], pos=[x, y, cfg.beacon_height_m],
+                                rgba=[1.0, 1.0, 1.0, 1.0], contype=0, conaffinity=0, group=1)
+    try:
+        model = spec.compile()
+    except ValueError as err:
+        raise MemoGuardError(f"{scenario.id}: scene does not compile ({err})") from None
+    return Scene(scenario=scenario, layout=layout, spec=spec, model=model, handles=RobotHandles.resolve(model, cfg),
+                 terrain=tuple(terrain), obstacles=tuple(obstacles), walls=tuple(b.walls), cfg=cfg)
+
+
+def scene_seed(scenario: Scenario) -> int:
+    """The scenario's part of a trial's debris seed: its id."""
+    return int.from_bytes(hashlib.sha256(scenario.id.encode()).digest()[:8], "big") >> 1
+
+
+def trial_debris_rng(scenario: Scenario, trial_seed: int) -> np.random.Generator:
+    """Where a trial meets its debris: drawn per trial (its world seed, a results line's `seed`), within
+    what the scenario file fixes (which corridors are partially blocked)."""
+    return np.random.default_rng([scene_seed(scenario), trial_seed])
+
+
+def export_scene_xml(scenario: Scenario, path: str | os.PathLike, trial_seed: int = 0,
+                     cfg: PhysicsConfig | None = None) -> Path:
+    """Write the MJCF that `scenario` becomes for the trial with world seed `trial_seed` (debris placed
+    as the physical world places it); returns the path written."""
+    cfg = physics_or_default(cfg)
+    path = Path(path)
+    xml = build_scene(scenario, trial_debris_rng(scenario, trial_seed), cfg).to_xml()
+    write_text_atomic(path, xml)  # no stray temporary file when `path` cannot be written
+    return path

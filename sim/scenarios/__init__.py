@@ -1,0 +1,1 @@
+"""Scenario files and the families that generate them: loading, validation, generation, traps."""
