@@ -7,7 +7,7 @@ seeded edge costs 1–7): lay it out, compile the scene, drive a clear crossing 
 directions from an arrival heading, and compare the energy with the geometric model's prediction.
 Prints per topology kind: topologies, refused by the layout, scenes with a failed crossing, MuJoCo
 warnings, crossings driven, median and p90 |predicted − realized| / realized, and the worst scene's
-median; then the totals. The issue's acceptance: no failed crossing, no warning, median error ≤ 10 %.
+median; then the totals. Acceptance: no failed crossing, no warning, median error ≤ 10 %.
 """
 
 from __future__ import annotations

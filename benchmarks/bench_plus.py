@@ -4,7 +4,7 @@
 
 The two policies run in alternating rounds over the same trap trials (best round of each), so a
 shared or throttled CPU slows both alike. Without --bank the nominal bank is built first (as in
-bench_graph.py). Issue 16 asks for a ratio ≥ 0.5.
+bench_graph.py). The target is a ratio ≥ 0.5 (docs/memoguard-plus.md).
 """
 
 from __future__ import annotations

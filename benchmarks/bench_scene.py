@@ -1,4 +1,4 @@
-"""A cheaper scene (issue 15, item 2): raw physics of mission scenes as built today vs. proposed.
+"""A cheaper scene: raw physics of mission scenes as built today vs. proposed (docs/performance.md).
 
     python benchmarks/bench_scene.py [--repeats R] [--scenarios FILE ...] [--check | --check-only]
     python benchmarks/bench_scene.py --compare-tables TODAY.json CANDIDATE.json [CONTROL.json ...]

@@ -1,4 +1,4 @@
-"""A fast start (issue 15): `memoguard --help`, and a physical `memoguard run` up to its first drive.
+"""Start-up time: `memoguard --help`, and a physical `memoguard run` up to its first drive (docs/performance.md).
 
     python benchmarks/bench_start.py SCENARIO --bank BANK [--runs 5]
 

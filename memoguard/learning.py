@@ -7,8 +7,7 @@ not its doing, and the records add noise. A reuse's outcome is therefore its own
 could execute its hop (not refused, not found impassable, affordable) and the step did not drain the
 battery below the safe floor — what the topology and resource contracts promise, and the guard's label. A
 move that merely failed by chance (a partial blockage the robot slipped on, stuck, timed out) broke
-no promise: the contracts price that risk, and on the reference traps a third of such reuses fail
-while retrying them is still the best move (demoting those memories lost missions). (An inspecting
+no promise: the contracts price that risk, and retrying such a move is usually still the best one. (An inspecting
 memory's promise is its move: the inspection itself is a later step.) A memory gets one outcome per
 trial, kept iff every reused step of it in the trial kept its promise: a failed move is often retried
 at once by the same memory from the same node, and those retries are one piece of evidence, not

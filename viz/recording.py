@@ -108,9 +108,9 @@ TRIAL = "trial"
 
 ENTITY_PATHS = (MAP, ROBOT, ROBOT_ESTIMATE, TRAJECTORY_TRUE, TRAJECTORY_ESTIMATE, GRAPH, BATTERY, CONFIDENCE,
                 POWER, DECISIONS)
-"""The stable paths of issue 6 (`world/map` is a subtree)."""
+"""The stable paths every recording has (`world/map` is a subtree)."""
 DEBUG_PATHS = (ROBOT_BODY, ROBOT_CHASSIS, TRAJECTORY_DIRECTION, SCENE_3D, MAP_CORRIDOR_COSTS, DECISION_STEP, LEGEND, COST)
-"""Paths of issue 14 in every recording (`world/scene3d` is a subtree); `FAILURES` only once a step fails."""
+"""The debugging views' paths, also in every recording (`world/scene3d` is a subtree); `FAILURES` only once a step fails."""
 PHYSICAL_ONLY = (ROBOT_ESTIMATE, TRAJECTORY_ESTIMATE, POWER)
 
 # --- constants -----------------------------------------------------------------------------------

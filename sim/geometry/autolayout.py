@@ -1,7 +1,7 @@
 """Automatic metric layout of any planar corridor topology: rooms, straight corridors at any angle, beacons.
 
-The physical world knows only the three hand-drawn layouts of `sim/geometry/layout.py`; this module draws one
-from a topology alone (issue 12, item 1), as pure geometry. The steps:
+Beside the three hand-drawn layouts of `sim/geometry/layout.py`, this module draws one from a topology
+alone, as pure geometry. The steps:
 
 1. candidate straight-line drawings, in a fixed order, each kept only if crossing-free: Kamada–Kawai
    started from a circle, from the grid drawing of a planar embedding (de Fraysseix–Pach–Pollack,
@@ -80,7 +80,7 @@ class LayoutConfig:
     """Corridor proper (wall to wall) at least this long: debris keeps 0.4 m from each end and a
     piece is up to 0.6 m long."""
     target_edge_m: float = 6.0
-    """Median centre-to-centre corridor length; the drawn maps use 5 m, the issue asks 4–10 m."""
+    """Median centre-to-centre corridor length; the drawn maps use 5 m, the target is 4–10 m."""
     max_edge_m: float = 20.0
     """Longest corridor accepted: beyond this the drawing is too uneven to be a sensible building."""
     coverage_range_m: float = 3.0

@@ -3,7 +3,7 @@
 A scenario file (spec §4) is the unit of work: a map instance (nodes with visibility and inspection
 flags, edges with cost and obstacle), the robot's initial state and the mission metadata. Files in
 the reference format load unchanged; an invalid file is rejected with a message naming the field.
-An optional top-level `layout` block (issue 12) carries geometry for the physical world: node
+An optional top-level `layout` block carries geometry for the physical world: node
 positions and corridor widths in metres, anything absent generated. The graph world ignores it.
 """
 
@@ -83,7 +83,7 @@ class Scenario:
     edges: tuple[Edge, ...]
     trap: TrapInfo | None = None
     layout: ScenarioLayout | None = None
-    """Optional geometry for the physical world (issue 12); the graph world ignores it."""
+    """Optional geometry for the physical world; the graph world ignores it."""
     source_path: str | None = field(default=None, compare=False)
 
     # --- views the runtime uses ------------------------------------------------------------
