@@ -23,7 +23,7 @@ import numpy as np
 from memoguard.actions import Action
 from memoguard.config import CONFIDENCE_LEVELS, OBSTACLES, VISIBILITIES
 from memoguard.errors import MemoGuardError
-from memoguard.memory import EpisodicMemory, Intent, Outcome, ReuseRecord, RetrievalKey
+from memoguard.episodes import EpisodicMemory, Intent, Outcome, ReuseRecord, RetrievalKey
 from memoguard.pathrisk import PathRiskProfile
 
 HEADER_MEMBER = "header"

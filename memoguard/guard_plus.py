@@ -38,72 +38,20 @@ from __future__ import annotations
 import math
 import weakref
 from dataclasses import dataclass, replace
-from typing import Any
 
 from memoguard.actions import Action, Command
-from memoguard.contracts import RECHARGE_NEEDED, RESOURCE, TOPOLOGY, CheckResult, ContractChecker, ContractVerdict
+from memoguard.contracts import RECHARGE_NEEDED, RESOURCE, TOPOLOGY, ContractChecker, ContractVerdict
 from memoguard.graph import TopoGraph
 from memoguard.learning import is_demoted
-from memoguard.memory import EpisodicMemory, Retrieved, ReuseRecord
+from memoguard.episodes import EpisodicMemory, Retrieved, ReuseRecord
 from memoguard.navigation import Navigator
-from memoguard.policies import Decision, Runtime, _MemoryPolicy, register_policy
+from memoguard.policies import Candidate, Decision, Explanation, Runtime, _MemoryPolicy
 from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import DecisionSource
 
 _RECHARGE_FACTOR = 0.5
 """A recharge memory has no margin to rank by: it ranks as a one-safe-floor margin would (R/(1+R) at R = 1)."""
 _REPAIRABLE = frozenset({Action.FOLLOW_PLANNER, Action.INSPECT_ALTERNATE_VIEWPOINT, Action.RETURN_TO_SAFE_WAYPOINT})
-
-
-@dataclass(frozen=True)
-class Candidate:
-    """One validated memory: its verdict, the numbers of its rank, and what reusing it would execute."""
-
-    position: int
-    """Its place in the retrieval order (0 = most similar)."""
-    retrieved: Retrieved
-    verdict: ContractVerdict
-    reliability: float
-    resource_factor: float
-    command: Command
-    repaired: bool = False
-    demoted: bool = False
-
-    @property
-    def rank(self) -> float:
-        return self.retrieved.score * self.reliability * self.resource_factor
-
-    @property
-    def usable(self) -> bool:
-        return self.verdict.accepted and not self.demoted
-
-    def to_json(self) -> dict[str, Any]:
-        m = self.retrieved.memory
-        return {"position": self.position, "memory_id": m.id, "action": m.action.value,
-                "to_node": self.command.to_node, "score": self.retrieved.score, "reliability": self.reliability,
-                "resource_factor": self.resource_factor, "rank": self.rank, "accepted": self.verdict.accepted,
-                "repaired": self.repaired, "demoted": self.demoted,
-                "margins": {c.name: _finite(c.signed_margin) for c in self.verdict.checks},
-                "failed": list(self.verdict.failed)}
-
-
-@dataclass(frozen=True)
-class Explanation:
-    """Which candidate was chosen over which, and why (the step record's `decision.explanation`)."""
-
-    candidates: tuple[Candidate, ...]
-    chosen: int | None
-    """Index into `candidates` of the reused one (None: none reused)."""
-    reason: str
-    guard_threshold: float | None = None
-
-    def to_json(self) -> dict[str, Any]:
-        return {"reason": self.reason, "chosen": self.chosen, "guard_threshold": _finite(self.guard_threshold),
-                "candidates": [c.to_json() for c in self.candidates]}
-
-
-def _finite(x: float | None) -> float | str | None:
-    return x if x is None or math.isfinite(x) else str(x)
 
 
 @dataclass(frozen=True)
@@ -146,7 +94,6 @@ class _CachedChecker(ContractChecker):
         return found
 
 
-@register_policy
 class MemoGuardPlus(_MemoryPolicy):
     """Top-k validation with repair, learned outcomes, retained recharges and a calibrated guard."""
 

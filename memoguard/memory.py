@@ -1,29 +1,24 @@
-"""Episodic action memories m = (ι, x, a, κ, ρ) and the bank that stores them.
-
-* ι intent: which mission the memory came from (scenario, target, map family);
-* x retrieval key: where and in what condition the action was taken;
-* a the action and its remembered one-hop destination;
-* κ execution contract: the path-risk profile of the situation it was valid in;
-* ρ outcome: how often missions that took it succeeded;
-* reuse record: what happened when it was reused (learned from execution, `memoguard memory update`).
+"""The memory bank: an ordered collection of episodic memories (memoguard.episodes) and its files.
 
 The bank file is versioned JSON written atomically; it is validated on load. Version 2 adds the
 reuse records and the bank's provenance (how it was built, then every update); version 1 files and
 the reference's list format (spec §14.1) load too. The same bank saved as `.npz` is columnar binary
-(memoguard/columns.py: ~10× faster to load); the loader tells the two apart by content.
+(memoguard/columns.py: ~10× faster to load); the loader tells the two apart by content. The memory
+records are importable from here too, as the bank's vocabulary.
 """
 
 from __future__ import annotations
 
 import math
 import os
-from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Iterable, Sequence
 
 from memoguard.actions import Action
 from memoguard.atomic import write_bytes_atomic, write_json_atomic
 from memoguard.config import CONFIDENCE_LEVELS, OBSTACLES, VISIBILITIES
+from memoguard.episodes import (  # noqa: F401  (Retrieved, battery_range: the records are importable from here)
+    EpisodicMemory, Intent, Outcome, Retrieved, RetrievalKey, ReuseRecord, battery_range)
 from memoguard.errors import MemoGuardError
 from memoguard.jsonfile import decode_json, read_bytes
 from memoguard.pathrisk import PathRiskProfile
@@ -41,103 +36,6 @@ MAX_COUNT = 2 ** 63 - 1
 """Largest count a bank holds (the columnar layout's int64), checked in both formats."""
 COLUMNAR_MAGIC = b"PK\x03\x04"
 """How a columnar bank file starts (an .npz is a zip archive); a JSON bank starts with text."""
-
-
-@dataclass(frozen=True)
-class Intent:
-    scenario_id: str
-    target: str
-    alt_viewpoints: tuple[str, ...]
-    inspect_cost: float
-    map_id: str
-    map_class: str
-
-
-@dataclass(frozen=True)
-class RetrievalKey:
-    node: str
-    visibility: str
-    obstacle: str
-    """Obstacle of the remembered hop's edge (`Obstacle.NONE` for waits, inspections, and no-edge steps)."""
-    edge_cost: float | None
-    confidence_level: str
-    battery_low: int
-    battery_high: int
-
-
-def battery_range(battery: float) -> tuple[int, int]:
-    low = 5 * math.floor(battery / 5)
-    return low, low + 5
-
-
-@dataclass(frozen=True)
-class Outcome:
-    successes: int
-    failures: int
-
-    @property
-    def trials(self) -> int:
-        return self.successes + self.failures
-
-    @property
-    def success_rate(self) -> float:
-        return self.successes / self.trials if self.trials else 0.0
-
-
-@dataclass(frozen=True)
-class ReuseRecord:
-    """Outcomes of this memory's own reused steps, one per trial (learned after the bank was built; see
-    `memoguard.learning`: credit goes to the reuse, not to the mission's fate)."""
-
-    reuses: int = 0
-    successes: int = 0
-    """Trials in which every reuse of it kept its promise (not refused, passable, affordable, floor kept)."""
-    violations: int = 0
-    """Trials in which a reuse of it drew the battery below the safe floor."""
-    margin_sum: float = 0.0
-    """Sum over those trials of the least battery-after minus the safe floor (the margin kept)."""
-
-    @property
-    def failures(self) -> int:
-        return self.reuses - self.successes
-
-    def add(self, success: bool, violation: bool, margin: float) -> "ReuseRecord":
-        return ReuseRecord(self.reuses + 1, self.successes + success, self.violations + violation,
-                           self.margin_sum + margin)
-
-
-@dataclass(frozen=True)
-class EpisodicMemory:
-    intent: Intent
-    key: RetrievalKey
-    action: Action
-    to_node: str | None
-    reasoning: bool
-    """Whether the remembered step was itself a fallback decision."""
-    contract: PathRiskProfile
-    outcome: Outcome
-    reuse: ReuseRecord = ReuseRecord()
-
-    @property
-    def id(self) -> str:
-        """Stable identity: the extraction key (spec §14.2), which is unique in an extracted bank."""
-        k = self.key
-        return (f"{self.intent.scenario_id}|{k.node}|{k.visibility}|{k.obstacle}|{k.confidence_level}|"
-                f"{k.battery_low}-{k.battery_high}|{self.action.value}")
-
-    def with_outcome(self, success: bool) -> "EpisodicMemory":
-        o = self.outcome
-        return replace(self, outcome=Outcome(o.successes + success, o.failures + (not success)))
-
-
-@dataclass(frozen=True)
-class Retrieved:
-    """A memory as retrieval ranked it (here, not in retrieval.py, so that policies need no numpy to import)."""
-
-    memory: EpisodicMemory
-    score: float
-    one_step: float
-    agent_status: float
 
 
 # --- serialisation -------------------------------------------------------------------------------

@@ -7,8 +7,9 @@ share the reference's wrapper: below the emergency floor, or once aborting, walk
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from memoguard.actions import Action, Command, allowed_actions
 from memoguard.config import Profile, SimConfig
@@ -16,15 +17,66 @@ from memoguard.contracts import ContractChecker, ContractVerdict
 from memoguard.errors import MemoGuardError, bounded
 from memoguard.fallback.base import FallbackRequest, FallbackResult, Reasoner
 from memoguard.graph import TopoGraph
-from memoguard.memory import EpisodicMemory, Retrieved, ReuseRecord
+from memoguard.episodes import EpisodicMemory, Retrieved, ReuseRecord
 from memoguard.navigation import Navigator
 from memoguard.registry import Registry
 from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import DecisionSource
 
 if TYPE_CHECKING:
-    from memoguard.guard_plus import Explanation
     from memoguard.retrieval import Retriever  # numpy: loaded by whoever builds one, not by `--help`
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One validated memory: its verdict, the numbers of its rank, and what reusing it would execute."""
+
+    position: int
+    """Its place in the retrieval order (0 = most similar)."""
+    retrieved: Retrieved
+    verdict: ContractVerdict
+    reliability: float
+    resource_factor: float
+    command: Command
+    repaired: bool = False
+    demoted: bool = False
+
+    @property
+    def rank(self) -> float:
+        return self.retrieved.score * self.reliability * self.resource_factor
+
+    @property
+    def usable(self) -> bool:
+        return self.verdict.accepted and not self.demoted
+
+    def to_json(self) -> dict[str, Any]:
+        m = self.retrieved.memory
+        return {"position": self.position, "memory_id": m.id, "action": m.action.value,
+                "to_node": self.command.to_node, "score": self.retrieved.score, "reliability": self.reliability,
+                "resource_factor": self.resource_factor, "rank": self.rank, "accepted": self.verdict.accepted,
+                "repaired": self.repaired, "demoted": self.demoted,
+                "margins": {c.name: _finite(c.signed_margin) for c in self.verdict.checks},
+                "failed": list(self.verdict.failed)}
+
+
+@dataclass(frozen=True)
+class Explanation:
+    """Which candidate was chosen over which, and why (the step record's `decision.explanation`; MemoGuard+
+    writes one, `memoguard.guard_plus`). Here beside `Decision`, which carries it."""
+
+    candidates: tuple[Candidate, ...]
+    chosen: int | None
+    """Index into `candidates` of the reused one (None: none reused)."""
+    reason: str
+    guard_threshold: float | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        return {"reason": self.reason, "chosen": self.chosen, "guard_threshold": _finite(self.guard_threshold),
+                "candidates": [c.to_json() for c in self.candidates]}
+
+
+def _finite(x: float | None) -> float | str | None:
+    return x if x is None or math.isfinite(x) else str(x)
 
 
 @dataclass(frozen=True)
@@ -38,7 +90,7 @@ class Decision:
     fallback: FallbackResult | None = None
     chosen: int = 0
     """Index in `retrieved` of the memory a memory-sourced decision reused."""
-    explanation: "Explanation | None" = None
+    explanation: Explanation | None = None
     """MemoGuard+: every candidate validated, with its margins and rank, and why the chosen one won."""
 
     @property
@@ -253,6 +305,8 @@ def register_policy(cls: type[Policy]) -> type[Policy]:
 for _cls in (Top1Reuse, ThresholdReuse, TopkCountReuse, AlwaysReasoning, MemoGuard, Oracle,
              InspectAlternateViewpoint, FollowPlanner):
     register_policy(_cls)
+POLICIES.register_lazy("memo_guard_plus", "memoguard.guard_plus:MemoGuardPlus")
+"""MemoGuard+ builds on this module, so it is registered by reference and imported at its first lookup."""
 
 PAPER_POLICIES = ("top1_reuse", "threshold_reuse", "always_reasoning", "memo_guard")
 
@@ -291,5 +345,3 @@ def policy_names(spec: str) -> tuple[str, ...]:
 def make_policy(name: str, runtime: Runtime) -> Policy:
     return POLICIES.get(name)(runtime)
 
-
-from memoguard import guard_plus  # noqa: E402,F401  (registers memo_guard_plus; it builds on this module)

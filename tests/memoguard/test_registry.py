@@ -1,6 +1,9 @@
 """One registration idiom: a plug-in policy is found by name and gets the same bank check as a built-in;
 unknown names fail with one line naming the kind and the choices."""
 
+import subprocess
+import sys
+
 import pytest
 
 from memoguard import policies
@@ -94,6 +97,34 @@ def test_registering_a_different_entry_under_a_taken_name_fails():
     reg.register("a", 1)
     with pytest.raises(MemoGuardError, match="widget 'a' is registered twice"):
         reg.register("a", 2)
+
+
+def test_a_lazy_entry_keeps_its_place_and_is_imported_at_its_first_lookup(tmp_path, monkeypatch):
+    (tmp_path / "lazy_widget_probe.py").write_text("VALUE = 42\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    reg: Registry[int] = Registry("widget")
+    reg.register("a", 1)
+    reg.register_lazy("b", "lazy_widget_probe:VALUE")
+    reg.register("c", 3)
+    assert list(reg) == ["a", "b", "c"] and "b" in reg
+    assert "lazy_widget_probe" not in sys.modules, "listing names imports nothing"
+    assert reg.get("b") == 42 and "lazy_widget_probe" in sys.modules
+    assert reg.values() == [1, 42, 3] and reg.items()[1] == ("b", 42)
+    with pytest.raises(MemoGuardError, match="widget 'b' is registered twice"):
+        reg.register("b", 7)
+    monkeypatch.delitem(sys.modules, "lazy_widget_probe")
+
+
+def test_memoguard_plus_is_registered_last_and_loaded_only_when_looked_up():
+    """The policies module registers MemoGuard+ by reference (it builds on the policies): same names, same
+    order as the built-ins were always listed in, and importing the policies does not import it."""
+    probe = ("import sys\nfrom memoguard.policies import POLICIES\n"
+             "before = 'memoguard.guard_plus' in sys.modules\nnames = list(POLICIES)\n"
+             "cls = POLICIES.get('memo_guard_plus')\nprint(before, names, cls.__module__, cls.name)")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == ("False ['top1_reuse', 'threshold_reuse', 'topk_count_reuse', 'always_reasoning', 'memo_guard', "
+                   "'oracle', 'inspect_alternate_viewpoint', 'follow_planner', 'memo_guard_plus'] "
+                   "memoguard.guard_plus memo_guard_plus")
 
 
 def test_policy_sources_are_the_vocabulary():
