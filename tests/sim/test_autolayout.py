@@ -133,7 +133,7 @@ def test_random_planar_topologies_lay_out_validly_sample(seed):
     assert_valid(_layout(g), g)
 
 
-@pytest.mark.parametrize("seed", (3, 68))
+@pytest.mark.parametrize("seed", (3, pytest.param(68, marks=pytest.mark.slow)))  # 68: 35 nodes, ~4 s
 def test_same_graph_same_layout_whatever_the_order(seed):
     g = topology(seed)
     edges = list(g.edges)

@@ -112,6 +112,7 @@ def test_route_matches_the_golden_bit_for_bit_here_and_closely_everywhere():
         assert [_close(a, b) for a, b in zip(got["traversals"], entry["traversals"])] == [True] * len(ROUTE[1:]), key
 
 
+@pytest.mark.slow  # the route twice (~2 s); the bit-for-bit golden of this machine stays in the fast set
 def test_route_is_bit_identical_twice_on_this_machine():
     assert drive_route() == drive_route()
 

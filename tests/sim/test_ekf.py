@@ -136,6 +136,7 @@ def test_confidence_recovers_gradually_in_high_visibility():
     assert final > 0.6 + 0.5 * 0.05 * len(ROUTE[1:])
 
 
+@pytest.mark.slow  # many EKF runs over the route (~9 s); low-vs-high visibility stays in the fast set
 def test_near_zero_visibility_confidence_falls_every_edge_and_error_grows():
     assert (per_edge_change("near_zero", 0.9) <= -0.05).all()
     rmse = edge_rmse("near_zero", 0.9)

@@ -106,6 +106,7 @@ def _one_line(err: MemoGuardError, case: int) -> None:
     assert "\n" not in str(err) and len(str(err)) < 600, (case, str(err)[:300])
 
 
+@pytest.mark.slow  # hundreds of fuzzed files (~2.5 s)
 def test_fuzzed_scenario_json_never_raises_anything_but_a_one_line_error(tmp_path):
     """Zero tracebacks over 2,500 mutated documents, each as an object and as damaged file bytes (every
     25th also through a real file)."""

@@ -62,6 +62,7 @@ def test_landmark_sensing_respects_range_count_and_worsens_with_smoke():
     assert per_tick["high"] > per_tick["low"] > per_tick["near_zero"]
 
 
+@pytest.mark.slow  # a statistical sample of landmark readings (~2 s)
 def test_reported_noise_matches_the_actual_noise():
     for vis in ("high", "low"):
         errors = []
@@ -91,6 +92,7 @@ def test_visibility_field_spreads_smoke_from_a_node_into_its_corridors():
     assert field.at(2.0, 0.0) == "near_zero"        # overlap: the worst wins
 
 
+@pytest.mark.slow  # a dense grid evaluated both ways (~4 s); the field's answers are checked fast above
 def test_visibility_field_answers_as_if_every_point_were_evaluated_afresh():
     """`at` keeps an answer within a safe distance; a walk that crosses every kind of threshold in 1 mm
     steps (smoke discs, corridor halves, nearest corridor, nearest node) and jumps about gets the

@@ -101,6 +101,7 @@ def test_a_malformed_claims_file_is_one_line_and_exit_2(site, edit, cause):
     assert not (site / "out_bad" / "graph").exists()  # refused before any trial
 
 
+@pytest.mark.slow  # two sweeps and a resumed one (~5 s)
 def test_rerun_does_no_trial_twice_and_another_sweep_in_the_folder_is_refused(site):
     path = write(site, "resume.toml", claims_toml(HOLDING))
     first = check(path, site / "out_resume", LocalBackend(1), progress=False)
