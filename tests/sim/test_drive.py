@@ -62,6 +62,7 @@ def test_same_seed_is_bitwise_identical():
     assert run(12)[1].tobytes() != q1.tobytes()
 
 
+@pytest.mark.slow  # repeated approaches to a barrier (~5 s); the bounded-approaches barrier test stays fast
 @pytest.mark.parametrize("family", FAMILY_PARAMS)
 def test_a_barrier_always_fails_and_the_robot_backs_out_to_its_source(family):
     scene = build_scene(uniform_scenario(LAYOUTS[family], 3.0, "blocked"))
