@@ -51,16 +51,14 @@ less safe), `missions_lost` the judged replays whose mission failed where the re
 
 from __future__ import annotations
 
-import math
 import statistics
-from typing import TYPE_CHECKING, Iterable
+from typing import Iterable
 
 from memoguard.config import AuditConfig, SimConfig
 from memoguard.contracts import OUTCOME, RESOURCE, TOPOLOGY
+from memoguard.sim.eval.counterfactual import FalseRejectEstimate, rejected
+from memoguard.stats import wilson
 from memoguard.vocabulary import DecisionSource, FailureReason, Obstacle
-
-if TYPE_CHECKING:
-    from memoguard.sim.eval.counterfactual import FalseRejectEstimate
 
 CONTRACTS = {"topology": TOPOLOGY, "outcome": OUTCOME, "resource": RESOURCE}
 """audit.json's contract names → the verdict's check names."""
@@ -72,14 +70,10 @@ TOPOLOGY_FAILURES = frozenset({  # movement_failed: the graph world's dice on a 
 """Why a move can fail that says the hop was not traversable (not: the battery ran out)."""
 
 
-def wilson(k: int, n: int, z: float) -> list[float] | None:
-    """Wilson score interval of k successes in n (None for n = 0): sane at 0 and n, unlike the normal one."""
-    if n == 0:
-        return None
-    p = k / n
-    centre, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-    scale = 1 + z * z / n
-    return [max(0.0, (centre - half) / scale), min(1.0, (centre + half) / scale)]
+def _ci(k: int, n: int, z: float) -> list[float] | None:
+    """The Wilson interval as audit.json holds it: a list, null for n = 0 (`stats.wilson`)."""
+    interval = wilson(k, n, z)
+    return None if interval is None else list(interval)
 
 
 def _rate(k: int, n: int) -> float | None:
@@ -110,13 +104,6 @@ def accepted(step: dict) -> bool:
     return decision["source"] == DecisionSource.MEMORY and bool(decision.get("verdict", {}).get("accepted"))
 
 
-def rejected(step: dict) -> bool:
-    """A retrieved memory the contracts refused (the policy did something else instead)."""
-    decision = step["decision"]
-    verdict = decision.get("verdict")
-    return "retrieved" in decision and verdict is not None and not verdict["accepted"] and bool(verdict["failed"])
-
-
 def hop_failed(step: dict) -> bool:
     """A move to another node that failed for a reason saying the corridor could not be crossed."""
     there = step["to_node"] or step.get("attempted_to_node")  # a refused command keeps its aim here
@@ -125,7 +112,7 @@ def hop_failed(step: dict) -> bool:
 
 def _block(violations: int, n: int, z: float, promise: str, **extra) -> dict:
     return {"promise": promise, "accepted_reuses": n, "violations": violations,
-            "violation_rate": _rate(violations, n), "violation_ci95": wilson(violations, n, z), **extra}
+            "violation_rate": _rate(violations, n), "violation_ci95": _ci(violations, n, z), **extra}
 
 
 def _contracts(rows: list[dict], floor: float, z: float) -> dict:
@@ -146,13 +133,13 @@ def _contracts(rows: list[dict], floor: float, z: float) -> dict:
             wins, trials = memory["success_count"], memory["success_count"] + memory["failure_count"]
             expected.append((wins + 1) / (trials + 2))
             recorded.append(wins / trials if trials else 0.0)
-    realized_ci = wilson(n - outcome_fail, n, z)
+    realized_ci = _ci(n - outcome_fail, n, z)
     expected_rate = statistics.fmean(expected) if expected else None
     realized_rate = _rate(n - outcome_fail, n)
     return {
         "topology": _block(topo, n, z, "the remembered hop was physically traversable",
                            route_ahead_failures=route, route_ahead_failure_rate=_rate(route, n),
-                           route_ahead_failure_ci95=wilson(route, n, z)),
+                           route_ahead_failure_ci95=_ci(route, n, z)),
         "outcome": _block(outcome_fail, n, z, "the trial succeeds as often as the memory's outcome statistics say",
                           expected_success_rate=expected_rate,
                           recorded_success_rate=statistics.fmean(recorded) if recorded else None,
@@ -163,7 +150,7 @@ def _contracts(rows: list[dict], floor: float, z: float) -> dict:
     }
 
 
-def audit(rows: Iterable[dict], config: SimConfig, false_rejects: "FalseRejectEstimate | None" = None,
+def audit(rows: Iterable[dict], config: SimConfig, false_rejects: FalseRejectEstimate | None = None,
           audit_config: AuditConfig | None = None) -> dict:
     """`audit.json` (schema in the module docstring). `false_rejects` is the counterfactual estimate;
     None: not estimated (its block says so)."""
@@ -194,7 +181,7 @@ def audit(rows: Iterable[dict], config: SimConfig, false_rejects: "FalseRejectEs
         rejects = {"rejections": len(refused), "sampled_from": false_rejects.population,
                    "sampled": len(false_rejects.judged),
                    "would_have_been_fine": fine, "rate": _rate(fine, len(false_rejects.judged)),
-                   "ci95": wilson(fine, len(false_rejects.judged), z), "diverged": false_rejects.diverged,
+                   "ci95": _ci(fine, len(false_rejects.judged), z), "diverged": false_rejects.diverged,
                    "missions_lost": sum(r.rejection.mission_success and not r.mission_success
                                         for r in false_rejects.judged),
                    "note": false_rejects.note, "replays": [r.to_json() for r in false_rejects.replays]}
@@ -202,7 +189,7 @@ def audit(rows: Iterable[dict], config: SimConfig, false_rejects: "FalseRejectEs
         sampled, fine = false_rejects.by_contract(check) if false_rejects is not None else (0, 0)
         contracts[name].update({"rejections": sum(check in failed for failed in refused),
                                 "false_rejects_sampled": sampled, "false_rejects": fine,
-                                "false_reject_rate": _rate(fine, sampled), "false_reject_ci95": wilson(fine, sampled, z)})
+                                "false_reject_rate": _rate(fine, sampled), "false_reject_ci95": _ci(fine, sampled, z)})
     return {**_summary(steps), "accepted_reuses": accepted_n, "false_accepts": false_accepts,
             "false_accept_rate": false_accepts / accepted_n if accepted_n else 0.0,
             "topology_violation_rate": contracts["topology"]["violation_rate"],

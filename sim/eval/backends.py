@@ -34,6 +34,7 @@ from memoguard.errors import MemoGuardError
 from memoguard.memory import MemoryBank
 from memoguard.policies import Policy, Runtime, make_policy
 from memoguard.records import TrialResult
+from memoguard.sim.eval.forced import ForcedReuse
 from memoguard.sim.worlds.runner import run_episode
 from memoguard.sim.scenarios.scenario import Scenario
 from memoguard.sim.eval.runspec import RunSpec, build_runtime, make_world
@@ -58,7 +59,7 @@ class TrialTask:
     seed: int
     forced: tuple[int, str] | None = None
     """(step, memory id): a counterfactual replay that reuses the memory the contracts reject at that
-    step (`sim.eval.counterfactual.ForcedReuse`); None: the policy as it is."""
+    step (`sim.eval.forced.ForcedReuse`); None: the policy as it is."""
 
 
 @dataclass(frozen=True)
@@ -193,9 +194,7 @@ def task_policy(task: TrialTask, runtime: Runtime) -> Policy:
     policy = make_policy(task.policy, runtime)
     if task.forced is None:
         return policy
-    from memoguard.sim.eval.counterfactual import ForcedReuse  # it imports this module
     return ForcedReuse(policy, *task.forced)
-
 
 
 class _Worker:

@@ -2,7 +2,7 @@
 
 A false reject cannot be counted from the results: the rejected memory was never executed. But a
 trial is a function of (scenario, seed, world, RunSpec), so it can be run again with the policy forced
-to reuse the rejected memory at that one step (`ForcedReuse`) and left to itself afterwards. The
+to reuse the rejected memory at that one step (`sim.eval.forced.ForcedReuse`) and left to itself afterwards. The
 replay first has to reproduce the recorded trial up to that step — otherwise it answers a different
 question, and is counted as `diverged`, not judged. Replays are ordinary trial tasks with `forced` set
 (`TrialTask.forced`), so a sweep runs them on its own backend; physical trials are seconds each, so the
@@ -18,14 +18,11 @@ from typing import Any, Callable, Sequence
 
 from memoguard.config import AuditConfig
 from memoguard.memory import MemoryBank
-from memoguard.policies import Decision, Policy
 from memoguard.records import TrialResult, step_json
-from memoguard.sim.eval.audit import rejected
 from memoguard.sim.eval.backends import TrialTask, task_policy
 from memoguard.sim.worlds.runner import run_episode
 from memoguard.sim.eval.runspec import RunSpec, build_runtime, make_world
 from memoguard.sim.scenarios.scenario import Scenario
-from memoguard.vocabulary import DecisionSource
 
 TrialRunner = Callable[[Sequence[TrialTask]], Sequence[TrialResult | None]]
 """Runs trial tasks (forced or not) and returns their results in order, None for one that failed."""
@@ -50,32 +47,6 @@ class Rejection:
     safety_violation: bool
     """Whether the recorded trial (the rejection honoured) ended below the safe floor."""
     mission_success: bool
-
-
-class ForcedReuse(Policy):
-    """`inner`, except at step `step`: there it reuses the retrieved memory the contracts rejected.
-
-    The inner policy still decides that step (so a stateful policy sees the same calls); only when its
-    decision names the recorded memory and rejects it does the command become the memory's blind replay
-    (otherwise the replay is not the recorded trial, and `judge` says so)."""
-
-    def __init__(self, inner: Policy, step: int, memory_id: str):
-        super().__init__(inner.runtime)
-        self.inner, self.step, self.memory_id = inner, step, memory_id
-        self.name = inner.name
-        self.forced: Decision | None = None
-
-    def decide(self, state, graph, mission) -> Decision:
-        decision = self.inner.decide(state, graph, mission)
-        if state.step != self.step:
-            return decision
-        if (not decision.retrieved or decision.retrieved[0].memory.id != self.memory_id
-                or decision.verdict is None or decision.verdict.accepted):
-            return decision
-        memory = decision.retrieved[0].memory
-        self.forced = Decision(self.replay(memory, state, self.navigator(graph, mission)), self.name,
-                               DecisionSource.MEMORY, decision.retrieved[:1], decision.verdict)
-        return self.forced
 
 
 @dataclass(frozen=True)
@@ -126,6 +97,13 @@ class FalseRejectEstimate:
         """(judged replays whose rejection `check` took part in, how many of them would have been fine)."""
         mine = [r for r in self.judged if check in r.rejection.failed]
         return len(mine), sum(r.fine for r in mine)
+
+
+def rejected(step: dict) -> bool:
+    """A retrieved memory the contracts refused (the policy did something else instead)."""
+    decision = step["decision"]
+    verdict = decision.get("verdict")
+    return "retrieved" in decision and verdict is not None and not verdict["accepted"] and bool(verdict["failed"])
 
 
 def rejections(rows: Sequence[dict]) -> list[Rejection]:

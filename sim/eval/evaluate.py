@@ -221,10 +221,6 @@ def rollouts(scenarios: Sequence[Scenario], policy: str, trials: int, base_seed:
     return [(scenarios[t.scenario_index], r) for t, r in zip(tasks, results)]
 
 
-def _head(result: TrialResult) -> dict:
-    return trial_json(result, with_steps=False)
-
-
 def _run(scenarios: Sequence[Scenario], tasks: Sequence[TrialTask], spec: RunSpec, emit: Callable[[TrialResult], Any],
          backend: Backend, observe: Callable[[Scenario, TrialTask], Any] | None = None) -> list[Any | None]:
     """`emit` of each task's trial, in task order (None for a trial that failed every attempt)."""
@@ -256,6 +252,7 @@ def _write_audit(path: Path, rows: list[dict], scenarios: Sequence[Scenario], sp
 
 
 def _head(result: TrialResult) -> dict:
+    """A replayed trial's results line without its steps: what a re-run is checked against."""
     return trial_json(result, with_steps=False)
 
 

@@ -47,6 +47,7 @@ from memoguard.sim.worlds.runner import run_episode, trial_seed
 from memoguard.sim.eval.runspec import RunSpec, build_runtime, make_world
 from memoguard.sim.scenarios.scenario import Scenario
 from memoguard.sim.worlds.world import World
+from memoguard.stats import CONFIDENCE
 from memoguard.vocabulary import REFUSED_REASONS, DecisionSource
 
 POLICY = "memo_guard_plus"
@@ -141,7 +142,7 @@ def _counts(pts: Sequence[Point], threshold: float) -> list[tuple[int, int]]:
     return cluster_counts([p.score for p in pts], [p.bad for p in pts], [p.source for p in pts], threshold)
 
 
-def effective_interval(counts: Sequence[tuple[int, int]], confidence: float = 0.95) -> tuple[float, float]:
+def effective_interval(counts: Sequence[tuple[int, int]], confidence: float = CONFIDENCE) -> tuple[float, float]:
     """Clopper–Pearson on the effective sample of clustered counts (`conformal.effective_size`)."""
     n, k = sum(a for a, _ in counts), sum(b for _, b in counts)
     if n == 0:

@@ -21,7 +21,8 @@ from memoguard.learning import apply, outcome_json, outcomes_of, seed_ledger, up
 from memoguard.memory import MemoryBank
 from memoguard.policies import make_policy
 from memoguard.records import TrialSummary, trial_json, trial_key
-from memoguard.sim.eval.evaluate import EvalOutcome, Progress, _summarise, make_tasks, read_results
+from memoguard.sim.eval.evaluate import EvalOutcome, _summarise, make_tasks, read_results
+from memoguard.sim.progress import Progress
 from memoguard.sim.worlds.runner import run_episode
 from memoguard.sim.eval.runspec import RunSpec, build_runtime, make_world
 from memoguard.sim.scenarios.scenario import Scenario

@@ -10,12 +10,14 @@ from memoguard.config import AuditConfig, SimConfig
 from memoguard.contracts import OUTCOME, RESOURCE, TOPOLOGY
 from memoguard.policies import make_policy
 from memoguard.records import step_json
-from memoguard.sim.eval.audit import audit, wilson
-from memoguard.sim.eval.counterfactual import (FalseRejectEstimate, ForcedReuse, Rejection, Replay, estimate_false_rejects,
-                                          rejections, sample)
+from memoguard.sim.eval.audit import audit
+from memoguard.sim.eval.counterfactual import (FalseRejectEstimate, Rejection, Replay, estimate_false_rejects, rejections,
+                                               sample)
+from memoguard.sim.eval.forced import ForcedReuse
 from memoguard.sim.eval.evaluate import evaluate, read_results
 from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps
 from memoguard.sim.worlds.runner import run_episode
+from memoguard.stats import wilson
 from memoguard.sim.eval.runspec import RunSpec, build_runtime, make_world
 from memoguard.vocabulary import DecisionSource
 
@@ -59,7 +61,7 @@ def test_false_accepts_count_validated_reuses_below_the_floor_per_policy():
     resource = a["contracts"]["resource"]
     assert (resource["accepted_reuses"], resource["violations"], resource["rejections"]) == (3, 1, 1)
     assert a["resource_violation_rate"] == resource["violation_rate"] == pytest.approx(1 / 3)
-    assert resource["violation_ci95"] == wilson(1, 3, 1.96)
+    assert resource["violation_ci95"] == list(wilson(1, 3, 1.96))
 
 
 def test_cost_error_over_steps_that_did_work_by_obstacle():
@@ -76,14 +78,6 @@ def test_cost_error_over_steps_that_did_work_by_obstacle():
     for name in ("topology_violation_rate", "outcome_violation_rate", "resource_violation_rate", "false_reject_rate"):
         assert a[name] is None, name  # nothing to measure: unavailable, not a vacuous 0
     assert a["contracts"]["topology"]["violation_ci95"] is None
-
-
-def test_wilson_interval():
-    lo, hi = wilson(0, 10, 1.96)
-    assert lo == 0.0 and hi == pytest.approx(0.2775, abs=1e-4)  # the textbook value
-    lo, hi = wilson(5, 10, 1.96)
-    assert lo == pytest.approx(0.2366, abs=1e-4) and hi == pytest.approx(0.7634, abs=1e-4)
-    assert wilson(10, 10, 1.96)[1] == 1.0 and wilson(0, 0, 1.96) is None
 
 
 def test_topology_promise_is_the_hop_crossed_and_the_route_ahead_held():
@@ -142,7 +136,7 @@ def test_false_rejects_per_contract_leave_diverged_replays_out():
     f = a["false_rejects"]
     assert (f["rejections"], f["sampled_from"], f["sampled"], f["would_have_been_fine"], f["diverged"]) == (2, 40, 3, 2, 1)
     assert f["missions_lost"] == 3  # the recorded missions succeeded; the replays (mission_success unset) did not
-    assert a["false_reject_rate"] == f["rate"] == pytest.approx(2 / 3) and f["ci95"] == wilson(2, 3, 1.96)
+    assert a["false_reject_rate"] == f["rate"] == pytest.approx(2 / 3) and f["ci95"] == list(wilson(2, 3, 1.96))
     assert len(f["replays"]) == 4 and [r["fine"] for r in f["replays"]] == [True, False, True, False]
     c = a["contracts"]
     assert (c["topology"]["rejections"], c["resource"]["rejections"], c["outcome"]["rejections"]) == (2, 1, 0)
