@@ -77,7 +77,7 @@ def register_world(spec: WorldSpec) -> WorldSpec:
 
 
 register_world(WorldSpec("graph", "memoguard.sim.worlds.graph_world:GraphWorld", GraphWorldConfig,
-                         config_loader="memoguard.sim.eval.graph_calibration:load_graph_world_config",
+                         config_loader="memoguard.sim.worlds.graph_params:load_graph_world_config",
                          implicit_defaults=True,
                          description="the paper's stochastic topological world"))
 register_world(WorldSpec("physical", "memoguard.sim.worlds.physical_world:PhysicalWorld", PhysicalWorldConfig,

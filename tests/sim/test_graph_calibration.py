@@ -15,8 +15,8 @@ from memoguard.policies import make_policy
 from memoguard.records import trial_json
 from memoguard.sim.scenarios.families import FAMILIES
 from memoguard.sim.scenarios.generate import generate_family
-from memoguard.sim.eval.graph_calibration import FORMAT, graph_world_config, load_graph_world_config
 from memoguard.sim.worlds.graph_world import GraphWorld
+from memoguard.sim.worlds.graph_params import FORMAT, graph_world_config, load_graph_world_config
 from memoguard.sim.worlds.runner import run_episode
 from memoguard.sim.eval.runspec import RunSpec, build_runtime
 from memoguard.sim.worlds.world import load_world_config, make_world, world_spec
