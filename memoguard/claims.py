@@ -33,6 +33,7 @@ import numpy as np
 from memoguard.errors import QUOTED_CHARS, MemoGuardError, bounded, quoted
 from memoguard.jsonfile import read_table
 from memoguard.overrides import suggest
+from memoguard.stats import BOOTSTRAP, CONFIDENCE, percentile_interval, pooled_means, resample_counts
 
 WORLDS = ("graph", "physical")
 """The worlds a sweep can run in."""
@@ -433,8 +434,8 @@ class ClaimResult:
     expr_text: str
 
 
-def evaluate(claim: Claim, samples: ClaimData, *, bootstrap: int = 2000, seed: int = 0,
-             confidence: float = 0.95) -> ClaimResult:
+def evaluate(claim: Claim, samples: ClaimData, *, bootstrap: int = BOOTSTRAP, seed: int = 0,
+             confidence: float = CONFIDENCE) -> ClaimResult:
     """The claim's verdict on `samples`.
 
     Point values pool trials as summary.json does (rates: 100 × the mean of 0/1 values; others: the
@@ -456,7 +457,6 @@ def evaluate(claim: Claim, samples: ClaimData, *, bootstrap: int = 2000, seed: i
     with np.errstate(divide="ignore", invalid="ignore"):  # 0/0 → NaN (inconclusive), x/0 → ±inf
         sides = [_evaluate_term(t, values) for t in expr.terms]
         margins = [_margin(op, lhs, rhs) for op, lhs, rhs in zip(expr.ops, sides, sides[1:])]
-    alpha = 1.0 - confidence
     links = []
     for op, lhs, rhs, m in zip(expr.ops, sides, sides[1:], margins):
         point = float(m[0])
@@ -464,7 +464,7 @@ def evaluate(claim: Claim, samples: ClaimData, *, bootstrap: int = 2000, seed: i
             interval = (point, point)
             verdict = Verdict.HOLDS if (point == 0 if op == "==" else point > 0) else Verdict.FAILS
         else:
-            lo, hi = (float(q) for q in np.quantile(m[1:], [alpha / 2, 1 - alpha / 2]))
+            lo, hi = percentile_interval(m[1:], confidence)
             interval = (lo, hi)
             verdict = _verdict(op, lo, hi)
         links.append((verdict, point, float(lhs[0]), float(rhs[0]), interval))
@@ -506,13 +506,6 @@ def _evaluate_term(term: Term, values: Mapping[Ref, np.ndarray]) -> np.ndarray:
     return (np.minimum if term.func == "min" else np.maximum).reduce(args)
 
 
-def scenario_resamples(k: int, bootstrap: int, seed: int) -> np.ndarray:
-    """counts[b, j]: how often bootstrap replicate b drew scenario j (k draws with replacement, seeded).
-    One draw per replicate, shared by every policy and world it is applied to, keeps paired data paired."""
-    rng = np.random.default_rng(seed)
-    return rng.multinomial(k, np.full(k, 1.0 / k), size=bootstrap).astype(float)
-
-
 def resampled(refs: Iterable[Ref], samples: ClaimData, bootstrap: int, seed: int,
               name: str = "") -> dict[Ref, np.ndarray]:
     """Each Ref's value at the point (index 0) and in each of the `bootstrap` replicates, all replicates
@@ -526,7 +519,7 @@ def resampled(refs: Iterable[Ref], samples: ClaimData, bootstrap: int, seed: int
     scenarios = next(iter(scenario_ids), ())
     # counts[b, k]: how often replicate b drew scenario k; row 0 is the sample itself.
     k = len(scenarios)
-    counts = np.vstack([np.ones((1, k)), scenario_resamples(k, bootstrap, seed)]) if k else None
+    counts = np.vstack([np.ones((1, k)), resample_counts(k, bootstrap, seed)]) if k else None
     out: dict[Ref, np.ndarray] = {}
     for ref in refs:
         if ref.subject == AUDIT:
@@ -535,9 +528,8 @@ def resampled(refs: Iterable[Ref], samples: ClaimData, bootstrap: int, seed: int
         per_scenario = series[ref]
         sums = np.array([sum(_trial_value(name, ref, t) for t in per_scenario[s]) for s in scenarios])
         sizes = np.array([len(per_scenario[s]) for s in scenarios], dtype=float)
-        scale = 100.0 if ref.metric in PERCENT_METRICS else 1.0
-        with np.errstate(divide="ignore", invalid="ignore"):  # a replicate may draw only trial-less scenarios
-            out[ref] = scale * (counts @ sums) / (counts @ sizes)
+        # NaN in a replicate that drew only trial-less scenarios
+        out[ref] = pooled_means(counts, sums, sizes, 100.0 if ref.metric in PERCENT_METRICS else 1.0)
     return out
 
 

@@ -15,10 +15,10 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 from memoguard.atomic import write_bytes_atomic, write_text_atomic
-from memoguard.claims import ClaimResult, Verdict
+from memoguard.claims import PERCENT_METRICS, ClaimResult, Verdict
 from memoguard.jsonfile import read_json
-from memoguard.viz.check import (MAX_ACCEPTED_VIOLATIONS, CheckedClaim, CheckOutcome, Inconclusive, PolicyPoint,
-                                 Recording)
+from memoguard.sim.eval.check import (MAX_ACCEPTED_VIOLATIONS, CheckedClaim, CheckOutcome, Inconclusive, PolicyPoint,
+                                      Recording)
 from memoguard.viz.tables import metrics_table
 
 REPORT = "report.md"
@@ -31,15 +31,17 @@ AUDIT_SHOWN = ("median_abs_cost_error_pct", "p90_abs_cost_error_pct", "accepted_
                "false_accept_rate")
 
 
-def write_reports(outcome: CheckOutcome, rows: Mapping[str, list[dict]], junit: Path | None,
-                  inconclusive: str = Inconclusive.REPORT) -> None:
+def write_reports(outcome: CheckOutcome, junit: Path | None, inconclusive: str = Inconclusive.REPORT) -> None:
+    """report.md and the plot in the check folder (with the graph-vs-physical comparison when both ran),
+    and the JUnit file at `junit` unless None."""
     out = outcome.out
     comparison = None
     worlds = outcome.sweep.claims.worlds
     if "graph" in worlds and "physical" in worlds:
-        from memoguard.viz.compare import compare, run_from_lines, write_comparison
+        from memoguard.sim.eval.compare import compare, run_from_lines
+        from memoguard.viz.compare import write_comparison
         policies = outcome.sweep.claims.policies
-        runs = [run_from_lines(w, rows[w], policies, (_json(out / w / "summary.json") or {}).get("failures"))
+        runs = [run_from_lines(w, outcome.rows[w], policies, (_json(out / w / "summary.json") or {}).get("failures"))
                 for w in ("graph", "physical")]  # the rows check already read, not the files again
         comparison = compare(*runs, seed=outcome.sweep.claims.seed)
         write_comparison(comparison, out / f"{COMPARISON}.md", out / f"{COMPARISON}.json")
@@ -166,7 +168,7 @@ def _contract_table(audit: Mapping[str, Any]) -> list[str]:
 
 
 def _comparison_tables(doc: Mapping[str, Any]) -> list[str]:
-    from memoguard.viz.compare import GROUPS, PERCENT_METRICS, cell_text
+    from memoguard.viz.compare import GROUPS, cell_text
     lines = []
     for title, metrics in GROUPS:
         digits = 1 if metrics is PERCENT_METRICS else 2

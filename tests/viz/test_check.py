@@ -15,8 +15,9 @@ from memoguard.sim.scenarios.families import FAMILIES
 from memoguard.sim.scenarios.generate import generate_family
 from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
 from memoguard.sim.eval.runspec import RunSpec
-from memoguard.viz.check import (EXIT_FAILS, EXIT_HOLDS, EXIT_INCONCLUSIVE, Inconclusive, accepted_reuse_violation,
-                                 check, choose_recordings)
+from memoguard.sim.eval.check import (EXIT_FAILS, EXIT_HOLDS, EXIT_INCONCLUSIVE, Inconclusive, accepted_reuse_violation,
+                                      choose_recordings)
+from memoguard.viz.check import check
 from memoguard.viz.check_report import junit_xml
 
 ROOT = Path(__file__).resolve().parents[2]

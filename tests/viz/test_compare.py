@@ -10,7 +10,9 @@ import pytest
 from memoguard.sim.worlds.graph_world import GraphWorld
 from memoguard.sim.worlds.world import WORLDS, WorldSpec
 from memoguard.viz.cli import main
-from memoguard.viz.compare import METRICS, compare, compare_folders, render_markdown, run_from_lines
+from memoguard.claims import METRICS
+from memoguard.sim.eval.compare import compare, run_from_lines
+from memoguard.viz.compare import compare_folders, render_markdown
 
 ROOT = Path(__file__).resolve().parents[2]
 FIXTURES = ROOT / "tests" / "fixtures"
