@@ -214,7 +214,7 @@ def _short(value: Any) -> str:
     return text if len(text) <= 40 else text[:40] + "…"
 
 
-def run_sweep(sweep: Sweep, out: Path, backend: Any, *, recorders: Recorders | None = None,
+def run_sweep(sweep: Sweep, out: Path, backend: Any, recorders: Recorders, *,
               render_table: Callable[[dict], str] | None = None, rrd_every: int | None = None,
               audit_config: AuditConfig | None = None, progress: bool = True) -> tuple[list[Any], dict[str, int]]:
     """Every world's eval into `out/<world>` (each world's table.md by `render_table`, every `rrd_every`-th
@@ -232,8 +232,6 @@ def run_sweep(sweep: Sweep, out: Path, backend: Any, *, recorders: Recorders | N
     for world in c.worlds:
         observe = None
         if rrd_every is not None:
-            if recorders is None:
-                raise MemoGuardError("rrd_every: recording every n-th trial needs recorders")
             observe = recorders.every(str((out / RECORDINGS / world / "every").resolve()), rrd_every)
         if progress:
             print(f"== {world}: {len(scenarios)} scenarios × {len(c.policies)} policies × {c.trials[world]} trials ==")
@@ -404,8 +402,8 @@ def run_check(claims_path: str | Path, out: str | Path, backend: Any, recorders:
     from memoguard.sim.eval.backends import LocalBackend
     sweep = load_sweep(claims_path, guard)
     out = Path(out)
-    scenarios, ran = run_sweep(sweep, out, backend, recorders=recorders, render_table=render_table,
-                               rrd_every=rrd_every, audit_config=audit_config, progress=progress)
+    scenarios, ran = run_sweep(sweep, out, backend, recorders, render_table=render_table, rrd_every=rrd_every,
+                               audit_config=audit_config, progress=progress)
     ids = {s.id for s in scenarios}
     rows = {w: _rows(out, w, sweep, ids) for w in sweep.claims.worlds}
     data = claim_data(rows, out)
