@@ -34,6 +34,7 @@ from memoguard.graph import Edge, Node
 from memoguard.jsonfile import read_json
 from memoguard.sim.geometry.autolayout import generate_layout
 from memoguard.sim.physics.drive import drive_edge, start_sim
+from memoguard.sim.physics.drive_outcome import DriveOutcome
 from memoguard.sim.physics.energy_model import CrossingEnergyModel, CrossingFeatures, arrival_heading, heading
 from memoguard.sim.geometry.layout import LAYOUTS, Layout
 from memoguard.sim.geometry.placement import LAYOUT_CONFIG
@@ -61,7 +62,9 @@ CALIBRATION_WHEEL = "Calibration_Wheel"
 """A generated layout from topology alone: a hub of degree 5 in a ring of 5 (junctions at many angles)."""
 RAW_STEPS = 10000
 """Physics steps of the raw mj_step reference timed on every calibration scene."""
-_SOURCES = ("memoguard.sim.physics.drive", "memoguard.sim.physics.battery", "memoguard.sim.physics.scene",
+_SOURCES = ("memoguard.sim.physics.drive", "memoguard.sim.physics.drive_control", "memoguard.sim.physics.drive_localize",
+            "memoguard.sim.physics.drive_map", "memoguard.sim.physics.drive_outcome", "memoguard.sim.physics.drive_plan",
+            "memoguard.sim.physics.drive_recovery", "memoguard.sim.physics.battery", "memoguard.sim.physics.scene",
             "memoguard.sim.physics.robot", "memoguard.sim.physics.settings", "memoguard.sim.geometry.layout",
             "memoguard.sim.geometry.autolayout", "memoguard.sim.physics.energy_model", "memoguard.sim.physics.calibrate")
 """The modules a calibration table depends on, fingerprinted by code (`memoguard.codehash`), not by path."""
@@ -195,14 +198,15 @@ def _summary(rows: list[dict[str, Any]], physics_rate_ratio: float) -> dict[str,
         clear_by_key.setdefault((r["family"], r["direction"], r["battery_cost"]), []).append(r["energy_units"])
     partial, matched = 0.0, 0.0
     for r in rows:
-        if r["obstacle"] == Obstacle.PARTIAL and r["outcome"] == "success":
+        if r["obstacle"] == Obstacle.PARTIAL and DriveOutcome(r["outcome"]) is DriveOutcome.SUCCESS:
             partial += r["energy_units"]
             matched += statistics.fmean(clear_by_key[(r["family"], r["direction"], r["battery_cost"])])
     blocked = [r for r in rows if r["obstacle"] == Obstacle.BLOCKED]
     return {
         "median_abs_error_pct_clear": round(statistics.median(errors), 3),
         "partial_over_clear_energy_ratio": round(partial / matched, 4) if matched else math.nan,
-        "blocked_failure_rate": round(sum(r["outcome"] != "success" for r in blocked) / len(blocked), 4),
+        "blocked_failure_rate": round(sum(DriveOutcome(r["outcome"]) is not DriveOutcome.SUCCESS for r in blocked)
+                                      / len(blocked), 4),
         "physics_rate_ratio": round(physics_rate_ratio, 4),
     }
 

@@ -184,7 +184,7 @@ class PhysicsConfig:
     recovery_backoff_m: float = 0.3
     """Shortest back-off of a recovery, Nav2's default back-up distance: frees the footprint from what it
     pressed against. The drive backs off farther when the planner needs the run-up to reach a gap on
-    the other side of the corridor (see `_Driver.recover`)."""
+    the other side of the corridor (see `drive_recovery.recover`)."""
     recovery_relocalize_s: float = 1.5
     """Standing still after the back-off, every beam on a wall is a fix (50 per second); a heading
     dragged off by beams on debris lying against a wall is pulled back within about a second (measured:

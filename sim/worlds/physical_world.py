@@ -232,7 +232,7 @@ class PhysicalWorld:
         trip = drive_edge(self.scene, self.data, here, there, _SlippingOdometry(self.ekf, self.rng, self.loc),
                           self._sensor(ticks))
         end, success = trip.end_node, trip.success
-        reason = None if success else FailureReason(trip.outcome)
+        reason = trip.outcome.failure
         if success:
             self._crossed.add(edge.key)
         else:

@@ -8,6 +8,7 @@ import pytest
 
 from memoguard.errors import MemoGuardError
 from memoguard.sim.physics.calibrate import CALIBRATION_WHEEL, calibrate, calibration_layouts, model_hash
+from memoguard.sim.physics.drive_outcome import DriveOutcome
 from memoguard.sim.physics.energy_model import CrossingEnergyModel, CrossingFeatures
 from memoguard.sim.geometry.layout import LAYOUTS, RoomShape
 
@@ -49,7 +50,7 @@ def test_acceptance_figures(table):
     assert s["blocked_failure_rate"] == 1.0
     assert s["physics_rate_ratio"] > 0  # its >= 0.5 acceptance is measured by benchmarks/bench_physics.py
     clear = [r for r in table["edges"] if r["obstacle"] == "none"]
-    assert all(r["outcome"] == "success" for r in clear)
+    assert all(DriveOutcome(r["outcome"]) is DriveOutcome.SUCCESS for r in clear)
 
 
 def test_the_table_is_cached_by_model_hash(table, cache):

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import replace
 
@@ -11,14 +12,16 @@ import pytest
 from memoguard.config import SimConfig
 from memoguard.errors import MemoGuardError
 from memoguard.sim.physics.calibrate import uniform_scenario
-from memoguard.sim.physics.drive import OUTCOMES, drive_edge, start_sim, wait_at_node
+from memoguard.sim.physics.drive import drive_edge, start_sim, wait_at_node
+from memoguard.sim.physics.drive_outcome import DriveOutcome
 from memoguard.sim.scenarios.families import FAMILIES
 from memoguard.sim.geometry.layout import LAYOUTS
 from memoguard.sim.physics.settings import PhysicsConfig
-
-CFG = PhysicsConfig()
 from memoguard.sim.physics.robot import planar_pose
 from memoguard.sim.physics.scene import build_scene
+from memoguard.vocabulary import FailureReason
+
+CFG = PhysicsConfig()
 
 
 # Linear_Corridor runs in well under a second; the larger families' sweeps of every corridor take 1-3 s.
@@ -70,7 +73,7 @@ def test_a_barrier_always_fails_and_the_robot_backs_out_to_its_source(family):
         for u, v in ((c.a, c.b), (c.b, c.a)):
             data = start_sim(scene, u, _facing(scene, u, v))
             t = drive_edge(scene, data, u, v)
-            assert t.outcome == "blocked" and t.end_node == u, (u, v, t.outcome, t.end_node)
+            assert t.outcome is DriveOutcome.BLOCKED and t.end_node == u, (u, v, t.outcome, t.end_node)
             assert _at(scene, data, u, 2 * CFG.arrive_tolerance_m)
 
 
@@ -89,13 +92,13 @@ def test_debris_costs_more_than_a_clear_corridor_and_is_passable_by_construction
                 data = start_sim(scene, c.a, _facing(scene, c.a, c.b))
                 ends[scene is partial] = drive_edge(scene, data, c.a, c.b)
             t = ends[True]
-            assert t.outcome in OUTCOMES
+            assert isinstance(t.outcome, DriveOutcome)
             outcomes.append(t.outcome)
             assert t.end_node == (c.b if t.success else c.a)
             if t.success:
                 ratios.append(t.energy_j / ends[False].energy_j)
-    assert "blocked" not in outcomes, "debris never spans the corridor"
-    assert outcomes.count("success") >= 0.95 * len(outcomes)
+    assert DriveOutcome.BLOCKED not in outcomes, "debris never spans the corridor"
+    assert outcomes.count(DriveOutcome.SUCCESS) >= 0.95 * len(outcomes)
     assert np.mean(ratios) >= 1.10
 
 
@@ -149,6 +152,14 @@ def test_the_ekf_fits_the_estimator_interface():
     assert t.success and math.dist(ekf.pose()[:2], planar_pose(data, scene.handles)[:2]) < 0.1
 
 
+def test_every_failed_drive_is_the_step_failure_of_the_same_name_and_only_timeout_is_unrecoverable():
+    assert DriveOutcome.SUCCESS.failure is None and not DriveOutcome.SUCCESS.recoverable
+    for outcome in set(DriveOutcome) - {DriveOutcome.SUCCESS}:
+        assert outcome.failure is FailureReason(outcome.value)
+        assert outcome.recoverable is (outcome is not DriveOutcome.TIMEOUT)
+    assert json.dumps({"outcome": DriveOutcome.NO_PASSAGE}) == '{"outcome": "no_passage"}'  # tables keep their strings
+
+
 def test_the_robot_must_start_in_the_source_room():
     scene = build_scene(uniform_scenario(LAYOUTS["Linear_Corridor"], 2.0, "none"))
     data = start_sim(scene, "Hallway")
@@ -186,7 +197,7 @@ def test_no_progress_is_detected_as_stuck_and_arrival_is_judged_on_the_pose_sour
     data = start_sim(scene, "Base")
     frozen = _BiasedTruth(scene, start_sim(scene, "Base"), (0.0, 0.0))  # reads a copy that never moves
     t = drive_edge(scene, data, "Base", "Hallway", pose_estimator=frozen)
-    assert t.outcome == "stuck" and t.end_node == "Base"
+    assert t.outcome is DriveOutcome.STUCK and t.end_node == "Base"
     assert t.sim_time_s > (CFG.unstick_attempts + 1) * CFG.stuck_window_s
     assert not _at(scene, data, "Base", 0.3)
 
@@ -221,7 +232,7 @@ def test_a_map_polluted_from_a_drifted_heading_is_recovered_and_the_debris_passe
     """The first approach, steered by a heading 11 degrees off, maps a wall as debris and finds no way
     through; the recovery backs off (re-localizing), clears the map ahead and the re-approach passes."""
     given_up = _debris_drive(replace(CFG, recovery_attempts=0), 0.2)
-    assert given_up.outcome in ("blocked", "no_passage") and given_up.end_node == "Corridor_A"
+    assert given_up.outcome in (DriveOutcome.BLOCKED, DriveOutcome.NO_PASSAGE) and given_up.end_node == "Corridor_A"
     assert given_up.recoveries == 0
     t = _debris_drive(CFG, 0.2)
     assert t.success and t.end_node == "Corridor_B"
@@ -247,7 +258,7 @@ def test_a_barrier_is_approached_a_bounded_number_of_times_never_crossed_and_rep
         t = drive_edge(scene, data, "Corridor_A", "Corridor_B", pose_estimator=_BiasedTruth(scene, data, (0.0, 0.0)),
                        landmark_sensor=sensor)
         assert barrier.kind == "barrier"
-        assert t.outcome == "blocked" and t.end_node == "Corridor_A" and t.recoveries == attempts
+        assert t.outcome is DriveOutcome.BLOCKED and t.end_node == "Corridor_A" and t.recoveries == attempts
         assert max(reach) < barrier_s - CFG.barrier_thickness_m / 2
         assert _at(scene, data, "Corridor_A", 2 * CFG.arrive_tolerance_m)
         times[attempts] = t.sim_time_s

@@ -16,6 +16,7 @@ import pytest
 
 from memoguard.actions import Action, Command
 from memoguard.config import DEFAULT, SimConfig
+from memoguard.sim.physics.drive_outcome import DriveOutcome
 from memoguard.sim.scenarios.scenario import load_scenario
 
 from conftest import fixture_path
@@ -88,7 +89,8 @@ def test_the_tiny_table_was_measured_and_used(tiny, golden):
     world, table, cache = tiny
     by = {(r["battery_cost"], r["obstacle"]): r for r in table["edges"]}
     for cost in COSTS:
-        assert by[cost, "none"]["outcome"] == "success" and by[cost, "blocked"]["outcome"] != "success"
+        assert DriveOutcome(by[cost, "none"]["outcome"]) is DriveOutcome.SUCCESS
+        assert DriveOutcome(by[cost, "blocked"]["outcome"]) is not DriveOutcome.SUCCESS
         assert by[cost, "none"]["energy_units"] == pytest.approx(cost, rel=0.15)
         assert by[cost, "partial_blockage"]["energy_units"] > by[cost, "none"]["energy_units"]
     assert len(list((cache / "calibration").glob("*.json"))) == 1, "the world computed no table of its own"
