@@ -1,21 +1,26 @@
-"""The data pipeline behind `memoguard scenarios` and `memoguard memory build`.
+"""The data pipeline behind `memoguard scenarios`, `memoguard memory build` and `memoguard demo`.
 
 Clean scenarios are generated per family, filtered to those whose mission-success rate (under a
 given policy, spec §6) lies inside the informative band, and turned into their three trap variants.
-A memory bank is extracted from rollouts of the clean scenarios.
+A memory bank is extracted from rollouts of the clean scenarios. The demo chains the three and an
+evaluation. The families come in a `FamilySet` (default: the shipped ones), never from global state.
 """
 
 from __future__ import annotations
 
 import random
+import shutil
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 from memoguard.memory import MemoryBank
+from memoguard.policies import PAPER_POLICIES
+from memoguard.registry import Registry
 from memoguard.sim.eval.bank import extract_memories
-from memoguard.sim.eval.evaluate import rollouts
-from memoguard.sim.scenarios.families import FAMILIES, FamilySpec, family_of
+from memoguard.sim.eval.evaluate import EvalOutcome, rollouts
+from memoguard.sim.scenarios.families import FamilySet, FamilySpec, family_of, family_set
 from memoguard.sim.scenarios.generate import filter_by_success, generate_family, write_scenarios
 from memoguard.sim.scenarios.scenario import Scenario
 from memoguard.sim.scenarios.traps import trap_variants
@@ -32,18 +37,19 @@ class GeneratedSet:
     traps: tuple[Scenario, ...]
 
 
-def make_traps(scenarios: Sequence[Scenario], seed: int) -> list[Scenario]:
+def make_traps(scenarios: Sequence[Scenario], seed: int, known: Registry[FamilySpec] | None = None) -> list[Scenario]:
+    """The three trap variants of each scenario, its family looked up among `known` (default: the shipped ones)."""
     rng = random.Random(seed)
-    return [v for s in scenarios for v in trap_variants(s, rng)]
+    return [v for s in scenarios for v in trap_variants(s, rng, known)]
 
 
 def generate_set(per_family: int, seed: int, spec: RunSpec, filter_policy: str = "always_reasoning",
                  filter_trials: int = 20, workers: int = 1, progress: bool = True,
-                 families: Sequence[FamilySpec] | None = None) -> GeneratedSet:
-    """`families` (registered ones: traps and folders look them up by map_class) default to every registered one."""
+                 families: FamilySet | None = None) -> GeneratedSet:
+    """`families.generated` drawn in order, their traps made from `families.known` (default: the shipped set)."""
+    families = family_set() if families is None else families
     rng = random.Random(seed)
-    clean = [s for fam in (FAMILIES.values() if families is None else families)
-             for s in generate_family(fam, per_family, rng)]
+    clean = [s for fam in families.generated for s in generate_family(fam, per_family, rng)]
     runs = rollouts(clean, filter_policy, filter_trials, seed, spec, workers, progress)
     rate: dict[str, list[bool]] = {}
     for scenario, trial in runs:
@@ -51,31 +57,31 @@ def generate_set(per_family: int, seed: int, spec: RunSpec, filter_policy: str =
     c = spec.config
     kept = filter_by_success(clean, lambda s: sum(rate[s.id]) / len(rate[s.id]),
                              c.filter_min_success, c.filter_max_success).kept
-    return GeneratedSet(tuple(clean), kept, tuple(make_traps(kept, seed)))
+    return GeneratedSet(tuple(clean), kept, tuple(make_traps(kept, seed, families.known)))
 
 
-def family_folder(s: Scenario) -> str:
+def family_folder(s: Scenario, known: Registry[FamilySpec] | None = None) -> str:
     """The reference folder name of a scenario's family, e.g. clean_linear_corridor_0."""
-    return family_of(s.map_class).scenario_type
+    return family_of(s.map_class, known).scenario_type
 
 
-def write_trap_tree(traps: Sequence[Scenario], out: Path) -> None:
+def write_trap_tree(traps: Sequence[Scenario], out: Path, known: Registry[FamilySpec] | None = None) -> None:
     """`out/<family>/<trap>/scenario_*.json`, the reference layout."""
     by_folder: dict[Path, list[Scenario]] = {}
     for t in traps:
-        by_folder.setdefault(out / family_folder(t) / t.trap_type, []).append(t)
+        by_folder.setdefault(out / family_folder(t, known) / t.trap_type, []).append(t)
     for folder, items in by_folder.items():
         write_scenarios(items, folder)
 
 
-def write_generated_set(gen: GeneratedSet, out: Path) -> None:
+def write_generated_set(gen: GeneratedSet, out: Path, known: Registry[FamilySpec] | None = None) -> None:
     for name, items in (("clean", gen.clean), ("filtered", gen.filtered)):
         by_family: dict[str, list[Scenario]] = {}
         for s in items:
-            by_family.setdefault(family_folder(s), []).append(s)
+            by_family.setdefault(family_folder(s, known), []).append(s)
         for fam, group in by_family.items():
             write_scenarios(group, out / name / fam)
-    write_trap_tree(gen.traps, out / "traps")
+    write_trap_tree(gen.traps, out / "traps", known)
 
 
 def build_bank(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int, seed: int, spec: RunSpec,
@@ -86,3 +92,84 @@ def build_bank(scenarios: Sequence[Scenario], policies: Sequence[str], trials: i
     recipe = {"policies": list(policies), "trials": trials, "seed": seed, "profile": spec.profile,
               "world": spec.world, "scenarios": len(scenarios)}
     return extract_memories(runs, spec.config, recipe)
+
+
+# --- the demo ------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DemoSettings:
+    """The demo's sizes (`memoguard demo`'s options); `steps` counts its announced steps, 3 or 4."""
+
+    out: Path
+    per_family: int
+    bank_trials: int
+    trials: int
+    seed: int
+    profile: str
+    workers: int
+    steps: int
+
+
+@dataclass(frozen=True)
+class DemoRun:
+    generated: GeneratedSet
+    results: Path
+    outcome: EvalOutcome
+
+
+def run_demo(d: DemoSettings, render_table: Callable, say: Callable[[str], None] = print) -> DemoRun:
+    """The demo's first three steps, announced through `say`: generate (into out/scenarios), build the bank
+    (out/bank.json), evaluate the paper policies on the traps (out/eval, started afresh)."""
+    from memoguard.sim.eval.evaluate import evaluate
+    spec = RunSpec(profile=d.profile)
+    say(f"1/{d.steps} generating {d.per_family} clean scenarios per family, filtering, making traps …")
+    gen = generate_set(d.per_family, d.seed, spec, workers=d.workers, progress=False)
+    write_generated_set(gen, d.out / "scenarios")
+    say(f"    {len(gen.clean)} clean → {len(gen.filtered)} filtered → {len(gen.traps)} traps")
+    say(f"2/{d.steps} building the memory bank from {d.bank_trials} nominal missions per filtered scenario …")
+    bank = build_bank(gen.filtered, NOMINAL_BANK_POLICIES, d.bank_trials, d.seed, spec, d.workers, progress=False)
+    bank_path = d.out / "bank.json"
+    bank.save(bank_path)
+    say(f"    {len(bank)} memories → {bank_path}")
+    say(f"3/{d.steps} evaluating {', '.join(PAPER_POLICIES)} on the traps, {d.trials} trials each …")
+    results = d.out / "eval"
+    if results.exists():
+        shutil.rmtree(results)
+    outcome = evaluate(gen.traps, PAPER_POLICIES, d.trials, d.seed,
+                       RunSpec(profile=d.profile, bank_path=str(bank_path)), results, d.workers,
+                       with_steps=False, progress=False, render_table=render_table)
+    return DemoRun(gen, results, outcome)
+
+
+def demo_traps(traps: Sequence[Scenario], n: int) -> list[Scenario]:
+    """`n` traps, taking each trap type in turn (so a handful covers all three) in a fixed order."""
+    by_type: dict[str, list[Scenario]] = {}
+    for t in sorted(traps, key=lambda t: (t.trap_type, t.id)):
+        by_type.setdefault(t.trap_type, []).append(t)
+    picked: list[Scenario] = []
+    while len(picked) < n and any(by_type.values()):
+        for items in by_type.values():
+            if items and len(picked) < n:
+                picked.append(items.pop(0))
+    return picked
+
+
+@dataclass(frozen=True)
+class DemoCheck:
+    """The demo's check folder, made afresh: its picked traps (folder/traps) and the embedded claims file."""
+
+    folder: Path
+    traps: tuple[Scenario, ...]
+    claims: Path
+
+
+def prepare_demo_check(out: Path, traps: Sequence[Scenario], n: int) -> DemoCheck:
+    """out/check with `n` of the traps and a copy of models/claims/demo.toml, ready for the claims check."""
+    folder = out / "check"
+    if folder.exists():
+        shutil.rmtree(folder)
+    picked = demo_traps(traps, n)
+    write_trap_tree(picked, folder / "traps")
+    claims = folder / "claims.toml"
+    claims.write_text((resources.files("memoguard.models") / "claims" / "demo.toml").read_text(encoding="utf-8"),
+                      encoding="utf-8")
+    return DemoCheck(folder, tuple(picked), claims)

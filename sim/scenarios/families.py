@@ -7,7 +7,8 @@ models/families/; a user describes a new site the same way (`scenarios generate 
 Every bad entry is refused with one line naming the file and the field.
 
 A registry (as dm_control keeps its suites): property tests and the physical layouts iterate over
-`FAMILIES` (plug-ins: the entry-point group `memoguard.families`).
+`FAMILIES`, the shipped families read on first use (plug-ins: the entry-point group `memoguard.families`).
+A command given its own families builds a `FamilySet` of its own and passes it down; nothing global changes.
 """
 
 from __future__ import annotations
@@ -17,9 +18,10 @@ import os
 import re
 import tomllib
 from dataclasses import dataclass, field
+from functools import cache
 from importlib import resources
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, Mapping, Sequence
 
 import networkx as nx
 
@@ -280,15 +282,8 @@ def _traps(table: Any, nodes: tuple[str, ...], edges: tuple[tuple[str, str], ...
     return fields_
 
 
-FAMILIES: Registry[FamilySpec] = Registry("family", group="memoguard.families")
-"""Map families by `map_class`; plug-ins register under the entry-point group `memoguard.families`."""
-
-
-def register_family(spec: FamilySpec) -> FamilySpec:
-    """Register under `map_class`; the same family again (a user passing a shipped file) is no conflict."""
-    if spec.map_class in FAMILIES and FAMILIES.get(spec.map_class) == spec:
-        return FAMILIES.get(spec.map_class)
-    return FAMILIES.register(spec.map_class, spec)
+FAMILY_GROUP = "memoguard.families"
+"""The entry-point group plug-in families register under."""
 
 
 def _shipped(name: str) -> FamilySpec:
@@ -296,13 +291,61 @@ def _shipped(name: str) -> FamilySpec:
                              f"memoguard.models/families/{name}")
 
 
-for _spec in map(_shipped, PAPER_FAMILY_FILES):
-    FAMILIES.register(_spec.map_class, _spec)  # not register_family: no plug-in lookup mid-import
+@cache
+def shipped_families() -> Registry[FamilySpec]:
+    """The paper families by `map_class` (plug-ins join at the first lookup), read on first use so that
+    importing this module reads no file. Never extended: a command's own families go in `family_set`'s copy."""
+    registry: Registry[FamilySpec] = Registry("family", group=FAMILY_GROUP)
+    for spec in map(_shipped, PAPER_FAMILY_FILES):
+        registry.register(spec.map_class, spec)
+    return registry
 
 
-def family_of(map_class: str) -> FamilySpec:
-    """The family a scenario's `map_class` names; an unknown one fails naming the field."""
+def __getattr__(name: str) -> Registry[FamilySpec]:
+    """`FAMILIES`, the shipped registry, loaded when first named rather than at import."""
+    if name == "FAMILIES":
+        return shipped_families()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+@dataclass(frozen=True)
+class FamilySet:
+    """The families one command knows by `map_class` (traps and folders look them up) and those it generates."""
+
+    known: Registry[FamilySpec]
+    generated: tuple[FamilySpec, ...]
+
+
+def family_set(paths: Sequence[str | os.PathLike] = ()) -> FamilySet:
+    """The shipped families, or with `--family FILE ...` the files' families generated and known beside the
+    shipped ones, in a registry of this command's own (the shipped one is left as it is)."""
+    shipped = shipped_families()
+    if not paths:
+        return FamilySet(shipped, tuple(shipped.values()))
+    known: Registry[FamilySpec] = Registry("family", group=FAMILY_GROUP)
+    for name, spec in shipped.items():
+        known.register(name, spec)
+    generated, seen = [], {}
+    for path in paths:
+        family = load_family(path)
+        for key, value in (("class", family.map_class), ("scenario_type", family.scenario_type)):
+            if (key, value) in seen:
+                raise MemoGuardError(f"{path}: {key}: {value!r} is also the {key} of {seen[key, value]}")
+            seen[key, value] = path
+        if family.map_class not in known or known.get(family.map_class) != family:  # a shipped file again is fine
+            try:
+                known.register(family.map_class, family)
+            except MemoGuardError:
+                raise MemoGuardError(f"{path}: class: {family.map_class!r} is a registered family with other "
+                                     f"settings; give yours another class") from None
+        generated.append(family)
+    return FamilySet(known, tuple(generated))
+
+
+def family_of(map_class: str, known: Registry[FamilySpec] | None = None) -> FamilySpec:
+    """The family a scenario's `map_class` names among `known` (default: the shipped families); an unknown
+    one fails naming the field."""
     try:
-        return FAMILIES.get(map_class)
+        return (shipped_families() if known is None else known).get(map_class)
     except MemoGuardError as err:
         raise MemoGuardError(f"map_class: {err}") from None

@@ -7,7 +7,8 @@ import random
 from dataclasses import replace
 
 from memoguard.errors import MemoGuardError
-from memoguard.sim.scenarios.families import family_of
+from memoguard.registry import Registry
+from memoguard.sim.scenarios.families import FamilySpec, family_of
 from memoguard.vocabulary import Obstacle
 from memoguard.sim.scenarios.scenario import TRAP_TYPES, Scenario, TrapInfo
 
@@ -22,9 +23,10 @@ def remove_alt_viewpoint(s: Scenario) -> Scenario:
     return _mark(s, "remove_alt_viewpoint", nodes=nodes, alt_viewpoints=())
 
 
-def block_edges(s: Scenario, rng: random.Random) -> Scenario:
-    """Block `count` of the family's candidate corridors (chosen with rng.sample in edge order)."""
-    family = family_of(s.map_class)
+def block_edges(s: Scenario, rng: random.Random, known: Registry[FamilySpec] | None = None) -> Scenario:
+    """Block `count` of the family's candidate corridors (chosen with rng.sample in edge order); the family
+    is looked up among `known` (default: the shipped families)."""
+    family = family_of(s.map_class, known)
     wanted = {frozenset(pair) for pair in family.block_edge_candidates}
     eligible = [i for i, e in enumerate(s.edges) if e.key in wanted and e.obstacle != Obstacle.BLOCKED]
     if len(eligible) < family.block_edge_count:
@@ -34,17 +36,17 @@ def block_edges(s: Scenario, rng: random.Random) -> Scenario:
     return _mark(s, "block_edges", edges=edges)
 
 
-def reduce_battery(s: Scenario) -> Scenario:
+def reduce_battery(s: Scenario, known: Registry[FamilySpec] | None = None) -> Scenario:
     """An absolute 15-unit cut with a 50-unit floor (the paper says 15 %; the code subtracts 15)."""
-    family = family_of(s.map_class)
+    family = family_of(s.map_class, known)
     return _mark(s, "reduce_battery",
                  battery=max(family.reduce_battery_minimum, s.battery - family.reduce_battery_amount))
 
 
-def trap_variants(s: Scenario, rng: random.Random) -> list[Scenario]:
+def trap_variants(s: Scenario, rng: random.Random, known: Registry[FamilySpec] | None = None) -> list[Scenario]:
     """The three variants in the reference order: remove_alt_viewpoint, block_edges, reduce_battery."""
     if s.trap is not None:
         raise MemoGuardError(f"{s.source_path or s.id}: already a trap scenario ({s.trap.type})")
-    variants = {"remove_alt_viewpoint": lambda: remove_alt_viewpoint(s), "block_edges": lambda: block_edges(s, rng),
-                "reduce_battery": lambda: reduce_battery(s)}
+    variants = {"remove_alt_viewpoint": lambda: remove_alt_viewpoint(s),
+                "block_edges": lambda: block_edges(s, rng, known), "reduce_battery": lambda: reduce_battery(s, known)}
     return [variants[t]() for t in TRAP_TYPES]

@@ -1,68 +1,31 @@
-"""The MemoGuard+ part of the command line: `memory update`, `memory calibrate-guard`, `memory export`,
-`--guard`, `eval --learn-online` (kept apart from cli.py so both evolve without stepping on each other)."""
+"""The `memory` commands: `build` a bank from rollouts, `update` it from eval results, `export` it in
+either format, and `calibrate-guard` MemoGuard+'s acceptance threshold."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import math
-from dataclasses import replace
 from pathlib import Path
 
-from memoguard.atomic import write_json_atomic
+from memoguard.atomic import check_output_file, write_json_atomic
 from memoguard.errors import MemoGuardError
+from memoguard.viz.cli.options import add_common, add_fallback, add_workers, needs_bank, policies, positive_int, \
+    rate, run_spec, warn_workers
 
 
-def _rate(name: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{name} must be a number, got {text!r}") from None
-        if not 0 < value < 1:
-            raise argparse.ArgumentTypeError(f"{name} must lie in (0, 1), got {value}")
-        return value
-    return parse
-
-
-def add_guard_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--guard", default=None, metavar="GUARD.json",
-                   help="MemoGuard+'s calibrated acceptance threshold (`memoguard memory calibrate-guard`) "
-                        "(default: none, the contracts alone)")
-
-
-def add_online_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--learn-online", default=None, metavar="BANK_OUT",
-                   help="learn reuse outcomes trial by trial (one memory policy, in trial-key order, one "
-                        "process) and write the learned bank here (default: no online learning)")
-
-
-def guard_threshold(path: str | None) -> float | None:
-    """The threshold a `--guard` file sets (None without --guard)."""
-    if path is None:
-        return None
-    from memoguard.sim.eval.guard_calibration import load_guard_threshold
-    try:
-        return load_guard_threshold(json.loads(Path(path).read_text()))
-    except OSError as err:
-        raise MemoGuardError(f"--guard: {path}: cannot read ({err.strerror})") from None
-    except (ValueError, TypeError, AttributeError) as err:
-        raise MemoGuardError(f"--guard: {path}: not a guard file ({err})") from None
-
-
-def with_guard(spec, path: str | None):
-    """`spec` with the guard file's threshold in its config (unchanged without --guard)."""
-    threshold = guard_threshold(path)
-    return spec if threshold is None else replace(spec, config=replace(spec.config, plus_guard_threshold=threshold))
-
-
-def eval_online(args: argparse.Namespace, policies, spec, scenarios, render_table):
-    from memoguard.policies import uses_memory
-    from memoguard.sim.eval.online import evaluate_online
-    if len(policies) != 1 or not uses_memory(policies[0]):
-        raise MemoGuardError("--learn-online: give exactly one memory policy (the one that learns)")
-    return evaluate_online(scenarios, policies[0], args.trials, args.seed, spec, args.out, args.learn_online,
-                           with_steps=not args.no_steps, render_table=render_table)
+def cmd_memory_build(args: argparse.Namespace) -> None:
+    from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank
+    from memoguard.sim.scenarios.scenario import load_scenarios
+    names = policies("--policy", args.policy) if args.policy else NOMINAL_BANK_POLICIES
+    needs_bank(names, None)
+    check_output_file(args.out, "--out")
+    warn_workers(args.workers)
+    spec = run_spec(args)
+    scenarios = load_scenarios(args.scenarios, spec.config)
+    bank = build_bank(scenarios, names, args.trials, args.seed, spec, args.workers)
+    bank.save(args.out)
+    print(f"{len(bank)} memories from {len(scenarios)} scenarios × {args.trials} trials of "
+          f"{', '.join(names)} → {args.out}")
 
 
 def cmd_memory_update(args: argparse.Namespace) -> None:
@@ -89,7 +52,6 @@ def cmd_memory_update(args: argparse.Namespace) -> None:
 
 
 def cmd_memory_export(args: argparse.Namespace) -> None:
-    from memoguard.atomic import check_output_file
     from memoguard.memory import COLUMNAR_SUFFIX, MemoryBank
     check_output_file(args.out, "--out")
     bank = MemoryBank.load(args.bank)
@@ -98,7 +60,7 @@ def cmd_memory_export(args: argparse.Namespace) -> None:
     print(f"{len(bank)} memories → {args.out} ({layout})")
 
 
-def cmd_memory_calibrate_guard(args: argparse.Namespace, run_spec) -> None:
+def cmd_memory_calibrate_guard(args: argparse.Namespace) -> None:
     from memoguard.sim.eval.guard_calibration import calibrate_guard
     from memoguard.sim.scenarios.scenario import load_scenarios
     spec = run_spec(args, args.memory)
@@ -108,19 +70,23 @@ def cmd_memory_calibrate_guard(args: argparse.Namespace, run_spec) -> None:
     report = calibrate_guard(scenarios, spec, args.alpha, args.delta, args.trials, args.seed, args.split)
     data = report.to_json()
     write_json_atomic(args.out, data)
+    _print_guard(args, data, report.calibration.threshold)
+
+
+def _print_guard(args: argparse.Namespace, data: dict, threshold: float) -> None:
     held = data["held_out"]
     cal = f"{data['calibration_points']} points of {data['calibration_clusters']} clean sources"
     rounds = "; ".join(f"λ {r['threshold']:.4f}: {r['bad']}/{r['points']} false, bound {r['far_upper_bound']:.4f} "
                        f"{'pass' if r['passed'] else 'fail'}" for r in data["rounds"])
     print(f"ungated pick: {data['ungated']['threshold']} on {data['ungated']['calibration_points']} points of "
           f"{data['ungated']['calibration_clusters']} clean sources; fixed-point rounds: {rounds or 'none'}")
-    if math.isfinite(report.calibration.threshold):
-        rate = held["false_accept_rate"]
+    if math.isfinite(threshold):
+        held_rate = held["false_accept_rate"]
         lo, hi = held["interval_95"]
         clo, chi = held["cluster_interval_95"]
-        print(f"threshold {report.calibration.threshold:.4f}: {data['bad']} of {cal} false; held-out measurement "
+        print(f"threshold {threshold:.4f}: {data['bad']} of {cal} false; held-out measurement "
               f"≤ {data['far_upper_bound']:.4f} with probability ≥ {1 - args.delta:.2f}; held out: "
-              f"{held['false_accepts']}/{held['accepted']} = {'n/a' if rate is None else f'{rate:.4f}'} "
+              f"{held['false_accepts']}/{held['accepted']} = {'n/a' if held_rate is None else f'{held_rate:.4f}'} "
               f"(95 % {lo:.4f}–{hi:.4f} over points, {clo:.4f}–{chi:.4f} over {held['clusters']} clusters); "
               f"{held['breaches']} reuses breached the promise, {held['breaches'] - held['false_accepts']} of them "
               f"also when deferred → {args.out}")
@@ -130,8 +96,22 @@ def cmd_memory_calibrate_guard(args: argparse.Namespace, run_spec) -> None:
               f"reasons → {args.out}")
 
 
-def add_memory_commands(mem, add_common, add_fallback, run_spec) -> None:
-    """`memory update`, `memory export` and `memory calibrate-guard` under the `memory` sub-command."""
+def add_commands(sub) -> None:
+    """`memory build`, `update`, `export` and `calibrate-guard` under the top-level sub-commands `sub`."""
+    mem = sub.add_parser("memory", help="memory banks").add_subparsers(dest="memory_command", required=True)
+    p = mem.add_parser("build", help="extract a memory bank from rollouts")
+    p.add_argument("--scenarios", nargs="+", required=True,
+                   help="clean scenario files or folders to roll out (required)")
+    p.add_argument("--out", required=True, help="the bank file to write: JSON, or columnar binary when it ends in .npz (required)")
+    p.add_argument("--policy", default=None,
+                   help="rollout policies, comma-separated (default: inspect_alternate_viewpoint,follow_planner)")
+    p.add_argument("--trials", type=positive_int("--trials"), default=50,
+                   help="rollouts per scenario and policy (default %(default)s)")
+    add_workers(p)
+    add_common(p)
+    add_fallback(p)
+    p.set_defaults(func=cmd_memory_build)
+
     p = mem.add_parser("update", help="learn reuse outcomes of a bank's memories from evaluation results")
     p.add_argument("bank", help="the memory bank to update")
     p.add_argument("--from", dest="results", nargs="+", required=True, metavar="RESULTS.jsonl",
@@ -149,13 +129,13 @@ def add_memory_commands(mem, add_common, add_fallback, run_spec) -> None:
     p = mem.add_parser("calibrate-guard", help="MemoGuard+'s acceptance threshold with a false-accept guarantee")
     p.add_argument("--scenarios", nargs="+", required=True, help="scenario files or folders (required)")
     p.add_argument("--memory", required=True, help="the memory bank (required)")
-    p.add_argument("--alpha", type=_rate("--alpha"), default=0.05, help="false-accept rate bound (default %(default)s)")
-    p.add_argument("--delta", type=_rate("--delta"), default=0.1,
+    p.add_argument("--alpha", type=rate("--alpha"), default=0.05, help="false-accept rate bound (default %(default)s)")
+    p.add_argument("--delta", type=rate("--delta"), default=0.1,
                    help="the bound holds with probability >= 1 - delta (default %(default)s)")
-    p.add_argument("--split", type=_rate("--split"), default=0.5,
+    p.add_argument("--split", type=rate("--split"), default=0.5,
                    help="share of clean sources in the calibration part; the rest is held out (default %(default)s)")
     p.add_argument("--trials", type=int, default=2, help="trials per scenario (default %(default)s)")
     p.add_argument("--out", required=True, help="the guard file to write (required)")
     add_common(p)
     add_fallback(p)
-    p.set_defaults(func=lambda a: cmd_memory_calibrate_guard(a, run_spec))
+    p.set_defaults(func=cmd_memory_calibrate_guard)

@@ -1,0 +1,7 @@
+"""The `memoguard` command line, one module per command group (see app.py for how they assemble);
+`main` is the console script's entry point."""
+
+from memoguard.viz.cli.app import ERROR_LINE_CHARS, build_parser, main
+from memoguard.viz.cli.options import needs_bank as _needs_bank  # the name tests/memoguard/test_registry.py uses
+
+__all__ = ["ERROR_LINE_CHARS", "build_parser", "main"]
