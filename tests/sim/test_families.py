@@ -7,13 +7,14 @@ import copy
 import hashlib
 import json
 import random
+import subprocess
+import sys
 import tomllib
 
 import pytest
 
-from memoguard.registry import Registry
-from memoguard.sim.scenarios import families
-from memoguard.sim.scenarios.families import FAMILIES, FAMILIES_DIR, PAPER_FAMILY_FILES, load_family
+from memoguard.sim.scenarios.families import (FAMILIES, FAMILIES_DIR, PAPER_FAMILY_FILES, family_set, load_family,
+                                              shipped_families)
 from memoguard.sim.scenarios.generate import generate_family
 from memoguard.sim.eval.pipeline import make_traps
 from memoguard.sim.scenarios.scenario import load_scenarios
@@ -50,16 +51,6 @@ block_edges = { count = 1, candidate_edges = [["R2", "R3"], ["R3", "Alt_Viewpoin
 """
 
 
-@pytest.fixture
-def registry(monkeypatch):
-    """A private copy of FAMILIES, so a test's user families do not leak into the other tests."""
-    copy_ = Registry("family", group=FAMILIES.group)
-    for name, spec in FAMILIES.items():
-        copy_.register(name, spec)
-    monkeypatch.setattr(families, "FAMILIES", copy_)
-    return copy_
-
-
 def _digest(seed: int, per_family: int) -> str:
     rng = random.Random(seed)
     clean = [s for fam in FAMILIES.values() for s in generate_family(fam, per_family, rng)]
@@ -81,7 +72,7 @@ def test_a_shipped_file_loads_as_the_registered_family():
         assert FAMILIES[spec.map_class] == spec
 
 
-def test_a_user_family_file_generates_scenarios_that_run_in_the_graph_world(tmp_path, registry, capsys):
+def test_a_user_family_file_generates_scenarios_that_run_in_the_graph_world(tmp_path, capsys):
     family = tmp_path / "ring.toml"
     family.write_text(RING)
     out = tmp_path / "gen"
@@ -146,7 +137,7 @@ BAD = {
 
 
 @pytest.mark.parametrize("case", sorted(BAD))
-def test_a_bad_family_file_is_one_line_naming_the_file_and_field(case, tmp_path, registry, capsys):
+def test_a_bad_family_file_is_one_line_naming_the_file_and_field(case, tmp_path, capsys):
     change, message = BAD[case]
     path = tmp_path / "family.json"
     path.write_text(json.dumps(change(_valid())))
@@ -156,7 +147,7 @@ def test_a_bad_family_file_is_one_line_naming_the_file_and_field(case, tmp_path,
     assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
 
 
-def test_malformed_toml_and_a_repeated_class_are_one_line(tmp_path, registry, capsys):
+def test_malformed_toml_and_a_repeated_class_are_one_line(tmp_path, capsys):
     broken = tmp_path / "broken.toml"
     broken.write_text("id = \n")
     assert main(["scenarios", "generate", "--family", str(broken), "--out", str(tmp_path / "o1")]) == 2
@@ -166,3 +157,28 @@ def test_malformed_toml_and_a_repeated_class_are_one_line(tmp_path, registry, ca
     assert main(["scenarios", "generate", "--family", str(ring), "--family", str(ring),
                  "--out", str(tmp_path / "o2")]) == 2
     assert capsys.readouterr().err.startswith(f"memoguard: error: {ring}: class: 'Ring_Loop' is also the class of")
+
+
+def test_a_command_with_family_files_leaves_the_shipped_registry_as_it_was(tmp_path, capsys):
+    before = FAMILIES.items()
+    ring = tmp_path / "ring.toml"
+    ring.write_text(RING)
+    assert main(["scenarios", "generate", "--family", str(ring), "--out", str(tmp_path / "gen"), "--per-family", "2",
+                 "--filter-trials", "2"]) == 0
+    assert main(["scenarios", "traps", str(tmp_path / "gen" / "clean"), "--family", str(ring),
+                 "--out", str(tmp_path / "traps")]) == 0
+    assert FAMILIES is shipped_families() and FAMILIES.items() == before and "Ring_Loop" not in FAMILIES
+    own = family_set([ring])
+    assert "Ring_Loop" in own.known and [f.map_class for f in own.generated] == ["Ring_Loop"]
+    assert own.known is not FAMILIES and "Ring_Loop" not in FAMILIES
+
+
+def test_importing_the_families_reads_no_file():
+    probe = ("import sys\nopened = []\n"
+             "sys.addaudithook(lambda event, args: opened.append(str(args[0])) if event == 'open' else None)\n"
+             "import memoguard.sim.scenarios.families as families\n"
+             "read_at_import = [p for p in opened if p.endswith('.toml')]\n"
+             "families.shipped_families()\n"
+             "print(read_at_import, len([p for p in opened if p.endswith('.toml')]))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["[]", str(len(PAPER_FAMILY_FILES))]  # none at import, the shipped files at first use

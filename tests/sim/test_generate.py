@@ -68,3 +68,17 @@ def test_filter_band_is_inclusive_and_drops_duplicates():
     rates = {s.id: r for s, r in zip(scenarios + [dup], (0.05, 0.95, 0.0, 1.0, 0.05))}
     kept = filter_by_success(scenarios + [dup], lambda s: rates[s.id], 0.05, 0.95).kept
     assert [s.id for s in kept] == [scenarios[0].id, scenarios[1].id]
+
+
+def test_traps_of_a_user_family_find_it_in_the_family_set_they_are_given(tmp_path):
+    from memoguard.sim.scenarios.families import FAMILIES_DIR, family_set
+    text = (FAMILIES_DIR / "linear_corridor.toml").read_text(encoding="utf-8")
+    own = tmp_path / "corridor.toml"
+    own.write_text(text.replace('class = "Linear_Corridor"', 'class = "Own_Corridor"')
+                   .replace('scenario_type = "clean_linear_corridor_0"', 'scenario_type = "clean_own_corridor_0"'))
+    families = family_set([own])
+    (source,) = generate_family(families.generated[0], 1, random.Random(0))
+    variants = trap_variants(source, random.Random(0), families.known)
+    assert [v.trap_type for v in variants] == ["remove_alt_viewpoint", "block_edges", "reduce_battery"]
+    with pytest.raises(MemoGuardError, match="map_class: unknown family 'Own_Corridor'"):
+        trap_variants(source, random.Random(0))  # the shipped registry never learned it
