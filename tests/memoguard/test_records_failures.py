@@ -1,4 +1,4 @@
-"""Failed steps by reason in a results.jsonl line (issue 13: a closed failure taxonomy)."""
+"""Failed steps by reason in a results.jsonl line, from the closed failure taxonomy."""
 
 import json
 

@@ -1,7 +1,7 @@
 """The drive loop's floats do not change under refactoring: a golden of one EKF-steered route.
 
 The physical world's controller and odometry (50 Hz), wall matcher, EKF updates and sensing (scan_hz) run in Python and are tuned
-for speed (issue 15); every such change must leave a trial's step records bit-identical. This drives
+for speed; every such change must leave a trial's step records bit-identical. This drives
 the golden Linear_Corridor scenario Base → Hallway → Corridor_A → Corridor_B → Corridor_C (smoke from
 Corridor_A on, debris on the last corridor) the way `PhysicalWorld` does — EKF with slipping odometry,
 beacon sensing in the local visibility, wall fixes — and compares every traversal's outcome and floats,

@@ -101,7 +101,7 @@ def test_duplicate_ids_are_rejected(tmp_path, golden_scenario):
         load_scenarios([tmp_path])
 
 
-# --- the optional layout block (issue 12 item 2) -------------------------------------------------
+# --- the optional layout block -------------------------------------------------------------------
 GOLDEN_POSITIONS = {"Base": [0.0, 0.0], "Hallway": [6.0, 0.0], "Corridor_A": [12.0, 0.0], "Corridor_B": [18.0, 0.0],
                     "Corridor_C": [24.0, 0.0], "Safe_WP": [12.0, 6.0], "Alt_Viewpoint": [18.0, -6.0]}
 

@@ -1,4 +1,4 @@
-"""table.md: the "Failed steps by reason" section (issue 13: a closed failure taxonomy)."""
+"""table.md: the "Failed steps by reason" section, from the closed failure taxonomy."""
 
 from memoguard.viz.tables import UNCLASSIFIED, render_summary
 
