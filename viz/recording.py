@@ -76,7 +76,8 @@ ROBOT = "world/robot"
 ROBOT_BODY = f"{ROBOT}/body"
 """The true pose as a `Transform3D`, with the robot's disk and heading arrow (2D) on it."""
 ROBOT_CHASSIS = f"{ROBOT_BODY}/chassis"
-"""The chassis box (3D), on its own entity: a 2D view cannot draw it, a 3D view cannot draw the arrow."""
+"""The chassis box (3D) and a pin over it (a head of `ROBOT_PIN_PT` screen points above the walls), on
+their own entity: a 2D view cannot draw them, a 3D view cannot draw the arrow."""
 ROBOT_ESTIMATE = "world/robot_estimate"
 TRAJECTORY_TRUE = "world/trajectory/true"
 TRAJECTORY_ESTIMATE = "world/trajectory/estimate"
@@ -84,6 +85,8 @@ TRAJECTORY_DIRECTION = "world/trajectory/direction"
 """One arrow per step, to the right of travel, coloured by step (labelled, on hover): a leg driven twice
 shows both ways."""
 FAILURES = "world/failures"
+FAILURE_LABELS = f"{FAILURES}/labels"
+"""Each failure's reason, above its marker on a leader line (clear of the node and corridor labels)."""
 SCENE_3D = "world/scene3d"
 SCENE_3D_WALLS = f"{SCENE_3D}/walls"
 SCENE_3D_DEBRIS = f"{SCENE_3D}/debris"
@@ -138,15 +141,42 @@ THIN_LINE = rr.components.Radius.ui_points(1.5)
 """Outlines (ellipse, walls, boxes) in screen points, so a small one still shows."""
 DIRECTION_ARROW_M = 0.9
 LANE_OFFSET_M = 0.3
-COST_LABEL_OFFSET_M = 0.6
-"""Corridor costs sit this far to the left of a → b: beside the line, clear of the robot driving on it."""
 """Direction arrows sit this far to the right of travel, so the two ways of a leg never overlap."""
+# Label bands on the map. The viewer hangs a point's label centred below the point, so each kind of
+# label gets its own anchor: node labels under their nodes, corridor costs above the corridor's
+# midpoint (beside it, for a vertical one), failures higher still on a leader line. At the default
+# zoom of a 1920 × 1080 window one text line is ≈ 0.6 m of a 25 m map.
+COST_LABEL_OFFSET_M = 1.2
+"""Corridor costs hang from this far above the midpoint (right of it, for a vertical corridor): their
+text clears the line and the node labels below the nodes at either end."""
+COST_ANCHOR_RADIUS_M = 0.02
+"""The cost label's anchor is a dot too small to read as a marker: the colour is the corridor's."""
 FAILURE_RADIUS_M = 0.3
 FAILURE_ALONG_HOP = 0.3
 """A graph-world failure is marked this far along the attempted hop (the robot stayed at its node)."""
-GRAPH_PX_PER_M = 30.0
-"""The graph panel's scale: its positions are screen units, the layout's are metres."""
-GRAPH_NODE_PX = 9.0
+FAILURE_LABEL_RISE_M = 2.4
+"""On a horizontal hop, a failure's label hangs this far above its marker, on a leader line: above the
+cost band (≈ 1.2 m up), below the next row of nodes (5 m up)."""
+FAILURE_LABEL_SIDE_M = (-3.5, -0.6)
+"""On a vertical hop, the label's anchor is this far from the marker: left of the line (the cost label
+is on its right) by about half a reason's width, a text line up (clear of the node labels below)."""
+FAILURE_LABEL_STACK_M = 0.7
+"""A failure whose label would land within this of an earlier one's goes one text line higher."""
+GRAPH_NODE_SPACING = 110.0
+"""Graph-panel units between the two closest nodes. The panel draws text ≈ 13 units high and fits the
+graph to the panel, so this spacing holds a node label (≈ 70 units) and a cost label (≈ 30) side by
+side, and a 5-node-wide map (≈ 550 units) fits a 1920 px window's graph panel at about 1:1."""
+GRAPH_MARGIN = 60.0
+"""The graph panel's framing, beyond the outermost nodes: half a node label."""
+GRAPH_NODE_RADIUS = 9.0
+ROBOT_PIN_PT = 9.0
+"""The 3D robot's pin head, in screen points: the chassis (≈ 0.3 m) is a few pixels in a view of a 25 m map."""
+ROBOT_PIN_CLEARANCE_M = 0.4
+"""The pin head stands this far above the walls, so no wall hides it from an oblique camera."""
+EYE_ELEVATION_DEG = 50.0
+"""The 3D view looks down at the map from this elevation, from the 2D map's bottom edge: it reads as the map."""
+EYE_DISTANCE_PER_M = 1.3
+"""The 3D camera's distance from the map's centre, per metre of the map's larger extent (frames it whole)."""
 DRAW_ORDER = {"corridors": 5.0, "walls": 6.0, "boxes": 7.0, "nodes": 10.0, "costs": 11.0, "trail": 20.0,
               "trail_estimate": 21.0, "direction": 22.0, "robot": 30.0, "heading": 31.0, "estimate": 32.0,
               "ellipse": 33.0, "failure": 40.0}
@@ -244,12 +274,37 @@ def yaw_quaternions(yaw: np.ndarray) -> np.ndarray:
     return np.column_stack([np.zeros_like(half), np.zeros_like(half), np.sin(half), np.cos(half)]).astype(np.float32)
 
 
-def beside_midpoint(a: Point, b: Point) -> np.ndarray:
-    """The midpoint of a → b, `COST_LABEL_OFFSET_M` to its left."""
+def cost_label_anchor(a: Point, b: Point) -> np.ndarray:
+    """Where a corridor's cost label hangs: `COST_LABEL_OFFSET_M` from the midpoint along the normal that
+    points up the screen (−y, as the map draws +y down), or right for a vertical corridor."""
     a_, b_ = np.asarray(a, float), np.asarray(b, float)
     d = b_ - a_
     n = np.linalg.norm(d)
-    return (a_ + b_) / 2 + (COST_LABEL_OFFSET_M * np.array([-d[1], d[0]]) / n if n > 0 else 0.0)
+    if n == 0:
+        return a_ + [0.0, -COST_LABEL_OFFSET_M]
+    normal = np.array([-d[1], d[0]]) / n
+    if normal[1] > 1e-9 or (abs(normal[1]) <= 1e-9 and normal[0] < 0):
+        normal = -normal
+    return (a_ + b_) / 2 + COST_LABEL_OFFSET_M * normal
+
+
+def failure_label_anchor(marker: np.ndarray, direction: np.ndarray, earlier: list[np.ndarray]) -> np.ndarray:
+    """Where a failure's label hangs, off the hop it failed on (`direction`): `FAILURE_LABEL_RISE_M` above a
+    horizontal one, `FAILURE_LABEL_SIDE_M` beside a vertical one; one `FAILURE_LABEL_STACK_M` higher for
+    each `earlier` anchor it would land on."""
+    vertical = abs(direction[1]) > abs(direction[0])
+    at = np.asarray(marker, float) + (FAILURE_LABEL_SIDE_M if vertical else (0.0, -FAILURE_LABEL_RISE_M))
+    while any(np.linalg.norm(at - a) < FAILURE_LABEL_STACK_M for a in earlier):
+        at = at + [0.0, -FAILURE_LABEL_STACK_M]
+    return at
+
+
+def graph_scale(positions: dict[str, Point]) -> float:
+    """Graph-panel units per metre: the two closest nodes `GRAPH_NODE_SPACING` apart."""
+    xy = np.array(list(positions.values()), float)
+    gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1)[np.triu_indices(len(xy), 1)]
+    gaps = gaps[gaps > 1e-9]
+    return GRAPH_NODE_SPACING / (gaps.min() if len(gaps) else GRID_SPACING_M)
 
 
 def step_color(step: int) -> Rgb:
@@ -301,12 +356,20 @@ def _details(d: dict[str, Any], skip: tuple[str, ...]) -> str:
     return f" [{', '.join(extra)}]" if extra else ""
 
 
+def decision_head(record: StepRecord) -> str:
+    """The log line's start, the part a narrow log column shows: step, outcome, action and destination
+    (≤ 45 characters up to the action), then the failure reason, policy and decision source."""
+    d, e = record.decision, record.execution
+    failed = "" if e.success else f" ({e.failure_reason or 'refused'})"
+    return (f"step {record.step} {'ok' if e.success else 'FAILED'}: {d.command.action.value} → "
+            f"{d.command.to_node or '—'}{failed} · {d.policy} · {d.source}{', fallback call' if d.fallback_call else ''}")
+
+
 def decision_text(record: StepRecord) -> str:
-    """Why step `record.step` did what it did: memory, contracts, fallback, cost, outcome."""
+    """Why step `record.step` did what it did: its head line, then memory, contracts, fallback, cost."""
     d, e = record.decision, record.execution
     why = decision_json(d)
-    lines = [f"step {record.step} · {d.policy} · {d.command.action.value} → {d.command.to_node or '—'} "
-             f"[{d.source}{', fallback call' if d.fallback_call else ''}]"]
+    lines = [decision_head(record)]
     r = why.get("retrieved")
     lines.append("retrieved memory: none" if r is None else
                  f"retrieved memory: {r['scenario_id']} @ {r['node']}: {r['action']} → {r['to_node'] or '—'}, "
@@ -388,9 +451,30 @@ def _level(record: StepRecord) -> str:
 
 
 # --- blueprint -----------------------------------------------------------------------------------
-def default_blueprint() -> rrb.Blueprint:
-    """Top: the 2D map, the 3D scene, the graph over the legend. Bottom: the time series, the decision
-    log and the selected step in full. Trails, step arrows and the decision log accumulate."""
+def eye_controls(positions: dict[str, Point]) -> rrb.archetypes.EyeControls3D:
+    """A camera over the map's bottom edge (as the 2D map shows it), looking down at its centre from
+    `EYE_ELEVATION_DEG`, far enough back to frame the whole map. In the view's frame: y mirrored."""
+    xy = np.array(list(positions.values()), float)
+    lo, hi = xy.min(axis=0), xy.max(axis=0)
+    centre = np.array([(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, 0.0])
+    distance = EYE_DISTANCE_PER_M * max(float(np.max(hi - lo)), GRID_SPACING_M)
+    up = np.radians(EYE_ELEVATION_DEG)
+    return rrb.archetypes.EyeControls3D(
+        kind=rrb.Eye3DKind.Orbital, look_target=centre, eye_up=(0.0, 0.0, 1.0),
+        position=centre + distance * np.array([0.0, -np.cos(up), np.sin(up)]))
+
+
+def graph_bounds(positions: dict[str, Point], scale: float) -> rrb.archetypes.VisualBounds2D:
+    """The graph panel framed on the nodes, `GRAPH_MARGIN` beyond the outermost."""
+    xy = np.array(list(positions.values()), float) * scale
+    lo, hi = xy.min(axis=0) - GRAPH_MARGIN, xy.max(axis=0) + GRAPH_MARGIN
+    return rrb.archetypes.VisualBounds2D(x_range=(lo[0], hi[0]), y_range=(lo[1], hi[1]))
+
+
+def default_blueprint(positions: dict[str, Point]) -> rrb.Blueprint:
+    """Top: the 2D map, the 3D scene (its camera framing the map at `positions`, if any), the graph over
+    the legend. Bottom: the time series, the decision log (level and body) and the selected step in full.
+    Trails, step arrows and the decision log accumulate."""
     trail = rrb.VisibleTimeRanges([rrb.VisibleTimeRange(timeline, start=rrb.TimeRangeBoundary.infinite(),
                                                         end=rrb.TimeRangeBoundary.cursor_relative())
                                    for timeline in (SIM_TIME, DECISION)])
@@ -402,9 +486,11 @@ def default_blueprint() -> rrb.Blueprint:
                                   contents=["+ $origin/**", f"- {SCENE_3D}/**", f"- {ROBOT_CHASSIS}"],
                                   overrides={TRAJECTORY_TRUE: trail, TRAJECTORY_ESTIMATE: trail,
                                              TRAJECTORY_DIRECTION: trail}),
-                rrb.Spatial3DView(name="3D scene", origin="/", contents=[f"+ {SCENE_3D}/**", f"+ {ROBOT_CHASSIS}"]),
+                rrb.Spatial3DView(name="3D scene", origin="/", contents=[f"+ {SCENE_3D}/**", f"+ {ROBOT_CHASSIS}"],
+                                  eye_controls=eye_controls(positions) if positions else None),
                 rrb.Vertical(
                     rrb.GraphView(name="induced graph", origin=GRAPH,
+                                  visual_bounds=graph_bounds(positions, graph_scale(positions)) if positions else None,
                                   force_link=rrb.archetypes.ForceLink(**still),
                                   force_many_body=rrb.archetypes.ForceManyBody(**still),
                                   force_position=rrb.archetypes.ForcePosition(**still),
@@ -418,7 +504,10 @@ def default_blueprint() -> rrb.Blueprint:
                          rrb.TimeSeriesView(name="localization confidence", origin=CONFIDENCE),
                          rrb.TimeSeriesView(name="step cost: predicted vs realized", origin=COST),
                          rrb.TimeSeriesView(name="power (W)", origin=POWER)),
-                rrb.TextLogView(name="decisions", origin="/", contents=[DECISIONS, TRIAL]),
+                rrb.TextLogView(name="decisions", origin="/", contents=[DECISIONS, TRIAL],
+                               columns=rrb.archetypes.TextLogColumns(text_log_columns=[
+                                   rrb.encodings.TextLogColumn(kind, visible=kind != "EntityPath")
+                                   for kind in ("EntityPath", "LogLevel", "Body")])),
                 rrb.TextDocumentView(name="step", origin=DECISION_STEP),
                 column_shares=[3, 2, 2]),
             row_shares=[3, 2]),
@@ -440,8 +529,9 @@ class _Pending:
 class TrialRecorder:
     """Episode observer writing one .rrd; a context manager, so a crashed trial still leaves a readable file.
 
-    The file is opened (`save`) before anything is logged, with the default blueprint, on a stream
-    of its own so trials in one process never mix. Step rows are queued and sent as columns at
+    The file is opened (`save`, with the default blueprint framed on the map) at `on_reset`, before
+    anything is logged (a blueprint after the data would not be the one the viewer opens with), on a
+    stream of its own so trials in one process never mix. Step rows are queued and sent as columns at
     least every `DRAIN_INTERVAL_S` of wall time; `close` (the `with` exit) sends the rest, notes a
     crash, flushes and disconnects.
     """
@@ -455,13 +545,14 @@ class TrialRecorder:
         except OSError as err:
             raise MemoGuardError(f"{self.path}: cannot write the recording ({err.strerror})") from None
         self._rec = rr.RecordingStream(APPLICATION_ID)
-        self._rec.save(self.path, default_blueprint=default_blueprint())
         self._rec.set_log_time_enabled(False)  # sim_time and decision are the clocks that mean something
+        self._saving = False
         self._closed = False
         self._world: Any = None
         self._layout: Layout | None = None
         self._graph: TopoGraph | None = None
         self._positions: dict[str, Point] = {}
+        self._graph_scale = 1.0
         self._k, self._t = 0, 0.0
         """The current decision point and its sim time, where queued rows and direct logs land."""
         self._pending: dict[tuple[str, type, bool], _Pending] = {}
@@ -469,7 +560,8 @@ class TrialRecorder:
         self._physical_styled = False
         self._heading = 0.0
         """The graph world's robot faces along its last hop."""
-        self._failures: list[tuple[np.ndarray, str]] = []
+        self._failures: list[tuple[np.ndarray, str, np.ndarray]] = []
+        """Each failure so far: marker, label, label anchor."""
 
     # --- context manager -----------------------------------------------------------------
     def __enter__(self) -> "TrialRecorder":
@@ -484,6 +576,8 @@ class TrialRecorder:
         if self._closed:
             return
         self._closed = True
+        if not self._saving:  # closed before on_reset: the file still gets its (unframed) blueprint
+            self._save({})
         try:
             self._drain()
             if error is not None:
@@ -505,6 +599,8 @@ class TrialRecorder:
         self._heading, self._failures = 0.0, []
         self._log_styles(scene)
         self._positions = node_positions(graph, self._layout)
+        self._graph_scale = graph_scale(self._positions)
+        self._save(self._positions)
         self._log_map(graph, scene)
         self._log_scene_3d(graph, scene)
         self._log_graph(graph)
@@ -546,6 +642,7 @@ class TrialRecorder:
             self._row(TRAJECTORY_ESTIMATE, rr.LineStrips2D, strips=est[line, :2].astype(np.float32))
             self._decision_row(POWER, rr.Scalars, scalars=float(np.mean(samples.power_w)))
             failed_at = path[np.argmax(np.linalg.norm(path - path[0], axis=1))]  # as far as it got
+            failed_along = failed_at - path[0]
         else:
             start, here = np.asarray(self._positions[e.from_node]), np.asarray(self._positions[e.result_node])
             if np.any(here != start):
@@ -554,14 +651,16 @@ class TrialRecorder:
             path = np.array([start, here])
             self._row(TRAJECTORY_TRUE, rr.LineStrips2D, strips=path)
             aim = self._positions.get(e.attempted_to_node or e.to_node or e.result_node)
-            failed_at = here if aim is None else here + FAILURE_ALONG_HOP * (np.asarray(aim) - here)
+            failed_along = np.zeros(2) if aim is None else np.asarray(aim) - here
+            failed_at = here + FAILURE_ALONG_HOP * failed_along
         arrow = direction_arrow(np.asarray(path, float))
         if arrow is not None:
             self._row(TRAJECTORY_DIRECTION, rr.Arrows2D, origins=arrow[0], vectors=arrow[1],
                       labels=f"step {record.step}", show_labels=False, colors=step_color(record.step),
                       draw_order=DRAW_ORDER["direction"])
         if not e.success:
-            self._mark_failure(record.step, failed_at, e.failure_reason or "refused, no reason in the paper profile")
+            self._mark_failure(record.step, failed_at, failed_along,
+                               e.failure_reason or "refused, no reason in the paper profile")
         graph = self._world.graph()
         if graph is not self._graph:
             self._log_graph(graph)
@@ -578,6 +677,11 @@ class TrialRecorder:
             level=rr.TextLogLevel.INFO if m.mission_success else rr.TextLogLevel.WARN))
 
     # --- queue and clock -----------------------------------------------------------------
+    def _save(self, positions: dict[str, Point]) -> None:
+        """Open the file, its default blueprint first."""
+        self._rec.save(self.path, default_blueprint=default_blueprint(positions))
+        self._saving = True
+
     def _row(self, path: str, archetype: type, **values: Any) -> None:
         """Queue one row of `archetype` at the current decision point."""
         self._queue(path, archetype, (self._k, self._t), values)
@@ -620,15 +724,21 @@ class TrialRecorder:
         self._row(ROBOT_BODY, rr.Transform3D, translation=[float(xy[0]), float(xy[1]), 0.0],
                   quaternion=yaw_quaternions(np.array([yaw]))[0])
 
-    def _mark_failure(self, step: int, where: np.ndarray, reason: str) -> None:
-        """Every failure so far (a marker stays on the map): on `decision` from the failed step's own
-        decision point (its log entry), on `sim_time` from the step's end."""
-        self._failures.append((np.asarray(where, float), f"step {step}: {reason}"))
+    def _mark_failure(self, step: int, where: np.ndarray, direction: np.ndarray, reason: str) -> None:
+        """Every failure so far (a marker stays on the map, its reason on a leader line off the hop, in
+        `direction`): on `decision` from the failed step's own decision point (its log entry), on
+        `sim_time` from the step's end."""
+        anchor = failure_label_anchor(where, direction, [a for _, _, a in self._failures])
+        self._failures.append((np.asarray(where, float), f"step {step}: {reason}", anchor))
+        markers, labels, anchors = (list(c) for c in zip(*self._failures))
         self._rec.set_time(DECISION, sequence=step)
         self._rec.set_time(SIM_TIME, duration=self._t)
-        self._rec.log(FAILURES, rr.Points2D([w for w, _ in self._failures], labels=[r for _, r in self._failures],
-                                            colors=FAILURE_COLOR, radii=FAILURE_RADIUS_M, show_labels=True,
-                                            draw_order=DRAW_ORDER["failure"]))
+        self._rec.log(FAILURES, rr.Points2D(markers, labels=labels, colors=FAILURE_COLOR, radii=FAILURE_RADIUS_M,
+                                            show_labels=False, draw_order=DRAW_ORDER["failure"]))
+        self._rec.log(FAILURE_LABELS, rr.Points2D(anchors, labels=labels, colors=FAILURE_COLOR, radii=THIN_LINE,
+                                                  show_labels=True, draw_order=DRAW_ORDER["failure"]),
+                      rr.LineStrips2D([[m, a] for m, a in zip(markers, anchors)], colors=FAILURE_COLOR,
+                                      radii=THIN_LINE, draw_order=DRAW_ORDER["failure"]))
 
     def _log_styles(self, scene: StaticScene) -> None:
         """Colours and sizes once, static; the timed rows then carry only geometry and values. Only
@@ -641,8 +751,11 @@ class TrialRecorder:
                                         draw_order=DRAW_ORDER["robot"]),
                 rr.Arrows2D(origins=[(0.0, 0.0)], vectors=[(HEADING_ARROW_M, 0.0)], colors=LANDMARK_COLOR,
                             radii=0.04, draw_order=DRAW_ORDER["heading"]), static=True)
+        pin = (0.0, 0.0, scene.wall_height_m + ROBOT_PIN_CLEARANCE_M)
         rec.log(ROBOT_CHASSIS, rr.Boxes3D(centers=[scene.robot_offset_m], half_sizes=[scene.robot_half_m], colors=TRUE_COLOR,
-                           fill_mode=rr.components.FillMode.Solid), static=True)
+                           fill_mode=rr.components.FillMode.Solid),
+                rr.Points3D([pin], radii=rr.components.Radius.ui_points(ROBOT_PIN_PT), colors=TRUE_COLOR),
+                rr.LineStrips3D([[(0.0, 0.0, 0.0), pin]], radii=THIN_LINE, colors=TRUE_COLOR), static=True)
         rec.log(TRAJECTORY_TRUE, rr.LineStrips2D.from_fields(colors=[TRUE_COLOR], radii=[TRAIL_RADIUS_M],
                                                              draw_order=DRAW_ORDER["trail"]), static=True)
         for path, name, color in ((BATTERY, "battery", TRUE_COLOR), (CONFIDENCE, "confidence", TRUE_COLOR),
@@ -680,7 +793,7 @@ class TrialRecorder:
         rec.log(MAP_CORRIDORS, rr.LineStrips2D([[pos[e.a], pos[e.b]] for e in graph.edges], radii=CORRIDOR_RADIUS_M,
                                                colors=colors, draw_order=DRAW_ORDER["corridors"]), static=True)
         rec.log(MAP_CORRIDOR_COSTS, rr.Points2D(
-            [beside_midpoint(pos[e.a], pos[e.b]) for e in graph.edges], radii=CORRIDOR_RADIUS_M, colors=colors,
+            [cost_label_anchor(pos[e.a], pos[e.b]) for e in graph.edges], radii=COST_ANCHOR_RADIUS_M, colors=colors,
             labels=[corridor_label(e) for e in graph.edges], show_labels=True, draw_order=DRAW_ORDER["costs"]),
             static=True)
         if scene.walls:
@@ -734,15 +847,15 @@ class TrialRecorder:
         self._graph = graph
         if set(graph.nodes) - set(self._positions):
             self._positions = node_positions(graph, self._layout)
-        px = {n: (x * GRAPH_PX_PER_M, y * GRAPH_PX_PER_M) for n, (x, y) in self._positions.items()}
+        px = {n: (x * self._graph_scale, y * self._graph_scale) for n, (x, y) in self._positions.items()}
         nodes = list(graph.nodes.values())
         self._log_now(GRAPH, rr.GraphNodes([n.id for n in nodes], positions=[px[n.id] for n in nodes],
-                                           labels=[n.id for n in nodes], radii=GRAPH_NODE_PX,
+                                           labels=[n.id for n in nodes], radii=GRAPH_NODE_RADIUS,
                                            colors=[VISIBILITY_COLORS[n.visibility] for n in nodes]),
                       rr.GraphEdges([(e.a, e.b) for e in graph.edges], graph_type="undirected"))
         mid = [((px[e.a][0] + px[e.b][0]) / 2, (px[e.a][1] + px[e.b][1]) / 2) for e in graph.edges]
         self._log_now(GRAPH_OBSTACLES, rr.GraphNodes(
-            [f"{e.a}--{e.b}" for e in graph.edges], positions=mid, radii=GRAPH_NODE_PX / 2,
+            [f"{e.a}--{e.b}" for e in graph.edges], positions=mid, radii=GRAPH_NODE_RADIUS / 2,
             labels=[f"{e.battery_cost:.2f}" for e in graph.edges],  # the colour says the obstacle: short labels fit
             colors=[OBSTACLE_COLORS[e.obstacle] for e in graph.edges]))
 
