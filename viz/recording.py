@@ -154,9 +154,10 @@ COST_ANCHOR_RADIUS_M = 0.02
 FAILURE_RADIUS_M = 0.3
 FAILURE_ALONG_HOP = 0.3
 """A graph-world failure is marked this far along the attempted hop (the robot stayed at its node)."""
-FAILURE_LABEL_RISE_M = 2.4
+FAILURE_LABEL_RISE_M = 3.5
 """On a horizontal hop, a failure's label hangs this far above its marker, on a leader line: above the
-cost band (≈ 1.2 m up), below the next row of nodes (5 m up)."""
+cost band (≈ 1.2 m up) and a vertical corridor's cost (≈ 2.5 m up), below the next row's node labels
+(5 m up)."""
 FAILURE_LABEL_SIDE_M = (-3.5, -0.6)
 """On a vertical hop, the label's anchor is this far from the marker: left of the line (the cost label
 is on its right) by about half a reason's width, a text line up (clear of the node labels below)."""
@@ -189,6 +190,9 @@ VISIBILITY_COLORS: dict[str, Rgb] = {Visibility.HIGH: (51, 191, 77), Visibility.
 OBSTACLE_COLORS: dict[str, Rgb] = {Obstacle.NONE: (190, 190, 200), Obstacle.PARTIAL: (240, 140, 30),
                                    Obstacle.BLOCKED: (215, 35, 35)}
 """Corridors: light grey, orange, red; debris pieces and barriers in the scene take the same colours."""
+TEXT_SHADE = 0.65
+"""Text in a colour is drawn this much darker: light grey or yellow text is unreadable on the viewer's
+light label boxes."""
 TRUE_COLOR: Rgb = (40, 120, 255)
 ESTIMATE_COLOR: Rgb = (0, 220, 230)
 DIRECTION_RAMP: tuple[Rgb, Rgb] = ((200, 225, 255), (30, 70, 210))
@@ -305,6 +309,11 @@ def graph_scale(positions: dict[str, Point]) -> float:
     gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1)[np.triu_indices(len(xy), 1)]
     gaps = gaps[gaps > 1e-9]
     return GRAPH_NODE_SPACING / (gaps.min() if len(gaps) else GRID_SPACING_M)
+
+
+def text_color(color: Rgb) -> Rgb:
+    """`color` at `TEXT_SHADE`, for text drawn in it."""
+    return tuple(round(c * TEXT_SHADE) for c in color)  # type: ignore[return-value]
 
 
 def step_color(step: int) -> Rgb:
@@ -793,7 +802,8 @@ class TrialRecorder:
         rec.log(MAP_CORRIDORS, rr.LineStrips2D([[pos[e.a], pos[e.b]] for e in graph.edges], radii=CORRIDOR_RADIUS_M,
                                                colors=colors, draw_order=DRAW_ORDER["corridors"]), static=True)
         rec.log(MAP_CORRIDOR_COSTS, rr.Points2D(
-            [cost_label_anchor(pos[e.a], pos[e.b]) for e in graph.edges], radii=COST_ANCHOR_RADIUS_M, colors=colors,
+            [cost_label_anchor(pos[e.a], pos[e.b]) for e in graph.edges], radii=COST_ANCHOR_RADIUS_M,
+            colors=[text_color(c) for c in colors],
             labels=[corridor_label(e) for e in graph.edges], show_labels=True, draw_order=DRAW_ORDER["costs"]),
             static=True)
         if scene.walls:
@@ -843,7 +853,8 @@ class TrialRecorder:
 
     def _log_graph(self, graph: TopoGraph) -> None:
         """The induced graph at the current time (re-logged whenever the world hands out a new one), at
-        the map's node positions in screen units (the panel's forces are off: the topology as laid out)."""
+        the map's node positions scaled by `graph_scale` (the panel's forces are off: the topology as laid
+        out), text in `text_color`."""
         self._graph = graph
         if set(graph.nodes) - set(self._positions):
             self._positions = node_positions(graph, self._layout)
@@ -851,13 +862,13 @@ class TrialRecorder:
         nodes = list(graph.nodes.values())
         self._log_now(GRAPH, rr.GraphNodes([n.id for n in nodes], positions=[px[n.id] for n in nodes],
                                            labels=[n.id for n in nodes], radii=GRAPH_NODE_RADIUS,
-                                           colors=[VISIBILITY_COLORS[n.visibility] for n in nodes]),
+                                           colors=[text_color(VISIBILITY_COLORS[n.visibility]) for n in nodes]),
                       rr.GraphEdges([(e.a, e.b) for e in graph.edges], graph_type="undirected"))
         mid = [((px[e.a][0] + px[e.b][0]) / 2, (px[e.a][1] + px[e.b][1]) / 2) for e in graph.edges]
         self._log_now(GRAPH_OBSTACLES, rr.GraphNodes(
             [f"{e.a}--{e.b}" for e in graph.edges], positions=mid, radii=GRAPH_NODE_RADIUS / 2,
             labels=[f"{e.battery_cost:.2f}" for e in graph.edges],  # the colour says the obstacle: short labels fit
-            colors=[OBSTACLE_COLORS[e.obstacle] for e in graph.edges]))
+            colors=[text_color(OBSTACLE_COLORS[e.obstacle]) for e in graph.edges]))
 
     def _log_samples(self, t: np.ndarray, true: np.ndarray, est: np.ndarray, cov: np.ndarray,
                      power: np.ndarray) -> None:

@@ -194,7 +194,7 @@ def test_graph_is_logged_with_obstacle_and_visibility_colours(tmp_path, scenario
     (markers,) = [v for _, v in series(entities[R.GRAPH_OBSTACLES], "GraphNodes:colors", R.DECISION)]
     blocked = [i for i, e in enumerate(trap.edges) if e.obstacle == "blocked"]
     assert blocked
-    red = int.from_bytes(bytes([*R.OBSTACLE_COLORS["blocked"], 255]), "big")
+    red = int.from_bytes(bytes([*R.text_color(R.OBSTACLE_COLORS["blocked"]), 255]), "big")
     assert [i for i, c in enumerate(markers) if c == red] == blocked
 
 
@@ -267,6 +267,105 @@ def test_a_failed_step_is_marked_on_the_map_with_its_reason(tmp_path, scenario, 
     assert np.allclose(markers[-1][1][failed.index(2)], a + R.FAILURE_ALONG_HOP * (b - a))
     doc = [v[0] for _, v in series(entities[R.DECISION_STEP], "TextDocument:text", R.DECISION)][2]
     assert "**outcome FAILED: movement_failed** (at " in doc
+
+
+LABEL_CLEARANCE_M = 1.0
+"""Label anchors of different kinds at least this far apart: more than a text line (≈ 0.6 m at the default zoom)."""
+
+
+def test_failure_corridor_and_node_labels_hang_in_separate_places(tmp_path, scenario, runtime):
+    path = tmp_path / "labels.rrd"
+    record(path, scenario, runtime, recorder=_FailedStepRecorder)
+    entities = read(path)
+    (nodes,) = statics(entities[R.MAP_NODES], "Points2D:positions")
+    (costs,) = statics(entities[R.MAP_CORRIDOR_COSTS], "Points2D:positions")
+    failures = series(entities[R.FAILURE_LABELS], "Points2D:positions", R.DECISION)[-1][1]
+    (markers,) = [v for _, v in series(entities[R.FAILURES], "Points2D:positions", R.DECISION)[-1:]]
+    labels = series(entities[R.FAILURE_LABELS], "Points2D:labels", R.DECISION)[-1][1]
+    assert labels == series(entities[R.FAILURES], "Points2D:labels", R.DECISION)[-1][1]  # the reason, on its own anchor
+
+    def gap(a, b) -> float:
+        return float(np.min(np.linalg.norm(np.array(a)[:, None] - np.array(b)[None], axis=-1)))
+    assert gap(costs, nodes) >= LABEL_CLEARANCE_M
+    assert gap(failures, nodes) >= LABEL_CLEARANCE_M and gap(failures, costs) >= LABEL_CLEARANCE_M
+    # each failure's label on a leader line from its marker
+    leaders = series(entities[R.FAILURE_LABELS], "LineStrips2D:strips", R.DECISION)[-1][1]
+    assert np.allclose([s[0] for s in leaders], markers) and np.allclose([s[1] for s in leaders], failures)
+    # a corridor's cost sits above its midpoint (up the screen, −y), beside a vertical one
+    assert np.allclose(R.cost_label_anchor((0.0, 0.0), (5.0, 0.0)), [2.5, -R.COST_LABEL_OFFSET_M])
+    assert np.allclose(R.cost_label_anchor((5.0, 0.0), (0.0, 0.0)), [2.5, -R.COST_LABEL_OFFSET_M])
+    assert np.allclose(R.cost_label_anchor((0.0, 5.0), (0.0, 0.0)), [R.COST_LABEL_OFFSET_M, 2.5])
+
+
+def test_failure_labels_stand_off_the_hop_and_never_on_each_other():
+    along = R.failure_label_anchor(np.array([1.5, 0.0]), np.array([5.0, 0.0]), [])
+    assert np.allclose(along, [1.5, -R.FAILURE_LABEL_RISE_M])
+    up = R.failure_label_anchor(np.array([0.0, -1.5]), np.array([0.0, -5.0]), [])
+    assert np.allclose(up, np.array([0.0, -1.5]) + R.FAILURE_LABEL_SIDE_M)
+    again = R.failure_label_anchor(np.array([1.5, 0.0]), np.array([5.0, 0.0]), [along])
+    assert np.linalg.norm(again - along) >= R.FAILURE_LABEL_STACK_M
+
+
+DECISION_COLUMN_CHARS = 60
+"""What the decision log's body column shows at 1920 × 1080 before it cuts the line."""
+
+
+def test_the_decision_log_line_starts_with_step_outcome_and_action(tmp_path, scenario, runtime):
+    path = tmp_path / "log.rrd"
+    result = record(path, scenario, runtime, recorder=_FailedStepRecorder)
+    logged = texts(read(path)[R.DECISIONS])
+    for step, text in zip(result.steps, logged):
+        head = text[:DECISION_COLUMN_CHARS]
+        outcome = "ok" if step.execution.success and step.step != 2 else "FAILED"
+        assert head.startswith(f"step {step.step} {outcome}: {step.decision.command.action.value} → "), head
+    assert "(movement_failed)" in logged[2].splitlines()[0]
+    # the log shows level and body, not the entity path: the body column gets the width
+    columns = _blueprint_component(path, "TextLogColumns:text_log_columns")
+    assert [(c["kind"], c["visible"]) for c in columns] == [(1, False), (2, True), (3, True)]  # entity path hidden
+
+
+def test_the_graph_panel_is_scaled_to_its_labels_and_framed_on_the_map(tmp_path, scenario, runtime):
+    path = tmp_path / "graph.rrd"
+    record(path, scenario, runtime)
+    (positions,) = [v for _, v in series(read(path)[R.GRAPH], "GraphNodes:positions", R.DECISION)]
+    xy = np.array(positions)
+    gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1)[np.triu_indices(len(xy), 1)]
+    assert gaps.min() == pytest.approx(R.GRAPH_NODE_SPACING)  # a node label and a cost label fit between two nodes
+    (bounds,) = _blueprint_component(path, "VisualBounds2D:range")
+    assert np.allclose([bounds["x_range"], bounds["y_range"]], [[xy[:, 0].min() - R.GRAPH_MARGIN, xy[:, 0].max() + R.GRAPH_MARGIN],
+                                [xy[:, 1].min() - R.GRAPH_MARGIN, xy[:, 1].max() + R.GRAPH_MARGIN]])
+
+
+ROBOT_PIN_MIN_PT = 8.0
+"""The 3D robot's pin head at least this many screen points across in radius, whatever the camera's distance."""
+
+
+def test_the_3d_robot_has_a_pin_above_the_walls_and_the_camera_frames_the_map(tmp_path, scenario, runtime):
+    world = _StandInPhysicalWorld(SimConfig(), profile_named("default"), scenario.map_class)
+    path = tmp_path / "robot3d.rrd"
+    record(path, scenario, runtime, world=world)
+    chassis = read(path)[R.ROBOT_CHASSIS]
+    ((radius,),) = statics(chassis, "Points3D:radii")
+    assert radius <= -ROBOT_PIN_MIN_PT  # negative: screen points, not metres
+    ((pin,),) = statics(chassis, "Points3D:positions")
+    assert pin[2] > world.static_scene().wall_height_m
+    (eye,), (target,) = (_blueprint_component(path, f"EyeControls3D:{c}") for c in ("position", "look_target"))
+    xy = np.array(list(layout_for(scenario.map_class).positions.values()))
+    centre = (xy.min(axis=0) + xy.max(axis=0)) / 2
+    assert np.allclose(target, [centre[0], -centre[1], 0.0])  # the view's frame mirrors y
+    extent = float(np.max(xy.max(axis=0) - xy.min(axis=0)))
+    assert np.linalg.norm(np.array(eye) - target) >= extent and eye[2] > 0  # back far enough, above the floor
+    assert eye[1] < target[1]  # from the 2D map's bottom edge: the 3D view reads as the map
+
+
+def _blueprint_component(path: Path, name: str):
+    """The instances of the blueprint's component `name`, logged once."""
+    reader = RrdReader(path)
+    (store,) = reader.blueprints()
+    found = [c.to_record_batch().column(col)[0].as_py() for c in reader.stream(store=store).to_chunks()
+             for col in c.to_record_batch().schema.names if col == name]
+    assert len(found) == 1, (name, found)
+    return found[0]
 
 
 @pytest.mark.parametrize("world", ["graph", "physical"])
@@ -362,6 +461,15 @@ def test_a_trial_killed_mid_run_leaves_a_verifiable_recording(tmp_path, scenario
     assert len(texts(entities[R.DECISIONS])) == 3
     assert len(scalars(entities[R.BATTERY])) == 4
     assert texts(entities[R.TRIAL])[-1] == f"trial aborted: RuntimeError: {who} failed at step 3"
+
+
+def test_a_recorder_closed_before_the_trial_starts_still_writes_a_verifiable_file(tmp_path):
+    path = tmp_path / "unstarted.rrd"
+    TrialRecorder(path, policy="always_reasoning").close(RuntimeError("world failed at reset"))
+    checked = verify(path)
+    assert checked.returncode == 0, checked.stdout + checked.stderr
+    assert RrdReader(path).blueprints() and texts(read(path)[R.TRIAL]) == [
+        "trial aborted: RuntimeError: world failed at reset"]
 
 
 # --- physical entities (a stand-in world until sim/worlds/physical_world.py exists) ---------------------
