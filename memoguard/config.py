@@ -15,6 +15,13 @@ from memoguard.errors import MemoGuardError
 from memoguard.registry import Registry
 from memoguard.vocabulary import ConfidenceLevel, Obstacle, Visibility
 
+BOOTSTRAP = 2000
+"""Bootstrap replicates of an interval unless the caller asks for another number (`memoguard.stats`)."""
+CONFIDENCE = 0.95
+"""Coverage of every interval unless the caller asks for another."""
+WILSON_Z = 1.96
+"""Normal quantile of a 95 % Wilson interval, as the audit and calibration tables have always used it."""
+
 VISIBILITIES: tuple[Visibility, ...] = tuple(Visibility)
 OBSTACLES: tuple[Obstacle, ...] = tuple(Obstacle)
 CONFIDENCE_LEVELS: tuple[ConfidenceLevel, ...] = tuple(ConfidenceLevel)
@@ -194,5 +201,5 @@ class AuditConfig:
     false-reject estimate costs about this many trials."""
     false_reject_seed: int = 0
     """Seed of the sample of rejections to replay (same seed, same sample, same audit.json)."""
-    interval_z: float = 1.96
+    interval_z: float = WILSON_Z
     """Normal quantile of the audit's Wilson score intervals (1.96: 95 %)."""

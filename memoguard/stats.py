@@ -8,12 +8,9 @@ import math
 
 import numpy as np
 
-BOOTSTRAP = 2000
-"""Bootstrap replicates of an interval unless the caller asks for another number."""
-CONFIDENCE = 0.95
-"""Coverage of every interval unless the caller asks for another."""
-WILSON_Z = 1.96
-"""Normal quantile of a 95 % Wilson interval, as the audit and calibration tables have always used it."""
+from memoguard.config import BOOTSTRAP, CONFIDENCE, WILSON_Z
+
+__all__ = ["BOOTSTRAP", "CONFIDENCE", "WILSON_Z", "percentile_interval", "pooled_means", "resample_counts", "wilson"]
 
 
 def resample_counts(k: int, replicates: int = BOOTSTRAP, seed: int = 0) -> np.ndarray:

@@ -53,7 +53,7 @@ def test_a_plugin_policy_is_refused_without_a_bank_exactly_like_a_builtin(plugin
 
 
 def test_the_cli_bank_check_covers_plugins(plugin):
-    from memoguard.viz.cli import _needs_bank
+    from memoguard.viz.cli.options import needs_bank as _needs_bank
     for name in ("memo_guard", plugin.name):
         with pytest.raises(MemoGuardError, match="needs a memory bank: pass --memory BANK"):
             _needs_bank([name], None)

@@ -2,6 +2,5 @@
 `main` is the console script's entry point."""
 
 from memoguard.viz.cli.app import ERROR_LINE_CHARS, build_parser, main
-from memoguard.viz.cli.options import needs_bank as _needs_bank  # the name tests/memoguard/test_registry.py uses
 
 __all__ = ["ERROR_LINE_CHARS", "build_parser", "main"]

@@ -9,6 +9,7 @@ import os
 import sys
 from typing import TYPE_CHECKING, Callable, Sequence
 
+from memoguard.config import BOOTSTRAP
 from memoguard.errors import MemoGuardError
 
 if TYPE_CHECKING:
@@ -16,7 +17,6 @@ if TYPE_CHECKING:
     from memoguard.sim.eval.runspec import RunSpec
 
 DEFAULT_SEED = 0
-DEFAULT_BOOTSTRAP = 2000
 WORKERS_HELP = "worker processes, at most one per trial (default %(default)s)"
 WORLD_HELP = "graph or physical (default %(default)s)"
 
@@ -90,7 +90,7 @@ def add_workers(p: argparse.ArgumentParser, default: int = 1, help: str = WORKER
 
 
 def add_bootstrap(p: argparse.ArgumentParser, help: str) -> None:
-    p.add_argument("--bootstrap", type=positive_int("--bootstrap"), default=DEFAULT_BOOTSTRAP, help=help)
+    p.add_argument("--bootstrap", type=positive_int("--bootstrap"), default=BOOTSTRAP, help=help)
 
 
 def add_family(p: argparse.ArgumentParser, help: str) -> None:
