@@ -11,6 +11,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 
+CALIBRATION_TRIALS = 1
+"""Crossings per calibration edge state of the physical world's energy model (the shipped fit's plan)."""
+CALIBRATION_SEED = 0
+"""Seed of the calibration the physical world's energy model is fitted from."""
+
+
 @dataclass(frozen=True)
 class PhysicsConfig:
     # --- simulation ------------------------------------------------------------------------

@@ -25,7 +25,7 @@ from memoguard.atomic import write_json_atomic
 from memoguard.jsonfile import read_json
 from memoguard.sim.physics.calibrate import CAL_COSTS, calibrate, calibration_layouts, model_hash
 from memoguard.sim.physics.energy_model import CrossingEnergyModel
-from memoguard.sim.physics.settings import PhysicsConfig, physics_or_default
+from memoguard.sim.physics.settings import CALIBRATION_SEED, CALIBRATION_TRIALS, PhysicsConfig, physics_or_default
 
 SHIPPED = resources.files("memoguard.models") / "energy_model.json"
 FORMAT = "memoguard.energy_model"
@@ -80,12 +80,10 @@ def fitted_document(trials: int, seed: int, cfg: PhysicsConfig | None = None) ->
 
 def main(argv: list[str]) -> int:
     """Refresh the shipped file after a physics change: `python -m memoguard.sim.physics.shipped_calibration PATH`."""
-    from memoguard.sim.worlds.settings import PhysicalWorldConfig
     if len(argv) != 1:
         print("usage: python -m memoguard.sim.physics.shipped_calibration models/energy_model.json", file=sys.stderr)
         return 2
-    step = PhysicalWorldConfig().step
-    write_json_atomic(Path(argv[0]), fitted_document(step.calibration_trials, step.calibration_seed))
+    write_json_atomic(Path(argv[0]), fitted_document(CALIBRATION_TRIALS, CALIBRATION_SEED))
     print(f"shipped energy model → {argv[0]}")
     return 0
 

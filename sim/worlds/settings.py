@@ -2,7 +2,7 @@
 
 The graph world's is its transition model (`GraphWorldConfig`: success and energy per obstacle ×
 visibility, confidence change per visibility; the paper's `SimConfig` values by default), set by a
-TOML table of its fields or by a measured graph-parameters file (`sim.eval.graph_calibration`). The
+TOML table of its fields or by a measured graph-parameters file (read by `sim.worlds.graph_params`, measured by `sim.eval.graph_calibration`). The
 physical world's is three frozen
 dataclasses: the physics (`PhysicsConfig`), the sensors and EKF (`LocalizationConfig`) and how
 graph-level step semantics become physical (`PhysicalStepConfig`). `--world-config FILE` sets any of
@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Mapping
 
-from memoguard.sim.physics.settings import PhysicsConfig
+from memoguard.sim.physics.settings import CALIBRATION_SEED, CALIBRATION_TRIALS, PhysicsConfig
 from memoguard.sim.physics.sensing_config import LocalizationConfig
 
 if TYPE_CHECKING:
@@ -35,8 +35,8 @@ class PhysicalStepConfig:
     scan_attempts: int = 2
     """Scans of one inspect_target step at most: a scan that misses the marker (smoke, a poor aim) is
     re-aimed and repeated once before the step reports inspection_failed; each scan costs its energy."""
-    calibration_trials: int = 1
-    calibration_seed: int = 0
+    calibration_trials: int = CALIBRATION_TRIALS
+    calibration_seed: int = CALIBRATION_SEED
     target_marker_inset: float = 0.8
     """The inspection marker hangs on the room's +y wall, at this fraction of the half room size
     from the node centre (within every visibility's camera range)."""
