@@ -2,7 +2,7 @@
 
     python benchmarks/bench_autolayout.py [--seeds N]
 
-Lays out the seeded random planar topologies of tests/sim/test_autolayout.py, grouped by node count,
+Lays out the seeded random planar topologies of tests/sim/geometry/test_autolayout.py, grouped by node count,
 and prints per group: layouts tried, refusals (MemoGuardError: no candidate drawing satisfied the
 geometry), median seconds per produced layout and the median / max corridor length (centre to centre, metres);
 then the refusals by reason. Every produced layout is checked with the tests' independent `assert_valid`
@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sim"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sim" / "geometry"))
 
 from test_autolayout import assert_valid, topology  # noqa: E402
 

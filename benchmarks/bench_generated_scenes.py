@@ -1,4 +1,4 @@
-"""Physics on ≥ 200 generated layouts: the full run of tests/sim/test_generated_scenes.py.
+"""Physics on ≥ 200 generated layouts: the full run of tests/sim/geometry/test_generated_scenes.py.
 
     python benchmarks/bench_generated_scenes.py [--seeds 240] [--workers 2]
 
@@ -19,7 +19,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sim"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "sim" / "geometry"))
 
 from test_autolayout import KINDS  # noqa: E402
 from test_generated_scenes import SceneCheck, check_scene, energy_model  # noqa: E402

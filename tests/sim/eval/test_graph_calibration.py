@@ -181,7 +181,7 @@ def test_the_cli_refuses_a_bad_parameters_file_in_one_line(tmp_path, capsys):
     from memoguard.viz.cli import main
     f = tmp_path / "p.json"
     f.write_text(json.dumps(_table({"none": {"low": _cell(1.5, 1.0, 0.0)}})))
-    fixture = str(__import__("pathlib").Path(__file__).parents[1] / "fixtures" / "golden_linear_corridor.json")
+    fixture = str(__import__("pathlib").Path(__file__).parents[2] / "fixtures" / "golden_linear_corridor.json")
     assert main(["eval", fixture, "--policies", "always_reasoning", "--world", "graph", "--world-config", str(f),
                  "--out", str(tmp_path / "e")]) == 2
     err = capsys.readouterr().err.strip().splitlines()

@@ -1,6 +1,6 @@
 """The EKF on synthetic traversals: a kinematic unicycle driven on the *estimate*, noisy odometry, beacons.
 
-Run as a script (`PYTHONPATH=. python tests/sim/test_ekf.py`) to print the tuning numbers.
+Run as a script (`PYTHONPATH=. python tests/sim/physics/test_ekf.py`) to print the tuning numbers.
 """
 
 from __future__ import annotations

@@ -25,7 +25,7 @@ try:
 except ImportError:
     ray = None
 
-ROOT = Path(__file__).resolve().parents[2]
+ROOT = Path(__file__).resolve().parents[3]
 PAPER = ("top1_reuse", "threshold_reuse", "always_reasoning", "memo_guard")
 
 

@@ -12,7 +12,7 @@ float), so the golden holds one entry per platform (processor vendor and model, 
 versions). On a recorded platform the route must match its entry bit for bit; elsewhere it must match
 every recorded entry's outcomes and step counts exactly and its floats to 1e-9, and drive bit-identically
 twice. Add this machine's entry, or regenerate every entry for an intended change of behaviour, with
-`python tests/sim/test_drive_determinism.py --write` (it replaces this platform's entry only).
+`python tests/sim/physics/test_drive_determinism.py --write` (it replaces this platform's entry only).
 """
 
 from __future__ import annotations
@@ -29,8 +29,8 @@ pytest.importorskip("mujoco")
 
 from memoguard.sim.physics import shipped_calibration as sc  # noqa: E402
 
-GOLDEN = Path(__file__).resolve().parents[1] / "fixtures" / "determinism" / "drive_route.json"
-SCENARIO = Path(__file__).resolve().parents[1] / "fixtures" / "golden_linear_corridor.json"
+GOLDEN = Path(__file__).resolve().parents[2] / "fixtures" / "determinism" / "drive_route.json"
+SCENARIO = Path(__file__).resolve().parents[2] / "fixtures" / "golden_linear_corridor.json"
 ROUTE = ("Base", "Hallway", "Corridor_A", "Corridor_B", "Corridor_C")
 SEED = 7
 
@@ -119,7 +119,7 @@ def test_route_is_bit_identical_twice_on_this_machine():
 
 if __name__ == "__main__":
     if sys.argv[1:] != ["--write"]:
-        sys.exit("usage: python tests/sim/test_drive_determinism.py --write")
+        sys.exit("usage: python tests/sim/physics/test_drive_determinism.py --write")
     entries = _golden() if GOLDEN.exists() else {}
     entries[sc.platform_key()] = drive_route()
     GOLDEN.write_text(json.dumps({"platforms": entries}, indent=1) + "\n")

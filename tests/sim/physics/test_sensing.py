@@ -1,6 +1,6 @@
 """Sensor models: odometry slip, beacon detection per visibility, the visibility field, inspection sensing.
 
-Run as a script (`PYTHONPATH=. python tests/sim/test_sensing.py`) to print the detection rates.
+Run as a script (`PYTHONPATH=. python tests/sim/physics/test_sensing.py`) to print the detection rates.
 """
 
 from __future__ import annotations
