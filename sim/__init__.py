@@ -1,1 +1,1 @@
-"""Worlds that execute supervisory actions: scenarios, traps, the graph and MuJoCo executors, runners."""
+"""The simulation side, one room per concern: scenarios, geometry, physics (MuJoCo), worlds, evaluation."""
