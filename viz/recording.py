@@ -163,12 +163,15 @@ FAILURE_LABEL_SIDE_M = (-3.5, -0.6)
 is on its right) by about half a reason's width, a text line up (clear of the node labels below)."""
 FAILURE_LABEL_STACK_M = 0.7
 """A failure whose label would land within this of an earlier one's goes one text line higher."""
-GRAPH_NODE_SPACING = 110.0
+GRAPH_NODE_SPACING = 100.0
 """Graph-panel units between the two closest nodes. The panel draws text ≈ 13 units high and fits the
-graph to the panel, so this spacing holds a node label (≈ 70 units) and a cost label (≈ 30) side by
-side, and a 5-node-wide map (≈ 550 units) fits a 1920 px window's graph panel at about 1:1."""
-GRAPH_MARGIN = 60.0
-"""The graph panel's framing, beyond the outermost nodes: half a node label."""
+graph to the panel, so this spacing holds half a node label (≈ 35 units) and half a cost label (≈ 15)
+either side of a corridor's midpoint, and a 6 × 4-node map (≈ 600 × 400 units) fits a 1920 × 1080
+window's graph panel (≈ 575 × 380 px) at about 0.9:1."""
+GRAPH_MARGIN = 50.0
+"""The graph panel's framing, beyond the outermost nodes: a node label's half-width and a little."""
+GRAPH_LEGEND_SHARES = [5, 3]
+"""The graph panel over the legend: as tall as the graph needs at 1080 px, the legend's text still whole."""
 GRAPH_NODE_RADIUS = 9.0
 ROBOT_PIN_PT = 9.0
 """The 3D robot's pin head, in screen points: the chassis (≈ 0.3 m) is a few pixels in a view of a 25 m map."""
@@ -506,7 +509,7 @@ def default_blueprint(positions: dict[str, Point]) -> rrb.Blueprint:
                                   force_collision_radius=rrb.archetypes.ForceCollisionRadius(**still),
                                   force_center=rrb.archetypes.ForceCenter(**still)),
                     rrb.TextDocumentView(name="legend", origin=LEGEND),
-                    row_shares=[3, 2]),
+                    row_shares=GRAPH_LEGEND_SHARES),
                 column_shares=[4, 3, 3]),
             rrb.Horizontal(
                 rrb.Grid(rrb.TimeSeriesView(name="battery", origin=BATTERY),
