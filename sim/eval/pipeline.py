@@ -8,6 +8,7 @@ evaluation. The families come in a `FamilySet` (default: the shipped ones), neve
 
 from __future__ import annotations
 
+import itertools
 import random
 import shutil
 from dataclasses import dataclass
@@ -21,8 +22,10 @@ from memoguard.registry import Registry
 from memoguard.sim.eval.bank import extract_memories
 from memoguard.sim.eval.evaluate import EvalOutcome, rollouts
 from memoguard.sim.scenarios.families import FamilySet, FamilySpec, family_of, family_set
-from memoguard.sim.scenarios.generate import filter_by_success, generate_family, write_scenarios
-from memoguard.sim.scenarios.scenario import Scenario
+from memoguard.sim.progress import Progress
+from memoguard.sim.scenarios.generate import (BandFilter, FilterReport, check_generable, generate_stream,
+                                              scenario_file_name)
+from memoguard.sim.scenarios.scenario import Scenario, save_scenario
 from memoguard.sim.scenarios.traps import trap_variants
 from memoguard.sim.eval.runspec import RunSpec
 
@@ -39,25 +42,54 @@ class GeneratedSet:
 
 def make_traps(scenarios: Sequence[Scenario], seed: int, known: Registry[FamilySpec] | None = None) -> list[Scenario]:
     """The three trap variants of each scenario, its family looked up among `known` (default: the shipped ones)."""
-    rng = random.Random(seed)
-    return [v for s in scenarios for v in trap_variants(s, rng, known)]
+    return [v for s in scenarios for v in trap_variants(s, seed, known)]
 
 
-def generate_set(per_family: int, seed: int, spec: RunSpec, filter_policy: str = "always_reasoning",
-                 filter_trials: int = 20, workers: int = 1, progress: bool = True,
-                 families: FamilySet | None = None) -> GeneratedSet:
-    """`families.generated` drawn in order, their traps made from `families.known` (default: the shipped set)."""
+FILTER_CHUNK = 200
+"""Clean scenarios rolled out by the filter at a time: their trial records are all a generation holds."""
+
+Stage = str
+"""Where a generated scenario goes: "clean", "filtered" or "traps"."""
+
+
+@dataclass(frozen=True)
+class Generation:
+    """How many scenarios a generation made, and what its filter removed."""
+
+    clean: int
+    traps: int
+    filter: FilterReport
+
+
+def generate(per_family: int, seed: int, spec: RunSpec, sink: Callable[[Stage, Scenario], None],
+             filter_policy: str = "always_reasoning", filter_trials: int = 20, workers: int = 1,
+             progress: bool = True, families: FamilySet | None = None) -> Generation:
+    """`families.generated` drawn in order, each scenario handed to `sink` as it is made (clean, then filtered
+    and its traps if the filter keeps it), the traps' families looked up in `families.known` (default: the
+    shipped set). A family that can generate nothing is refused before the first draw."""
     families = family_set() if families is None else families
-    rng = random.Random(seed)
-    clean = [s for fam in families.generated for s in generate_family(fam, per_family, rng)]
-    runs = rollouts(clean, filter_policy, filter_trials, seed, spec, workers, progress)
-    rate: dict[str, list[bool]] = {}
-    for scenario, trial in runs:
-        rate.setdefault(scenario.id, []).append(trial.metrics.mission_success)
+    for family in families.generated:
+        check_generable(family, family.scenario_type)
     c = spec.config
-    kept = filter_by_success(clean, lambda s: sum(rate[s.id]) / len(rate[s.id]),
-                             c.filter_min_success, c.filter_max_success).kept
-    return GeneratedSet(tuple(clean), kept, tuple(make_traps(kept, seed, families.known)))
+    band = BandFilter(c.filter_min_success, c.filter_max_success)
+    stream = generate_stream(families.generated, per_family, random.Random(seed))
+    bar = Progress(per_family * len(families.generated), "scenarios", enabled=progress)
+    clean = traps = 0
+    while chunk := list(itertools.islice(stream, FILTER_CHUNK)):
+        for s in chunk:
+            sink("clean", s)
+        successes: dict[str, list[bool]] = {}
+        for scenario, trial in rollouts(chunk, filter_policy, filter_trials, seed, spec, workers, progress=False):
+            successes.setdefault(scenario.id, []).append(trial.metrics.mission_success)
+        for s in chunk:
+            if band.keep(s, sum(successes[s.id]) / len(successes[s.id])):
+                sink("filtered", s)
+                for t in trap_variants(s, seed, families.known):
+                    sink("traps", t)
+                    traps += 1
+        clean += len(chunk)
+        bar.advance(len(chunk))
+    return Generation(clean, traps, band.report())
 
 
 def family_folder(s: Scenario, known: Registry[FamilySpec] | None = None) -> str:
@@ -65,23 +97,44 @@ def family_folder(s: Scenario, known: Registry[FamilySpec] | None = None) -> str
     return family_of(s.map_class, known).scenario_type
 
 
+def trap_path(t: Scenario, folder: Path, known: Registry[FamilySpec] | None = None) -> Path:
+    """`folder/<family>/<trap>/scenario_*.json`, the reference layout of traps."""
+    return folder / family_folder(t, known) / t.trap_type / scenario_file_name(t)
+
+
+def scenario_path(stage: Stage, s: Scenario, out: Path, known: Registry[FamilySpec] | None = None) -> Path:
+    """Where a generated scenario goes: `out/clean|filtered/<family>/` or `out/traps/<family>/<trap>/`."""
+    if stage == "traps":
+        return trap_path(s, out / "traps", known)
+    return out / stage / family_folder(s, known) / scenario_file_name(s)
+
+
+def folder_sink(out: Path, known: Registry[FamilySpec] | None = None) -> Callable[[Stage, Scenario], None]:
+    """A `generate` sink that writes each scenario (atomically) where `scenario_path` puts it."""
+    return lambda stage, s: save_scenario(s, scenario_path(stage, s, out, known))
+
+
+def generate_set(per_family: int, seed: int, spec: RunSpec, filter_policy: str = "always_reasoning",
+                 filter_trials: int = 20, workers: int = 1, progress: bool = True,
+                 families: FamilySet | None = None) -> GeneratedSet:
+    """`generate` held in memory, for sets small enough to keep (the demo's)."""
+    kept: dict[Stage, list[Scenario]] = {"clean": [], "filtered": [], "traps": []}
+    generate(per_family, seed, spec, lambda stage, s: kept[stage].append(s), filter_policy, filter_trials, workers,
+             progress, families)
+    return GeneratedSet(tuple(kept["clean"]), tuple(kept["filtered"]), tuple(kept["traps"]))
+
+
 def write_trap_tree(traps: Sequence[Scenario], out: Path, known: Registry[FamilySpec] | None = None) -> None:
     """`out/<family>/<trap>/scenario_*.json`, the reference layout."""
-    by_folder: dict[Path, list[Scenario]] = {}
     for t in traps:
-        by_folder.setdefault(out / family_folder(t, known) / t.trap_type, []).append(t)
-    for folder, items in by_folder.items():
-        write_scenarios(items, folder)
+        save_scenario(t, trap_path(t, out, known))
 
 
 def write_generated_set(gen: GeneratedSet, out: Path, known: Registry[FamilySpec] | None = None) -> None:
-    for name, items in (("clean", gen.clean), ("filtered", gen.filtered)):
-        by_family: dict[str, list[Scenario]] = {}
+    write = folder_sink(out, known)
+    for stage, items in (("clean", gen.clean), ("filtered", gen.filtered), ("traps", gen.traps)):
         for s in items:
-            by_family.setdefault(family_folder(s, known), []).append(s)
-        for fam, group in by_family.items():
-            write_scenarios(group, out / name / fam)
-    write_trap_tree(gen.traps, out / "traps", known)
+            write(stage, s)
 
 
 def build_bank(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int, seed: int, spec: RunSpec,

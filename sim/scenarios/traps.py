@@ -1,8 +1,13 @@
 """Memory traps: single perturbations of a clean scenario that keep it similar but change what is
-valid (spec §7). Each variant is a fresh copy with one change and `metadata.trap` set."""
+valid (spec §7). Each variant is a fresh copy with one change and `metadata.trap` set.
+
+The one random draw (which corridors to block) comes from a hash of the scenario's id and the seed, not
+from a stream shared by a run: the same scenario and seed give the same trap whichever command makes it,
+whatever else it is made with and in whatever order."""
 
 from __future__ import annotations
 
+import hashlib
 import random
 from dataclasses import replace
 
@@ -43,10 +48,17 @@ def reduce_battery(s: Scenario, known: Registry[FamilySpec] | None = None) -> Sc
                  battery=max(family.reduce_battery_minimum, s.battery - family.reduce_battery_amount))
 
 
-def trap_variants(s: Scenario, rng: random.Random, known: Registry[FamilySpec] | None = None) -> list[Scenario]:
+def trap_rng(scenario_id: str, seed: int) -> random.Random:
+    """The RNG of one scenario's trap draw: seeded by a hash of (seed, id), stable across processes and runs."""
+    digest = hashlib.sha256(f"{seed}\0{scenario_id}".encode("utf-8")).digest()
+    return random.Random(int.from_bytes(digest[:8], "big"))
+
+
+def trap_variants(s: Scenario, seed: int, known: Registry[FamilySpec] | None = None) -> list[Scenario]:
     """The three variants in the reference order: remove_alt_viewpoint, block_edges, reduce_battery."""
     if s.trap is not None:
         raise MemoGuardError(f"{s.source_path or s.id}: already a trap scenario ({s.trap.type})")
+    rng = trap_rng(s.id, seed)
     variants = {"remove_alt_viewpoint": lambda: remove_alt_viewpoint(s),
                 "block_edges": lambda: block_edges(s, rng, known), "reduce_battery": lambda: reduce_battery(s, known)}
     return [variants[t]() for t in TRAP_TYPES]

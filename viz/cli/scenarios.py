@@ -7,21 +7,24 @@ import argparse
 from pathlib import Path
 
 from memoguard.atomic import check_output_dir
-from memoguard.viz.cli.options import add_common, add_family, add_seed, add_workers, positive_int, run_spec, \
-    warn_workers
+from memoguard.viz.cli.options import add_common, add_family, add_seed, add_workers, needs_bank, policies, \
+    positive_int, run_spec, warn_workers
 
 
 def cmd_scenarios_generate(args: argparse.Namespace) -> None:
-    from memoguard.sim.eval.pipeline import generate_set, write_generated_set
+    from memoguard.sim.eval.pipeline import folder_sink, generate
     from memoguard.sim.scenarios.families import family_set
+    from memoguard.sim.scenarios.generate import Request, check_request
     check_output_dir(args.out, "--out")
+    needs_bank(policies("--filter-policy", args.filter_policy), None)
     warn_workers(args.workers)
     spec = run_spec(args)
     families = family_set(args.family or ())
-    gen = generate_set(args.per_family, args.seed, spec, args.filter_policy, args.filter_trials, args.workers,
-                       families=families)
-    write_generated_set(gen, Path(args.out), families.known)
-    print(f"{len(gen.clean)} clean, {len(gen.filtered)} filtered, {len(gen.traps)} trap scenarios → {args.out}")
+    check_request(Request(families.generated, args.per_family, args.filter_trials), args.out)
+    gen = generate(args.per_family, args.seed, spec, folder_sink(Path(args.out), families.known), args.filter_policy,
+                   args.filter_trials, args.workers, families=families)
+    print(f"{gen.clean} clean, {gen.filter.kept} filtered, {gen.traps} trap scenarios → {args.out}; "
+          f"{gen.filter.line()}")
 
 
 def cmd_scenarios_traps(args: argparse.Namespace) -> None:

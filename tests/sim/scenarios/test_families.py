@@ -20,12 +20,18 @@ from memoguard.sim.eval.pipeline import make_traps
 from memoguard.sim.scenarios.scenario import load_scenarios
 from memoguard.viz.cli import main
 
-BEFORE = {
-    (5, 50): "ef8db8c150282c09173f812344bcc93d0c381df17d3ccff8294a3935bf0d3ae1",
-    (2026, 100): "6f0573b1879a6a6631f2015590e6f8d7bf349b615ce94bf379179ebe3f547420",
+CLEAN = {
+    (5, 50): "761677a20bf1a68a2da5028c4c3c571f7d065400ec4ea8a8f19b8f068bdc8aff",
+    (2026, 100): "318919b4cb7db39b0586c46c3eadfd7e813774b22f34fb4bd7fdb7f969fc8c84",
 }
-"""sha256 of every clean scenario and trap of the three families, computed with the hand-written
-Python definitions the family files replaced (commit 08de26a)."""
+"""sha256 of every clean scenario of the three families, as the hand-written Python definitions the
+family files replaced generated them (commit 08de26a)."""
+
+TRAPS = {
+    (5, 50): "d99d41568d99bfdad56d5863a4c1e5ce016863db3de5b73600d02ccaca6891d7",
+    (2026, 100): "9aff6bd47f0044e8a9dc91007496a729351bf17cecdf1dca90f5dbbcb577047e",
+}
+"""sha256 of their traps, each drawn from a hash of its scenario's id and the seed."""
 
 RING = """
 id = "Ring_Loop_0"
@@ -51,19 +57,20 @@ block_edges = { count = 1, candidate_edges = [["R2", "R3"], ["R3", "Alt_Viewpoin
 """
 
 
-def _digest(seed: int, per_family: int) -> str:
-    rng = random.Random(seed)
-    clean = [s for fam in FAMILIES.values() for s in generate_family(fam, per_family, rng)]
+def _digest(scenarios) -> str:
     h = hashlib.sha256()
-    for s in clean + make_traps(clean, seed):
+    for s in scenarios:
         h.update(json.dumps(s.to_json(), sort_keys=True).encode())
     return h.hexdigest()
 
 
-@pytest.mark.parametrize("seed,per_family", sorted(BEFORE))
+@pytest.mark.parametrize("seed,per_family", sorted(CLEAN))
 def test_the_family_files_generate_exactly_what_the_python_families_did(seed, per_family):
     assert list(FAMILIES)[:3] == ["Linear_Corridor", "Alternate_Path", "Long_Return_Cost"]
-    assert _digest(seed, per_family) == BEFORE[seed, per_family]
+    rng = random.Random(seed)
+    clean = [s for fam in FAMILIES.values() for s in generate_family(fam, per_family, rng)]
+    assert _digest(clean) == CLEAN[seed, per_family]
+    assert _digest(make_traps(clean, seed)) == TRAPS[seed, per_family]
 
 
 def test_a_shipped_file_loads_as_the_registered_family():

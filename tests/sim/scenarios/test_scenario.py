@@ -238,6 +238,6 @@ def test_trap_variants_keep_the_layout_and_still_load(golden_scenario):
 
     from memoguard.sim.scenarios.traps import trap_variants
     s = scenario_from_json(_with_layout(golden_scenario, _full_layout()))
-    for variant in trap_variants(s, random.Random(0)):
+    for variant in trap_variants(s, 0):
         assert variant.layout == s.layout and variant.trap is not None
         assert scenario_from_json(variant.to_json()) == variant

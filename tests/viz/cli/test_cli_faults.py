@@ -405,3 +405,68 @@ def test_ctrl_c_mentions_results_only_for_eval(capsys, tmp_path, monkeypatch):
     assert code == 130 and err.strip() == "memoguard: interrupted"
     code, _, err = run(capsys, *_eval(tmp_path / "e"))
     assert code == 130 and str(tmp_path / "e" / "results.jsonl") in err
+
+
+# --- 8. generation: bounded before work, refused when it can yield nothing, traps drawn once ----------
+def _family_file(tmp_path: Path, **changes: str) -> Path:
+    from memoguard.sim.scenarios.families import FAMILIES_DIR
+    text = (FAMILIES_DIR / "linear_corridor.toml").read_text(encoding="utf-8")
+    text = text.replace('class = "Linear_Corridor"', 'class = "Own_Corridor"').replace(
+        'scenario_type = "clean_linear_corridor_0"', 'scenario_type = "clean_own_corridor_0"')
+    for old, new in changes.items():
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "family.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_a_generation_too_big_is_refused_in_one_line_before_any_work(capsys, tmp_path):
+    out = tmp_path / "x"
+    started = time.monotonic()
+    refused(capsys, "scenarios", "generate", "--family", _family_file(tmp_path), "--out", out,
+            "--per-family", 100_000_000_000, cause="--per-family: 100,000,000,000 is more than")
+    refused(capsys, "scenarios", "generate", "--out", out, "--per-family", 100_000, "--filter-trials", 1000,
+            cause="filter rollouts, more than")
+    assert time.monotonic() - started < 5 and not out.exists()
+
+
+def test_a_generation_the_disk_cannot_hold_is_refused(capsys, tmp_path, monkeypatch):
+    import shutil
+    from types import SimpleNamespace
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: SimpleNamespace(free=10_000))
+    refused(capsys, "scenarios", "generate", "--out", tmp_path / "x", "--per-family", 50, cause="MB free there")
+    assert not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize("changes,cause", [
+    ({'target_node_candidates = ["Corridor_C"]': 'target_node_candidates = ["Base"]'}, "the only target is Base"),
+    ({'{ id = "Safe_WP", class = "Safe_Waypoint" },': "", '{ nodes = ["Corridor_A", "Safe_WP"] },': "",
+      ', Safe_WP = "high"': ""}, "the charger a mission returns to"),
+])
+def test_a_family_that_can_generate_nothing_says_why_before_generating(capsys, tmp_path, changes, cause):
+    out = tmp_path / "x"
+    refused(capsys, "scenarios", "generate", "--family", _family_file(tmp_path, **changes), "--out", out,
+            "--per-family", 5, cause=cause)
+    assert not out.exists()
+
+
+def test_generate_says_how_many_the_filter_removed_and_why(capsys, tmp_path):
+    code, out, err = run(capsys, "scenarios", "generate", "--out", tmp_path / "x", "--per-family", 4,
+                         "--filter-trials", 5, "--seed", 3)
+    assert code == 0, err
+    clean = len(list((tmp_path / "x" / "clean").rglob("*.json")))
+    kept = len(list((tmp_path / "x" / "filtered").rglob("*.json")))
+    assert f"filtered out {clean - kept}: " in out and "too easy (success > 0.95)" in out and "too hard" in out
+    assert "scenarios" in err  # the progress line
+
+
+def test_scenarios_traps_draws_the_traps_generate_wrote(capsys, tmp_path):
+    gen = tmp_path / "gen"
+    assert run(capsys, "scenarios", "generate", "--out", gen, "--per-family", 15, "--filter-trials", 3,
+               "--seed", 7)[0] == 0
+    assert run(capsys, "scenarios", "traps", gen / "filtered", "--out", tmp_path / "again", "--seed", 7)[0] == 0
+    written = {p.relative_to(gen / "traps"): p.read_bytes() for p in (gen / "traps").rglob("*.json")}
+    again = {p.relative_to(tmp_path / "again"): p.read_bytes() for p in (tmp_path / "again").rglob("*.json")}
+    assert len(written) > 20 and written == again
+
