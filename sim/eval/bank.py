@@ -4,10 +4,11 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Iterable
+from typing import Iterable, Sequence
 
 from memoguard.actions import Action
 from memoguard.config import SimConfig
+from memoguard.errors import bounded
 from memoguard.memory import EpisodicMemory, Intent, MemoryBank, Outcome, RetrievalKey, battery_range
 from memoguard.pathrisk import path_risk_profile
 from memoguard.records import TrialResult
@@ -60,3 +61,18 @@ def extract_memories(rollouts: Iterable[tuple[Scenario, TrialResult]], config: S
     kept.sort(key=lambda m: (m.intent.scenario_id, m.action.value, m.key.node,
                              f"[{m.key.battery_low}, {m.key.battery_high}]"))
     return MemoryBank(kept, recipe)
+
+
+def no_memory_cause(rollouts: Sequence[tuple[Scenario, TrialResult]], policies: Sequence[str],
+                    nominal: bool) -> str:
+    """Why rollouts left no memory, for a bank that is not worth writing: the missions' success per
+    scenario, the worst first (a bank remembers successful missions only)."""
+    done: dict[str, list[bool]] = {}
+    for scenario, trial in rollouts:
+        done.setdefault(scenario.id, []).append(trial.metrics.mission_success)
+    shares = sorted(done.items(), key=lambda item: (sum(item[1]) / len(item[1]), item[0]))
+    missions = "nominal mission" if nominal else f"mission of {', '.join(policies)}"
+    what = (f"no {missions} succeeded" if not any(any(v) for v in done.values())
+            else f"the successful {missions}s left no step")
+    return (f"no memory to write: {what} (success per scenario: "
+            f"{bounded(f'{sid} {sum(v)}/{len(v)}' for sid, v in shares)}); nothing written")

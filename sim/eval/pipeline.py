@@ -16,10 +16,11 @@ from importlib import resources
 from pathlib import Path
 from typing import Callable, Sequence
 
+from memoguard.errors import MemoGuardError
 from memoguard.memory import MemoryBank
 from memoguard.policies import PAPER_POLICIES
 from memoguard.registry import Registry
-from memoguard.sim.eval.bank import extract_memories
+from memoguard.sim.eval.bank import extract_memories, no_memory_cause
 from memoguard.sim.eval.evaluate import EvalOutcome, rollouts
 from memoguard.sim.scenarios.families import FamilySet, FamilySpec, family_of, family_set
 from memoguard.sim.progress import Progress
@@ -139,12 +140,16 @@ def write_generated_set(gen: GeneratedSet, out: Path, known: Registry[FamilySpec
 
 def build_bank(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int, seed: int, spec: RunSpec,
                workers: int = 1, progress: bool = True) -> MemoryBank:
+    """The bank of the rollouts of `policies`; one that would hold no memory is refused, saying why."""
     runs = []
     for policy in policies:
         runs += rollouts(scenarios, policy, trials, seed, spec, workers, progress)
     recipe = {"policies": list(policies), "trials": trials, "seed": seed, "profile": spec.profile,
               "world": spec.world, "scenarios": len(scenarios)}
-    return extract_memories(runs, spec.config, recipe)
+    bank = extract_memories(runs, spec.config, recipe)
+    if not len(bank):
+        raise MemoGuardError(no_memory_cause(runs, policies, tuple(policies) == NOMINAL_BANK_POLICIES))
+    return bank
 
 
 # --- the demo ------------------------------------------------------------------------------------

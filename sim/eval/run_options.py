@@ -4,12 +4,16 @@ ships to its workers. Each error names the flag that supplied the value, since t
 from __future__ import annotations
 
 import json
+import sys
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, TypeVar
+from typing import TYPE_CHECKING, Callable, Iterable, Sequence, TypeVar
 
-from memoguard.errors import MemoGuardError
+from memoguard.errors import MemoGuardError, bounded
 from memoguard.sim.eval.runspec import FallbackSpec, RunSpec
+
+if TYPE_CHECKING:
+    from memoguard.sim.scenarios.scenario import Scenario
 
 T = TypeVar("T")
 
@@ -80,3 +84,44 @@ def run_spec(o: RunOptions) -> RunSpec:
             flagged(OLLAMA_FLAGS[name], lambda: OllamaConfig(**{name: value}))
         check_server(f.url, min(f.timeout_s, OLLAMA_PROBE_TIMEOUT_S), f.model)
     return spec
+
+
+# --- does the bank speak of these scenarios? ------------------------------------------------------------
+@dataclass(frozen=True)
+class BankCoverage:
+    """Which map classes a bank remembers, which the scenarios are of, and how many scenarios it covers."""
+
+    bank_classes: tuple[str, ...]
+    scenario_classes: tuple[str, ...]
+    covered: int
+    scenarios: int
+
+    @property
+    def missing(self) -> tuple[str, ...]:
+        return tuple(c for c in self.scenario_classes if c not in self.bank_classes)
+
+
+def bank_coverage(bank_classes: Iterable[str], scenarios: Sequence[Scenario]) -> BankCoverage:
+    remembered = tuple(sorted(set(bank_classes)))
+    return BankCoverage(remembered, tuple(sorted({s.map_class for s in scenarios})),
+                        sum(s.map_class in remembered for s in scenarios), len(scenarios))
+
+
+def check_bank_covers(spec: RunSpec, policies: Sequence[str], scenarios: Sequence[Scenario],
+                      warn: Callable[[str], None] = lambda line: print(line, file=sys.stderr)) -> None:
+    """Before any trial of a memory policy: a bank with no memory of the scenarios' map classes is refused
+    (its policies would never find an eligible memory and quietly fall back every step, a table that looks like
+    a result); one that covers some of them gets one warning line with the share it covers."""
+    from memoguard.memory import MemoryBank
+    from memoguard.policies import uses_memory
+    if spec.bank_path is None or not any(uses_memory(p) for p in policies):
+        return
+    c = bank_coverage((m.intent.map_class for m in MemoryBank.load(spec.bank_path)), scenarios)
+    sides = (f"the bank remembers map classes {bounded(c.bank_classes) or 'none'}; the scenarios are of "
+             f"{bounded(c.scenario_classes)}")
+    if c.covered == 0:
+        raise MemoGuardError(f"--memory: {spec.bank_path}: no memory of the scenarios' map classes ({sides}): "
+                             "build a bank on clean scenarios of these families (`memoguard memory build`)")
+    if c.covered < c.scenarios:
+        warn(f"memoguard: warning: --memory {spec.bank_path} covers {c.covered} of {c.scenarios} scenarios "
+             f"({c.covered / c.scenarios:.0%}): no memory of {bounded(c.missing)} ({sides})")

@@ -40,3 +40,41 @@ def test_outcome_counts_are_mission_level(golden_scenario):
     counted = outcomes[outcomes.index(True):]  # failures before the first success are never recorded
     assert start[0].outcome.trials == len(counted)
     assert start[0].outcome.successes == sum(counted)
+
+
+def test_a_bank_that_would_hold_no_memory_is_refused_naming_the_success_per_scenario(golden_scenario):
+    import pytest
+    from memoguard.errors import MemoGuardError
+    from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank
+    starved = [golden_scenario.with_changes(id=f"starved_{i}", battery=20.0) for i in range(12)]
+    with pytest.raises(MemoGuardError, match=r"no nominal mission succeeded \(success per scenario: starved_0 0/6, "
+                                             r"starved_1 0/6, .* … and 4 more\)"):
+        build_bank(starved, NOMINAL_BANK_POLICIES, 3, 0, RunSpec(), progress=False)
+    with pytest.raises(MemoGuardError, match="no mission of oracle succeeded"):
+        build_bank(starved[:1], ["oracle"], 3, 0, RunSpec(), progress=False)
+
+
+def test_a_bank_is_checked_against_the_scenarios_before_any_trial(golden_scenario, tmp_path):
+    import random
+
+    import pytest
+    from memoguard.errors import MemoGuardError
+    from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank
+    from memoguard.sim.eval.run_options import check_bank_covers
+    from memoguard.sim.scenarios.families import FAMILIES
+    from memoguard.sim.scenarios.generate import generate_family
+    path = tmp_path / "bank.json"
+    build_bank([golden_scenario], NOMINAL_BANK_POLICIES, 3, 0, RunSpec(), progress=False).save(path)
+    spec = RunSpec(bank_path=str(path))
+    other = generate_family(FAMILIES["Alternate_Path"], 3, random.Random(0))
+    with pytest.raises(MemoGuardError, match="no memory of the scenarios' map classes \\(the bank remembers map "
+                                             "classes Linear_Corridor; the scenarios are of Alternate_Path\\)"):
+        check_bank_covers(spec, ["top1_reuse"], other)
+    warnings: list[str] = []
+    check_bank_covers(spec, ["memo_guard"], [golden_scenario] + other, warnings.append)
+    assert warnings == ["memoguard: warning: --memory " + str(path) + " covers 1 of 4 scenarios (25%): no memory of "
+                        "Alternate_Path (the bank remembers map classes Linear_Corridor; the scenarios are of "
+                        "Alternate_Path, Linear_Corridor)"]
+    check_bank_covers(spec, ["memo_guard"], [golden_scenario], warnings.append)
+    check_bank_covers(spec, ["always_reasoning"], other, warnings.append)  # no memory policy: the bank is not read
+    assert len(warnings) == 1

@@ -470,3 +470,15 @@ def test_scenarios_traps_draws_the_traps_generate_wrote(capsys, tmp_path):
     again = {p.relative_to(tmp_path / "again"): p.read_bytes() for p in (tmp_path / "again").rglob("*.json")}
     assert len(written) > 20 and written == again
 
+
+def test_memory_build_writes_no_empty_bank(capsys, tmp_path):
+    from memoguard.sim.scenarios.scenario import load_scenario, save_scenario
+    for i in range(3):
+        save_scenario(load_scenario(GOLDEN).with_changes(id=f"clean_linear_corridor_0_{i}", battery=20.0),
+                      tmp_path / "in" / f"scenario_{i}.json")
+    code, out, err = run(capsys, "memory", "build", "--scenarios", tmp_path / "in", "--out", tmp_path / "bank.json",
+                         "--trials", 2)
+    last = err.strip().splitlines()[-1]  # after the rollouts' progress lines
+    assert code == 2 and not out and last.startswith("memoguard: error: no memory to write: no nominal mission "
+                                                      "succeeded (success per scenario: clean_linear_corridor_0_0 0/4")
+    assert not (tmp_path / "bank.json").exists()
