@@ -13,10 +13,10 @@ each decision point then gets the step's end state (and mean power). Step rows a
 as columns too (a `log` call per row would cost more than a graph-world step).
 
 Every trial records `world/map` (node markers with labels, corridors coloured by obstacle state
-with their costs beside the midpoints, and — from the physical scene — walls, debris, barriers,
+with their costs above the midpoints, and — from the physical scene — walls, debris, barriers,
 landmarks; static), `world/robot` (its position at each decision point, on `decision` only) with
 `world/robot/body` (the true pose as a `Transform3D`, at the thinned rate on `sim_time` and at each
-decision point; with the robot's disk and heading arrow in 2D and, under it, `…/chassis`, a box in
+decision point; with the robot's disk and heading arrow in 2D and, under it, `…/chassis`, a box and a pin in
 3D: one pose series for both views), `world/trajectory/true` (one strip per step: the node hop in
 the graph world, the driven path at `TRAIL_RATE_HZ` in the physical world),
 `world/trajectory/direction` (one arrow per step beside its leg), `world/failures` (every failed
