@@ -332,8 +332,8 @@ def test_the_graph_panel_is_scaled_to_its_labels_and_framed_on_the_map(tmp_path,
     gaps = np.linalg.norm(xy[:, None] - xy[None], axis=-1)[np.triu_indices(len(xy), 1)]
     assert gaps.min() == pytest.approx(R.GRAPH_NODE_SPACING)  # a node label and a cost label fit between two nodes
     (bounds,) = _blueprint_component(path, "VisualBounds2D:range")
-    assert np.allclose([bounds["x_range"], bounds["y_range"]], [[xy[:, 0].min() - R.GRAPH_MARGIN, xy[:, 0].max() + R.GRAPH_MARGIN],
-                                [xy[:, 1].min() - R.GRAPH_MARGIN, xy[:, 1].max() + R.GRAPH_MARGIN]])
+    framed = np.column_stack([xy.min(axis=0) - R.GRAPH_MARGIN, xy.max(axis=0) + R.GRAPH_MARGIN])
+    assert np.allclose([bounds["x_range"], bounds["y_range"]], framed)
 
 
 ROBOT_PIN_MIN_PT = 8.0
