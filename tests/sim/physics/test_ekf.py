@@ -28,6 +28,9 @@ LANDMARKS = np.array([(0.95, 0.95), (4.05, 0.95), (9.05, -0.95), (10.95, 4.05), 
 DT, SPEED, TURN_RATE = 0.02, 0.5, 1.0
 N_CONSISTENCY = 50
 N_MC = 20
+N_QUICK = 4
+"""Runs per visibility in the fast subset's ordering check: 4 seeded runs keep the order of 20 with margins of
+0.04-0.07 in mean confidence change (near-zero -0.092, low -0.025, high +0.019)."""
 
 
 @dataclass(frozen=True)
@@ -89,14 +92,14 @@ def runs(visibility: str, confidence0: float, n: int = N_MC) -> list[Run]:
     return [traverse(seed, visibility, confidence0) for seed in range(n)]
 
 
-def per_edge_change(visibility: str, confidence0: float) -> np.ndarray:
+def per_edge_change(visibility: str, confidence0: float, n: int = N_MC) -> np.ndarray:
     """Mean confidence change of each edge over the Monte Carlo runs."""
-    conf = np.array([[e.confidence for e in run.edges] for run in runs(visibility, confidence0)])
+    conf = np.array([[e.confidence for e in run.edges] for run in runs(visibility, confidence0, n)])
     return np.diff(np.column_stack([np.full(len(conf), confidence0), conf]), axis=1).mean(axis=0)
 
 
-def edge_rmse(visibility: str, confidence0: float) -> np.ndarray:
-    err = np.array([[e.error for e in run.edges] for run in runs(visibility, confidence0)])
+def edge_rmse(visibility: str, confidence0: float, n: int = N_MC) -> np.ndarray:
+    err = np.array([[e.error for e in run.edges] for run in runs(visibility, confidence0, n)])
     return np.sqrt((err ** 2).mean(axis=0))
 
 
@@ -143,10 +146,11 @@ def test_near_zero_visibility_confidence_falls_every_edge_and_error_grows():
     assert rmse[2:].mean() > rmse[:2].mean() > 5 * edge_rmse("high", 0.9).max()
 
 
-def test_low_visibility_sits_between_high_and_near_zero():
-    low = per_edge_change("low", 0.9).mean()
-    assert per_edge_change("near_zero", 0.9).mean() < low < 0.0 < per_edge_change("high", 0.9).mean()
-    assert edge_rmse("high", 0.9).mean() < edge_rmse("low", 0.9).mean() < edge_rmse("near_zero", 0.9).mean()
+@pytest.mark.parametrize("n", [pytest.param(N_MC, marks=pytest.mark.slow), N_QUICK])
+def test_low_visibility_sits_between_high_and_near_zero(n):
+    low = per_edge_change("low", 0.9, n).mean()
+    assert per_edge_change("near_zero", 0.9, n).mean() < low < 0.0 < per_edge_change("high", 0.9, n).mean()
+    assert edge_rmse("high", 0.9, n).mean() < edge_rmse("low", 0.9, n).mean() < edge_rmse("near_zero", 0.9, n).mean()
 
 
 def test_same_seed_same_estimates():
