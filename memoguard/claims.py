@@ -9,12 +9,13 @@ and the claims its results must bear out, each a comparison in a small expressio
 The language is parsed by `ast` and only a whitelist is accepted (it is never eval'd): comparisons
 (chains allowed) at the top, + - * / and unary - between numbers, numeric literals, abs/min/max with
 positional arguments, and dotted names `policy.metric`, `world.policy.metric`, `audit.field` and
-`world.audit.field` (bare forms refer to the claim's `world`). `and`/`or`/`not` are refused: each
+`world.audit.field` (bare forms refer to the claim's `world`, by default the sweep's only world). `and`/`or`/`not` are refused: each
 condition is its own claim, so a report names exactly which one failed.
 
 A claim's verdict is *holds*, *fails* or *inconclusive*: its margin (positive = holds) has a
 percentile bootstrap interval over scenarios, and only an interval wholly on one side decides. Small
-sweeps are thus not mistaken for evidence.
+sweeps are thus not mistaken for evidence. A margin the data leave undefined (a division by a value
+that is 0 at the point or in a replicate) decides nothing: inconclusive, with the reason naming it.
 """
 
 from __future__ import annotations
@@ -267,7 +268,8 @@ def _describe_op(op: ast.cmpop) -> str:
 
 @dataclass(frozen=True)
 class Claim:
-    """One named comparison; `world` (None when every name in `expr` has its world) is what bare names mean."""
+    """One named comparison; `world` is what bare names mean (the claim's, or a single-world sweep's only world;
+    None when every name in `expr` has its world)."""
 
     name: str
     world: str | None
@@ -383,6 +385,8 @@ def _claims(doc: dict, policies: tuple[str, ...], worlds: tuple[str, ...], where
                 raise MemoGuardError(f"{label}: world: unknown world {world!r}; {suggest(world, WORLDS)}")
             if world not in worlds:
                 raise MemoGuardError(f"{label}: world: {world!r} is not in worlds ({bounded(worlds)})")
+        elif len(worlds) == 1:
+            world = worlds[0]  # a single-world sweep: bare names can mean nothing else
         text = table.get("expr")
         if not isinstance(text, str) or not text.strip():
             raise MemoGuardError(f"{label}: expr: expected a non-empty string, got {quoted(text)}")
@@ -432,6 +436,9 @@ class ClaimResult:
     margin: float
     interval: tuple[float, float]
     expr_text: str
+    undefined: str = ""
+    """Why the margin is undefined (e.g. "undefined: top1_reuse.fallback_calls is 0 in the data"), which makes
+    the verdict inconclusive whatever the numbers; empty when it is defined."""
 
 
 def evaluate(claim: Claim, samples: ClaimData, *, bootstrap: int = BOOTSTRAP, seed: int = 0,
@@ -445,8 +452,9 @@ def evaluate(claim: Claim, samples: ClaimData, *, bootstrap: int = BOOTSTRAP, se
     holding (failing) side, else it is inconclusive; the margin of `a <= b` is b - a. == and != are
     judged on the point values alone (the interval of a continuous statistic almost never sits on one
     point), their margin is -|a - b| resp. |a - b| and their interval the point (margin, margin). A
-    replicate that divides 0 by 0 makes the interval NaN: inconclusive. One scenario gives a point
-    interval: scenario-to-scenario variation cannot be estimated from one.
+    margin that is not a finite number at the point, or (for <, <=, >, >=) in a replicate, is undefined:
+    inconclusive, `undefined` naming the cause. One scenario gives a point interval:
+    scenario-to-scenario variation cannot be estimated from one.
     """
     if not _is_int(bootstrap) or bootstrap < 1:
         raise MemoGuardError(f"bootstrap: expected a whole number ≥ 1, got {quoted(bootstrap)}")
@@ -454,12 +462,17 @@ def evaluate(claim: Claim, samples: ClaimData, *, bootstrap: int = BOOTSTRAP, se
         raise MemoGuardError(f"confidence: expected a number between 0 and 1, got {quoted(confidence)}")
     expr = claim.expr
     values = resampled(claim.expr.refs(), samples, bootstrap, seed, claim.name)
-    with np.errstate(divide="ignore", invalid="ignore"):  # 0/0 → NaN (inconclusive), x/0 → ±inf
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # undefined values are named below
         sides = [_evaluate_term(t, values) for t in expr.terms]
         margins = [_margin(op, lhs, rhs) for op, lhs, rhs in zip(expr.ops, sides, sides[1:])]
     links = []
     for op, lhs, rhs, m in zip(expr.ops, sides, sides[1:], margins):
         point = float(m[0])
+        undefined = _undefined(op, m, expr, values, claim.world)
+        if undefined:
+            nan = float("nan")
+            return ClaimResult(claim.name, Verdict.INCONCLUSIVE, float(lhs[0]), float(rhs[0]), point, (nan, nan),
+                               expr.text, undefined)
         if op in ("==", "!="):
             interval = (point, point)
             verdict = Verdict.HOLDS if (point == 0 if op == "==" else point > 0) else Verdict.FAILS
@@ -470,6 +483,57 @@ def evaluate(claim: Claim, samples: ClaimData, *, bootstrap: int = BOOTSTRAP, se
         links.append((verdict, point, float(lhs[0]), float(rhs[0]), interval))
     verdict, margin, lhs, rhs, interval = max(links, key=lambda link: (_SEVERITY[link[0]], -link[1]))
     return ClaimResult(claim.name, verdict, lhs, rhs, margin, interval, expr.text)
+
+
+def _undefined(op: str, margin: np.ndarray, expr: Expression, values: Mapping[Ref, np.ndarray],
+               world: str | None) -> str:
+    """Why a link's margin is undefined at the point or, for an interval-judged link, in a replicate
+    (empty when it is defined everywhere it is judged): the values that are 0 below a division, or
+    undefined themselves."""
+    judged = margin[:1] if op in ("==", "!=") else margin
+    rows = ~np.isfinite(judged)
+    if not rows.any():
+        return ""
+    if rows[0]:
+        rows, where = np.arange(len(judged)) == 0, "in the data"
+    else:
+        where = f"in {int(rows.sum())} of {len(judged) - 1} bootstrap replicates (resampled scenarios)"
+    causes = []
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        for term in (d for t in expr.terms for d in _divisors(t)):
+            if (_evaluate_term(term, values)[: len(rows)][rows] == 0).any():
+                causes.append(f"{_text(term, world)} is 0")
+    causes += [f"{_text(r, world)} has no trials" for r in sorted(expr.refs(), key=str)
+               if np.isnan(values[r][: len(rows)][rows]).any()]
+    causes = list(dict.fromkeys(causes)) or ["the margin is not a finite number"]
+    return f"undefined: {', '.join(causes)} {where}"
+
+
+def _divisors(term: Term) -> list[Term]:
+    """Every term something is divided by, outermost first."""
+    if isinstance(term, Negate):
+        return _divisors(term.operand)
+    if isinstance(term, Arithmetic):
+        return ([term.right] if term.op == "/" else []) + _divisors(term.left) + _divisors(term.right)
+    if isinstance(term, Call):
+        return [d for a in term.args for d in _divisors(a)]
+    return []
+
+
+def _text(term: Term, world: str | None) -> str:
+    """A term as a claim would write it (names in the claim's own world without their world)."""
+    if isinstance(term, Number):
+        return f"{term.value:g}"
+    if isinstance(term, Ref):
+        return f"{term.subject}.{term.metric}" if term.world == world else str(term)
+    if isinstance(term, Negate):
+        inner = _text(term.operand, world)
+        return f"-({inner})" if isinstance(term.operand, Arithmetic) else f"-{inner}"
+    if isinstance(term, Arithmetic):
+        left, right = (f"({_text(t, world)})" if isinstance(t, Arithmetic) else _text(t, world)
+                       for t in (term.left, term.right))
+        return f"{left} {term.op} {right}"
+    return f"{term.func}({', '.join(_text(a, world) for a in term.args)})"
 
 
 def _verdict(op: str, lo: float, hi: float) -> Verdict:
@@ -562,7 +626,8 @@ def _audit_value(name: str, ref: Ref, samples: ClaimData) -> float:
 def margin_gradient(claim: Claim, samples: ClaimData) -> dict[Ref, float]:
     """d margin / d value of each policy metric the claim reads, at the point values (of the link that
     decides the claim, as `evaluate` picks it). Negative: a larger value of that metric weighs against
-    the claim — so the trial with the largest value is the one to look at when it fails."""
+    the claim — so the trial with the largest value is the one to look at when it fails. A metric whose
+    slope is undefined there (the claim divides by 0) is left out."""
     refs = sorted((r for r in claim.expr.refs() if r.subject != AUDIT), key=str)
     point = {r: v[:1] for r, v in resampled(claim.expr.refs(), samples, 1, 0, claim.name).items()}
     expr = claim.expr
@@ -578,5 +643,7 @@ def margin_gradient(claim: Claim, samples: ClaimData) -> dict[Ref, float]:
     for ref in refs:
         step = max(1e-6, 1e-6 * abs(float(point[ref][0])))
         nudged = margins({**point, ref: point[ref] + step})
-        out[ref] = (nudged[link] - base[link]) / step
+        slope = (nudged[link] - base[link]) / step
+        if math.isfinite(slope):
+            out[ref] = slope
     return out

@@ -429,3 +429,47 @@ def test_the_margin_gradient_says_which_way_each_value_weighs():
     slopes = {str(r): g for r, g in margin_gradient(claim, data).items()}
     assert slopes["physical.memo_guard.safety_violation"] == pytest.approx(-1.0)
     assert slopes["physical.top1_reuse.safety_violation"] == pytest.approx(0.5)
+
+
+def _quiet_evaluate(expr: str, data: ClaimData, world: str = "graph"):
+    """evaluate with every warning an error: undefined arithmetic must reach the user only as a reason."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        return evaluate(a_claim(expr, world=world), data)
+
+
+def test_a_division_by_a_zero_metric_is_inconclusive_and_names_it():
+    data = ClaimData({"graph": {"memo_guard": {"a": [{"fallback_calls": 3}], "b": [{"fallback_calls": 2}]},
+                                "top1_reuse": {"a": [{"fallback_calls": 0}], "b": [{"fallback_calls": 0}]}}})
+    for expr in ("memo_guard.fallback_calls / top1_reuse.fallback_calls <= 1",  # x / 0
+                 "top1_reuse.fallback_calls / top1_reuse.fallback_calls >= 1",  # 0 / 0
+                 "memo_guard.fallback_calls / top1_reuse.fallback_calls - 1 / top1_reuse.fallback_calls <= 1",  # inf − inf
+                 "top1_reuse.fallback_calls / top1_reuse.fallback_calls == 1"):
+        result = _quiet_evaluate(expr, data)
+        assert result.verdict is Verdict.INCONCLUSIVE, expr
+        assert result.undefined == "undefined: top1_reuse.fallback_calls is 0 in the data", expr
+    other_world = _quiet_evaluate("graph.memo_guard.fallback_calls / graph.top1_reuse.fallback_calls <= 1", data,
+                                  world="physical")
+    assert other_world.undefined == "undefined: graph.top1_reuse.fallback_calls is 0 in the data"
+
+
+def test_a_ratio_undefined_only_in_replicates_says_in_how_many():
+    data = ClaimData({"graph": {"memo_guard": {"a": [{"fallback_calls": 0}], "b": [{"fallback_calls": 2}]},
+                                "top1_reuse": {"a": [{"fallback_calls": 0}], "b": [{"fallback_calls": 1}]}}})
+    result = _quiet_evaluate("memo_guard.fallback_calls / top1_reuse.fallback_calls <= 10", data)
+    assert result.verdict is Verdict.INCONCLUSIVE and result.margin == 8.0
+    assert result.undefined.startswith("undefined: top1_reuse.fallback_calls is 0 in ")
+    assert result.undefined.endswith(" of 2000 bootstrap replicates (resampled scenarios)")
+    defined = _quiet_evaluate("memo_guard.fallback_calls <= 10 * top1_reuse.fallback_calls", data)
+    assert defined.undefined == "" and defined.verdict is not None
+
+
+def test_a_single_world_sweep_binds_bare_names_to_its_world(tmp_path):
+    path = write(tmp_path, HEADER.replace('worlds = ["graph", "physical"]', 'worlds = ["graph"]')
+                 .replace("physical = 2\n", "") + claim("bare", "memo_guard.safety_violation <= 10", world=None))
+    (loaded,) = load_claims(path).claims
+    assert loaded.world == "graph"
+    assert loaded.expr.refs() == {Ref("graph", "memo_guard", "safety_violation")}
+    message = refused(tmp_path, HEADER + claim("bare", "memo_guard.safety_violation <= 10", world=None))
+    assert "needs a world" in message  # two worlds: a bare name stays ambiguous
