@@ -31,7 +31,7 @@ from memoguard.policies import POLICIES, uses_memory
 from memoguard.sim.eval.backends import (DEFAULT_RETRIES, Backend, Done, Failed, Job, LocalBackend, TrialTask, fit_workers,
                                     run_tasks)
 from memoguard.sim.eval.manifest import open_run, run_identity
-from memoguard.sim.progress import Progress
+from memoguard.sim.progress import Progress, announce
 from memoguard.sim.worlds.runner import trial_seed
 from memoguard.sim.scenarios.scenario import Scenario
 from memoguard.sim.eval.runspec import RunSpec, build_runtime, make_world
@@ -162,11 +162,14 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
     A trial that raises or loses its worker is retried `retries` times, then written as a failed-trial
     line (`error`, `attempts`) that the summary leaves out and a rerun tries again. `observe` gives
     each trial an observer (e.g. a recorder). A physical-world sweep also writes the contract audit,
-    replaying `audit_config.false_reject_samples` rejected memories to estimate false rejects.
-    `out_dir` must hold nothing or this same run (`RunMismatch` otherwise) unless `force_new`, which
-    moves the previous run's files aside. A failed append (a full disk) keeps every line before it."""
+    replaying `audit_config.false_reject_samples` rejected memories to estimate false rejects: announced
+    before the trials and counted in their progress line and its ETA (the audit's settings belong to the
+    run's identity). `out_dir` must hold nothing or this same run (`RunMismatch` otherwise) unless
+    `force_new`, which moves the previous run's files aside. A failed append (a full disk) keeps every
+    line before it."""
     out = Path(out_dir)
-    identity = run_identity(spec, policies, trials, base_seed)
+    audit_config = audit_config or AuditConfig()
+    identity = run_identity(spec, policies, trials, base_seed, audit_config)
     moved = open_run(out, identity, force_new)
     results = out / "results.jsonl"
     wanted = make_tasks(scenarios, policies, trials, base_seed)
@@ -175,12 +178,19 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
     finished = [TrialSummary.from_json(r) for r in read_results(results) if r.get("key") in asked and not r.get("error")]
     done = {t.key for t in finished}
     tasks = [t for t in wanted if key_of[t] not in done]
+    audit_path = out / "audit.json"
+    replays = 0
+    if spec.world_spec.measured and (tasks or not _audit_current(audit_path, _audit_basis(done, audit_config))):
+        replays = audit_config.false_reject_samples  # at most: the rejections found decide
+    if replays and progress:
+        announce(f"{spec.world} audit: after the trials, up to {replays} rejected memories are replayed "
+                 "counterfactually, one trial each, counted below (--audit-replays N; 0 for none)")
+    bar = Progress(len(tasks) + replays, "trials and audit replays" if replays else "trials", enabled=progress)
     failed = 0
     if tasks:
         job = _job(scenarios, spec, partial(_line, with_steps=with_steps), observe, policies)
         with fit_workers(backend or LocalBackend(workers), len(tasks)).open(job) as session, \
                 open(results, "a", encoding="utf-8") as fh:
-            bar = Progress(len(tasks), enabled=progress)
             for outcome in run_tasks(session, tasks, retries):
                 if isinstance(outcome, Done):
                     line, head = outcome.value
@@ -195,8 +205,10 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
     write_json_atomic(out / "summary.json", summary)
     if spec.world_spec.measured:
         rows = [r for r in read_results(results) if r.get("key") in asked and not r.get("error")]
-        _write_audit(out / "audit.json", rows, scenarios, spec, audit_config or AuditConfig(),
-                     backend or LocalBackend(workers))
+        _write_audit(audit_path, rows, scenarios, spec, audit_config, backend or LocalBackend(workers), bar)
+    if bar.done < bar.total:  # fewer replays than planned: the line ends at what was done
+        bar.total = bar.done
+        bar.advance(0)
     if render_table is not None:
         write_text_atomic(out / "table.md", render_table(summary))
     return EvalOutcome(out, len(tasks), len(done), failed, summary, moved)
@@ -222,8 +234,10 @@ def rollouts(scenarios: Sequence[Scenario], policy: str, trials: int, base_seed:
 
 
 def _run(scenarios: Sequence[Scenario], tasks: Sequence[TrialTask], spec: RunSpec, emit: Callable[[TrialResult], Any],
-         backend: Backend, observe: Callable[[Scenario, TrialTask], Any] | None = None) -> list[Any | None]:
-    """`emit` of each task's trial, in task order (None for a trial that failed every attempt)."""
+         backend: Backend, observe: Callable[[Scenario, TrialTask], Any] | None = None,
+         bar: Progress | None = None) -> list[Any | None]:
+    """`emit` of each task's trial, in task order (None for a trial that failed every attempt), each
+    finished one advancing `bar`."""
     values: list[Any | None] = [None] * len(tasks)
     if tasks:
         job = _job(scenarios, spec, emit, observe, sorted({t.policy for t in tasks}))
@@ -231,23 +245,38 @@ def _run(scenarios: Sequence[Scenario], tasks: Sequence[TrialTask], spec: RunSpe
             for outcome in run_tasks(session, tasks):
                 if isinstance(outcome, Done):
                     values[outcome.index] = outcome.value
+                if bar is not None:
+                    bar.advance()
     return values
 
 
+def _audit_basis(keys: Iterable[str], config: AuditConfig) -> dict:
+    """What an audit.json was computed from: the trials' keys and the audit's settings."""
+    return {"trials": hashlib.sha256("\n".join(sorted(keys)).encode()).hexdigest()[:20], "config": asdict(config)}
+
+
+def _audit_current(path: Path, basis: dict) -> bool:
+    if not path.is_file():
+        return False
+    try:
+        return json.loads(path.read_text(encoding="utf-8")).get("basis") == basis
+    except (OSError, ValueError, AttributeError):
+        return False  # unreadable or another format: computed again
+
+
 def _write_audit(path: Path, rows: list[dict], scenarios: Sequence[Scenario], spec: RunSpec, config: AuditConfig,
-                 backend: Backend) -> None:
-    """audit.json, its counterfactual replays run on the sweep's backend. Kept as it is when it was computed
-    from the same trials with the same settings (a resumed sweep with nothing new replays nothing)."""
-    basis = {"trials": hashlib.sha256("\n".join(sorted(r["key"] for r in rows)).encode()).hexdigest()[:20],
-             "config": asdict(config)}
-    if path.is_file():
-        try:
-            if json.loads(path.read_text(encoding="utf-8")).get("basis") == basis:
-                return
-        except (OSError, ValueError, AttributeError):
-            pass  # unreadable or another format: computed again
-    replays = estimate_false_rejects(rows, scenarios, spec, config, partial(_run, scenarios, spec=spec, emit=_whole,
-                                                                            backend=backend))
+                 backend: Backend, bar: Progress) -> None:
+    """audit.json, its counterfactual replays run on the sweep's backend, each advancing `bar`. Kept as it
+    is when it was computed from the same trials with the same settings (a resumed sweep with nothing new
+    replays nothing)."""
+    basis = _audit_basis((r["key"] for r in rows), config)
+    if _audit_current(path, basis):
+        return
+
+    def run(tasks: Sequence[TrialTask]) -> list[TrialResult | None]:
+        bar.total = bar.done + len(tasks)  # the sample is drawn now: the ETA counts what is left
+        return _run(scenarios, tasks, spec, _whole, backend, bar=bar)
+    replays = estimate_false_rejects(rows, scenarios, spec, config, run)
     write_json_atomic(path, {**audit(rows, spec.config, replays, config), "basis": basis})
 
 

@@ -1,7 +1,8 @@
 """Run identity: which run an `eval` output folder belongs to, so a resume never mixes two runs.
 
 `results.jsonl` keys name scenario × policy × trial × world × profile, not the seed, the bank or the
-world's settings. The folder's `manifest.json` records everything else a trial's result depends on;
+world's settings. The folder's `manifest.json` records everything else a trial's result depends on,
+and the audit's settings where the world is audited (they decide what audit.json holds);
 a resume must match it field by field (`RunMismatch` names the fields that differ), and a fresh start
 over an old run (`force_new`) moves the old files aside into `replaced-<time>/` rather than delete them.
 The manifest holds no time stamp: two folders of the same run have byte-identical summaries.
@@ -18,6 +19,7 @@ from typing import Any, Sequence
 
 import memoguard
 from memoguard.atomic import write_json_atomic
+from memoguard.config import AuditConfig
 from memoguard.errors import MemoGuardError, bounded
 from memoguard.jsonfile import read_json
 from memoguard.sim.eval.runspec import RunSpec
@@ -57,16 +59,18 @@ class RunIdentity:
     policies: tuple[str, ...]
     trials: int
     code_version: str
+    audit: str | None = None
+    """The audit's settings (`audit_settings`) in a world whose eval writes audit.json; None elsewhere."""
 
     def to_json(self) -> dict[str, Any]:
         return {"format": MANIFEST_FORMAT, **asdict(self), "policies": list(self.policies)}
 
     @classmethod
     def from_json(cls, data: Any, where: str) -> "RunIdentity":
-        names = [f.name for f in fields(cls)]
+        names = [f.name for f in fields(cls) if f.name != "audit"]  # absent from manifests older than it
         if not isinstance(data, dict) or data.get("format") != MANIFEST_FORMAT or not all(n in data for n in names):
             raise MemoGuardError(f"{where}: not a memoguard run manifest")
-        return cls(**{n: tuple(data[n]) if n == "policies" else data[n] for n in names})
+        return cls(**{n: tuple(data[n]) if n == "policies" else data[n] for n in names}, audit=data.get("audit"))
 
     def differences(self, other: "RunIdentity") -> list[str]:
         """`field: old → new` for every field that differs (hashes shortened), in field order."""
@@ -77,7 +81,13 @@ class RunIdentity:
                 for f in fields(self) if getattr(self, f.name) != getattr(other, f.name)]
 
 
-def run_identity(spec: RunSpec, policies: Sequence[str], trials: int, seed: int) -> RunIdentity:
+def audit_settings(config: AuditConfig) -> str:
+    """The audit's settings as a manifest shows them (a mismatch names them: `--audit-replays`'s value first)."""
+    return f"replays {config.false_reject_samples}, seed {config.false_reject_seed}, z {config.interval_z}"
+
+
+def run_identity(spec: RunSpec, policies: Sequence[str], trials: int, seed: int,
+                 audit_config: AuditConfig | None = None) -> RunIdentity:
     world_config = spec.world_spec.default_config() if spec.world_config is None else spec.world_config
     f = spec.fallback
     return RunIdentity(
@@ -85,7 +95,8 @@ def run_identity(spec: RunSpec, policies: Sequence[str], trials: int, seed: int)
         sim_config=_digest(repr(spec.config).encode()),
         bank=None if spec.bank_path is None else bank_hash(spec.bank_path),
         fallback=f.kind if f.kind == "planner" else f"{f.kind}:{f.model}", policies=tuple(policies),
-        trials=trials, code_version=memoguard.__version__)
+        trials=trials, code_version=memoguard.__version__,
+        audit=audit_settings(audit_config or AuditConfig()) if spec.world_spec.measured else None)
 
 
 class RunMismatch(MemoGuardError):

@@ -51,6 +51,7 @@ def _eval_online(args: argparse.Namespace, run: WorldRun, names: Sequence[str], 
 
 
 def _eval_sweep(args: argparse.Namespace, run: WorldRun, names: Sequence[str], spec, scenarios, backend) -> None:
+    from memoguard.config import AuditConfig
     from memoguard.sim.eval.evaluate import evaluate
     from memoguard.sim.eval.manifest import RunMismatch
     from memoguard.viz.tables import claims, metrics_table, render_summary
@@ -62,7 +63,8 @@ def _eval_sweep(args: argparse.Namespace, run: WorldRun, names: Sequence[str], s
     started = time.monotonic()
     try:
         outcome = evaluate(scenarios, names, args.trials, args.seed, spec, run.out, with_steps=not args.no_steps,
-                           render_table=render_summary, backend=backend, observe=observe, force_new=args.force_new)
+                           render_table=render_summary, backend=backend, observe=observe, force_new=args.force_new,
+                           audit_config=AuditConfig(false_reject_samples=args.audit_replays))
     except RunMismatch as err:
         raise MemoGuardError(f"{err}: resume with the same parameters, choose another --out, or pass --force-new "
                              "(the old results are moved aside, not deleted)") from None

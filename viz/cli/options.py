@@ -1,5 +1,6 @@
 """The options several commands share, defined once (seed, profile, world, the fallback and Ollama flags,
-workers, bootstrap, --guard, --learn-online), their value parsers, and the checks commands make of them.
+workers, bootstrap, --audit-replays, --guard, --learn-online), their value parsers, and the checks commands
+make of them.
 Only light modules load here: `memoguard --help` must not pay for numpy or the physical stack."""
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ import os
 import sys
 from typing import TYPE_CHECKING, Callable, Sequence
 
-from memoguard.config import BOOTSTRAP
+from memoguard.config import BOOTSTRAP, AuditConfig
 from memoguard.errors import MemoGuardError
 
 if TYPE_CHECKING:
@@ -22,16 +23,26 @@ WORLD_HELP = "graph or physical (default %(default)s)"
 
 
 # --- value parsers -------------------------------------------------------------------------------
-def positive_int(name: str) -> Callable[[str], int]:
+def whole_number(name: str, least: int) -> Callable[[str], int]:
+    """A whole number ≥ `least`."""
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name} must be a whole number, got {text!r}") from None
-        if value < 1:
-            raise argparse.ArgumentTypeError(f"{name} must be >= 1, got {value}")
+        if value < least:
+            raise argparse.ArgumentTypeError(f"{name} must be >= {least}, got {value}")
         return value
     return parse
+
+
+def positive_int(name: str) -> Callable[[str], int]:
+    return whole_number(name, 1)
+
+
+def count(name: str) -> Callable[[str], int]:
+    """A whole number ≥ 0 (0: none)."""
+    return whole_number(name, 0)
 
 
 def seconds(text: str) -> float:
@@ -95,6 +106,15 @@ def add_bootstrap(p: argparse.ArgumentParser, help: str) -> None:
 
 def add_family(p: argparse.ArgumentParser, help: str) -> None:
     p.add_argument("--family", action="append", metavar="FILE", help=help)
+
+
+def add_audit_replays(p: argparse.ArgumentParser, sweep_setting: bool = False) -> None:
+    """`--audit-replays N`; as a `sweep_setting` (check) it defaults to what the sweep recorded."""
+    default = AuditConfig.false_reject_samples
+    p.add_argument("--audit-replays", type=count("--audit-replays"), default=None if sweep_setting else default,
+                   metavar="N", help="rejected memories the physical audit replays counterfactually to estimate false "
+                                     "rejects, one trial each; 0 for none (default "
+                                     + (f"the sweep's, {default} for a new one)" if sweep_setting else "%(default)s)"))
 
 
 def add_guard_option(p: argparse.ArgumentParser) -> None:

@@ -8,8 +8,9 @@ from pathlib import Path
 
 from memoguard.atomic import check_output_dir, check_output_file, write_json_atomic
 from memoguard.errors import MemoGuardError
-from memoguard.viz.cli.options import (add_bootstrap, add_common, add_fallback, add_guard_option, add_online_option,
-                                       add_seed, add_workers, needs_bank, policies, positive_int, run_spec)
+from memoguard.viz.cli.options import (add_audit_replays, add_bootstrap, add_common, add_fallback, add_guard_option,
+                                       add_online_option, add_seed, add_workers, needs_bank, policies, positive_int,
+                                       run_spec)
 
 EVAL_WORLD_HELP = ("graph or physical, or a comma list (graph,physical): the same trials in each world into "
                    "--out/<world>/ and their paired comparison, --out/comparison.md and .json (default %(default)s)")
@@ -136,5 +137,6 @@ def _add_eval(sub) -> None:
     add_fallback(p)
     add_guard_option(p)
     add_online_option(p)
+    add_audit_replays(p)
     add_bootstrap(p, "with several --world: bootstrap replicates of the comparison's intervals (default %(default)s)")
     p.set_defaults(func=cmd_eval, kept_results=eval_results)

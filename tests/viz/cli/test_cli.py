@@ -122,3 +122,34 @@ def test_demo_runs_on_embedded_defaults(tmp_path):
     assert "physical world (MuJoCo)" in r.stdout and (check / "results" / "report.md").is_file()
     recording = r.stdout.split("`rerun ")[1].split("`")[0]
     assert recording.endswith(".rrd") and Path(recording).is_file()
+
+
+@pytest.mark.slow  # 3 physical MuJoCo trials and one counterfactual replay (~20 s)
+def test_a_physical_eval_announces_and_counts_its_audit_replays_and_keeps_their_number(tmp_path, golden_scenario):
+    pytest.importorskip("mujoco")
+    from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank, make_traps, write_trap_tree
+    from memoguard.sim.eval.runspec import RunSpec
+    build_bank([golden_scenario], NOMINAL_BANK_POLICIES, 3, 0, RunSpec(), progress=False).save(tmp_path / "bank.json")
+    write_trap_tree(make_traps([golden_scenario], 0), tmp_path / "traps")
+    args = ["eval", tmp_path / "traps", "--policies", "memo_guard", "--memory", tmp_path / "bank.json",
+            "--world", "physical", "--out", tmp_path / "e"]
+    r = memoguard(*args, "--audit-replays", 1)
+    assert r.returncode == 0, r.stderr
+    assert "physical audit: after the trials, up to 1 rejected memories are replayed" in r.stderr
+    assert "4/4 trials and audit replays" in r.stderr.splitlines()[-1]  # 3 trials + 1 replay, in one ETA
+    audit = json.loads((tmp_path / "e" / "audit.json").read_text())
+    assert audit["false_rejects"]["sampled"] + audit["false_rejects"]["diverged"] == 1
+    assert json.loads((tmp_path / "e" / "manifest.json").read_text())["audit"].startswith("replays 1,")
+    again = memoguard(*args, "--audit-replays", 0)  # another audit: another run, refused before any work
+    assert again.returncode == 2 and "audit replays 1" in again.stderr and "→ replays 0" in again.stderr
+    resumed = memoguard(*args, "--audit-replays", 1)
+    assert resumed.returncode == 0 and "0 trials run" in resumed.stdout and "audit replays" not in resumed.stderr
+
+
+def test_audit_replays_is_one_option_of_eval_and_check(tmp_path, golden_scenario):
+    for command in (["eval", "x", "--policies", "memo_guard", "--out", tmp_path / "e"],
+                    ["check", "claims.toml", "--out", tmp_path / "c"]):
+        r = memoguard(*command, "--audit-replays", -1)
+        assert r.returncode == 2 and "--audit-replays must be >= 0, got -1" in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+        assert "--audit-replays N" in memoguard(command[0], "--help").stdout
