@@ -17,8 +17,8 @@ from typing import Any, Mapping, Sequence
 from memoguard.atomic import write_bytes_atomic, write_text_atomic
 from memoguard.claims import PERCENT_METRICS, ClaimResult, Verdict
 from memoguard.jsonfile import read_json
-from memoguard.sim.eval.check import (MAX_ACCEPTED_VIOLATIONS, CheckedClaim, CheckOutcome, Inconclusive, PolicyPoint,
-                                      Recording)
+from memoguard.sim.eval.check import (MAX_ACCEPTED_VIOLATIONS, SWEEP_FILE, CheckedClaim, CheckOutcome, Inconclusive,
+                                      PolicyPoint, Recording, SweepSettings)
 from memoguard.viz.tables import metrics_table
 
 REPORT = "report.md"
@@ -72,8 +72,8 @@ def _claim_row(c: CheckedClaim, out: Path) -> str:
     if len(c.recordings) > LINKED:
         links.append(f"+{len(c.recordings) - LINKED} more")
     expr = c.claim.expr.text.replace("|", "\\|")
-    if c.result is None:
-        values = f"n/a | n/a | {c.note}"
+    if c.reason:
+        values = f"n/a | n/a | {c.reason}"
     else:
         values = f"{_num(c.result.value_lhs)} | {_num(c.result.value_rhs)} | {_interval(c.result)}"
     return f"| {VERDICT_MARK[c.verdict]} | {c.claim.name} | `{expr}` | {values} | {'<br>'.join(links) or '—'} |"
@@ -103,8 +103,10 @@ def render_report(outcome: CheckOutcome, comparison: Mapping[str, Any] | None,
               f"{', '.join(f'`{p}`' for p in c.scenarios)}; memory bank `{c.memory}`; seed {c.seed}; policies "
               f"{', '.join(c.policies)}" + ("" if outcome.sweep.guard is None else
                                             f"; MemoGuard+ guard threshold {outcome.sweep.guard:.4f}") + ".", "",
-              "| World | Trials per scenario and policy | Run by this call | Folder |", "|---|---:|---:|---|"]
-    lines += [f"| {w} | {c.trials[w]} | {outcome.ran.get(w, 0)} | [{w}/]({w}/) |" for w in c.worlds]
+              "| World | Trials per scenario and policy | Folder |", "|---|---:|---|"]
+    # the sweep's, not this call's (stdout says what ran): a resume that ran nothing writes the same report
+    lines += [f"| {w} | {c.trials[w]} | [{w}/]({w}/) |" for w in c.worlds]
+    lines += ["", _settings_line(outcome.settings)]
     for world in c.worlds:
         summary = _json(out / world / "summary.json")
         if summary is None:
@@ -126,6 +128,13 @@ def render_report(outcome: CheckOutcome, comparison: Mapping[str, Any] | None,
     lines += ["", "## Safety vs efficiency", "", f"![safety violations against fallback calls]({PLOT})"]
     lines += _recordings_section(outcome)
     return "\n".join(lines) + "\n"
+
+
+def _settings_line(settings: SweepSettings) -> str:
+    every = f"every {settings.rrd_every}-th trial recorded" if settings.rrd_every else "no trial recorded by cadence"
+    return (f"The sweep's settings (kept in [sweep.json]({SWEEP_FILE}); a rerun without flags keeps them): "
+            f"{settings.audit_replays} audit replays, {settings.record_failed} failed trials recorded per policy "
+            f"and world, {every}.")
 
 
 def _json(path: Path) -> Any:
@@ -198,8 +207,8 @@ def _recordings_section(outcome: CheckOutcome) -> list[str]:
 
 # --- JUnit ---------------------------------------------------------------------------------------
 def _detail(c: CheckedClaim) -> str:
-    if c.result is None:
-        return f"{c.claim.expr.text}: {c.note}"
+    if c.reason:
+        return f"{c.claim.expr.text}: {c.reason}"
     r = c.result
     lo, hi = r.interval
     text = (f"{r.expr_text}: left {_num(r.value_lhs)}, right {_num(r.value_rhs)}, margin {_num(r.margin)} "

@@ -3,8 +3,10 @@ each claim, and choose and record the trials that bear on the claims (`viz.check
 
 The sweep is ordinary `eval` runs, one folder per world under `--out` (`DIR/<world>/results.jsonl`,
 resumable: a rerun does no trial twice). `DIR/sweep.json` records what the sweep is (scenario files
-and their contents, the bank, policies, worlds, trials, seed, profile); a rerun that asks for another
-sweep in the same folder is refused before any trial runs, so results are never silently pooled. The
+and their contents, the bank, policies, worlds, trials, seed, profile, guard); a rerun that asks for
+another sweep in the same folder is refused before any trial runs, so results are never silently
+pooled. It also records the sweep's settings (`SweepSettings`: what it writes around its trials), so
+a rerun that gives none resumes exactly and one that asks for others is refused, naming them. The
 claims themselves may change between reruns: judging them is cheap and re-done every time.
 
 After the sweep, the trials that bear on the claims are run again with a recorder (a trial is a
@@ -20,7 +22,7 @@ import hashlib
 import os
 import random
 from contextlib import nullcontext
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any, Callable, ContextManager, Mapping, Sequence
 
@@ -60,6 +62,38 @@ class Inconclusive:
 
 EXIT_HOLDS, EXIT_FAILS, EXIT_INCONCLUSIVE = 0, 1, 3
 """Exit codes; 2 stays the code of bad input, as for every command."""
+
+
+@dataclass(frozen=True)
+class SweepSettings:
+    """What a check writes around its trials: the audit's counterfactual replays (audit.json), the failed
+    trials recorded per policy and world, every N-th trial recorded (0: none). They belong to the sweep,
+    recorded in sweep.json when it begins; None asks for nothing (the recorded value, or the default)."""
+
+    audit_replays: int | None = None
+    record_failed: int | None = None
+    rrd_every: int | None = None
+
+
+DEFAULT_SETTINGS = SweepSettings(AuditConfig.false_reject_samples, FAILED_SAMPLE, 0)
+SETTING_FLAGS = {"audit_replays": "--audit-replays", "record_failed": "--record-failed", "rrd_every": "--rrd-every"}
+"""The command-line flag of each setting, for the line that refuses another one."""
+
+
+def settle(asked: SweepSettings, recorded: Any, out: Path) -> SweepSettings:
+    """The settings of the sweep in `out`: those `recorded` there (sweep.json's, None for a new sweep), any
+    not recorded from `asked` or the defaults; asking for another value than the recorded one is refused."""
+    recorded = recorded if isinstance(recorded, dict) else {}
+    values = {}
+    for f in fields(SweepSettings):
+        mine, theirs = getattr(asked, f.name), recorded.get(f.name)
+        if mine is not None and theirs is not None and mine != theirs:
+            flag = SETTING_FLAGS[f.name]
+            raise MemoGuardError(f"{out}: its sweep was run with {flag} {theirs}, this call asks for {mine}; a "
+                                 f"sweep's settings are its own: rerun without {flag} to resume it, or choose "
+                                 "another --out")
+        values[f.name] = next(v for v in (mine, theirs, getattr(DEFAULT_SETTINGS, f.name)) if v is not None)
+    return SweepSettings(**values)
 
 
 @dataclass(frozen=True)
@@ -117,6 +151,12 @@ class CheckedClaim:
     def verdict(self) -> Verdict:
         return self.result.verdict if self.result is not None else Verdict.INCONCLUSIVE
 
+    @property
+    def reason(self) -> str:
+        """Why the claim is inconclusive whatever its interval (its values could not be computed, or are
+        undefined), as stdout, the report and JUnit show it; empty when its numbers decide."""
+        return self.note if self.result is None else self.result.undefined
+
 
 @dataclass(frozen=True)
 class PolicyPoint:
@@ -143,6 +183,10 @@ class CheckOutcome:
     """Per world: trials run by this call (0 on a complete rerun)."""
     scenarios: int
     """Scenarios in the sweep."""
+    settings: SweepSettings
+    """The sweep's settings, as sweep.json records them."""
+    removed: tuple[Path, ...] = ()
+    """Recordings of earlier runs that no longer bear on the claims, removed (the folder holds what the report lists)."""
     rows: Mapping[str, list[dict]] = field(default_factory=dict, repr=False, compare=False)
     """Per world: the sweep's finished results lines the claims were judged on (what the reports pair)."""
 
@@ -193,20 +237,37 @@ def sweep_identity(sweep: Sweep, scenarios: Sequence[Any]) -> dict[str, Any]:
             **({} if sweep.guard is None else {"guard": str(sweep.guard)})}
 
 
-def open_sweep(out: Path, identity: Mapping[str, Any]) -> None:
-    """Make `out` this sweep's folder, or refuse (naming what differs) when it holds another sweep."""
+def recorded_sweep(out: Path) -> Any:
+    """sweep.json of `out` (None: no sweep there yet)."""
     path = out / SWEEP_FILE
-    if path.exists():
-        previous = read_json(path, "check sweep file")
-        if previous != identity:
+    return read_json(path, "check sweep file") if path.exists() else None
+
+
+def recorded_guard(out: Path) -> float | None:
+    """The guard threshold the sweep in `out` was run with (None: none, or no sweep there)."""
+    previous = recorded_sweep(out)
+    guard = previous.get("guard") if isinstance(previous, dict) else None
+    return None if guard is None else float(guard)
+
+
+def open_sweep(out: Path, identity: Mapping[str, Any], asked: SweepSettings = SweepSettings()) -> SweepSettings:
+    """Make `out` this sweep's folder and return its settings, or refuse (naming what differs) when it holds
+    another sweep or `asked` differs from the settings recorded there."""
+    path = out / SWEEP_FILE
+    previous = recorded_sweep(out)
+    if previous is not None:
+        mine = {k: v for k, v in previous.items() if k != "settings"} if isinstance(previous, dict) else previous
+        if mine != identity:
             changed = [f"{k}: {_short(previous.get(k))} → {_short(identity[k])}" for k in identity
                        if not isinstance(previous, dict) or previous.get(k) != identity[k]]
             raise MemoGuardError(f"{out} holds the trials of another sweep ({'; '.join(changed)}); results are "
                                  "never pooled across sweeps: choose another --out, or delete the folder")
     elif out.exists() and any(out.iterdir()):
         raise MemoGuardError(f"{out}: not empty and not a check folder (no {SWEEP_FILE}); choose another --out")
+    settings = settle(asked, previous.get("settings") if isinstance(previous, dict) else None, out)
     out.mkdir(parents=True, exist_ok=True)
-    write_json_atomic(path, identity)
+    write_json_atomic(path, {**identity, "settings": asdict(settings)})
+    return settings
 
 
 def _short(value: Any) -> str:
@@ -215,10 +276,10 @@ def _short(value: Any) -> str:
 
 
 def run_sweep(sweep: Sweep, out: Path, backend: Any, recorders: Recorders, *,
-              render_table: Callable[[dict], str] | None = None, rrd_every: int | None = None,
-              audit_config: AuditConfig | None = None, progress: bool = True) -> tuple[list[Any], dict[str, int]]:
+              render_table: Callable[[dict], str] | None = None, asked: SweepSettings = SweepSettings(),
+              progress: bool = True) -> tuple[list[Any], dict[str, int], SweepSettings]:
     """Every world's eval into `out/<world>` (each world's table.md by `render_table`, every `rrd_every`-th
-    trial recorded by `recorders`); returns the scenarios and the trials each world ran now."""
+    trial recorded by `recorders`); returns the scenarios, the trials each world ran now and the settings."""
     from memoguard.sim.eval.evaluate import evaluate
     from memoguard.sim.eval.manifest import RunMismatch
     from memoguard.sim.scenarios.scenario import load_scenarios
@@ -227,12 +288,13 @@ def run_sweep(sweep: Sweep, out: Path, backend: Any, recorders: Recorders, *,
     scenarios = load_scenarios([str(p) for p in sweep.scenario_paths], specs[c.worlds[0]].config)
     if not scenarios:
         raise MemoGuardError(f"{sweep.claims_path}: scenarios: no scenario files found")
-    open_sweep(out, sweep_identity(sweep, scenarios))
+    settings = open_sweep(out, sweep_identity(sweep, scenarios), asked)
+    audit_config = AuditConfig(false_reject_samples=settings.audit_replays)
     ran = {}
     for world in c.worlds:
         observe = None
-        if rrd_every is not None:
-            observe = recorders.every(str((out / RECORDINGS / world / "every").resolve()), rrd_every)
+        if settings.rrd_every:
+            observe = recorders.every(str((out / RECORDINGS / world / "every").resolve()), settings.rrd_every)
         if progress:
             print(f"== {world}: {len(scenarios)} scenarios × {len(c.policies)} policies × {c.trials[world]} trials ==")
         try:
@@ -240,9 +302,10 @@ def run_sweep(sweep: Sweep, out: Path, backend: Any, recorders: Recorders, *,
                                backend=backend, render_table=render_table, observe=observe, progress=progress,
                                audit_config=audit_config)
         except RunMismatch as err:
-            raise MemoGuardError(f"{err}: the code changed since the sweep began; choose another --out") from None
+            raise MemoGuardError(f"{err}: the code or the sweep's settings changed since it began; choose "
+                                 "another --out") from None
         ran[world] = outcome.ran
-    return scenarios, ran
+    return scenarios, ran, settings
 
 
 def _rows(out: Path, world: str, sweep: Sweep, scenario_ids: set[str]) -> list[dict]:
@@ -311,6 +374,15 @@ class ChosenTrials:
         return nullcontext(None) if path is None else self.recorder(path, task.policy)
 
 
+def recording_path(out: Path, world: str, row: Mapping[str, Any]) -> Path:
+    return out / RECORDINGS / world / f"{row['scenario_id']}__{row['policy']}__t{row['trial']}.rrd"
+
+
+def recorded(path: Path) -> bool:
+    """A recording an earlier run of the sweep finished (a trial is a function of its seed: kept as it is)."""
+    return path.is_file() and path.stat().st_size > 0
+
+
 def record(chosen: Sequence[tuple[str, dict, str]], scenarios: Sequence[Any], sweep: Sweep, out: Path,
            backend: Any, recorder: Callable[[str, str], ContextManager[Any]]) -> list[Recording]:
     """Record the chosen trials with `recorder` (a recording already there from an earlier run is kept)."""
@@ -322,8 +394,8 @@ def record(chosen: Sequence[tuple[str, dict, str]], scenarios: Sequence[Any], sw
         mine = [(row, why) for w, row, why in chosen if w == world]
         tasks, paths, todo = [], {}, []
         for row, why in mine:
-            path = out / RECORDINGS / world / f"{row['scenario_id']}__{row['policy']}__t{row['trial']}.rrd"
-            if path.is_file() and path.stat().st_size > 0:
+            path = recording_path(out, world, row)
+            if recorded(path):
                 todo.append((row, why, path, None))  # recorded by an earlier run of this sweep
                 continue
             task = TrialTask(index[row["scenario_id"]], row["policy"], row["trial"], row["seed"])
@@ -335,6 +407,16 @@ def record(chosen: Sequence[tuple[str, dict, str]], scenarios: Sequence[Any], sw
             reproduced = i is None or (heads[i] is not None and heads[i]["metrics"] == row["metrics"])
             recordings.append(Recording(world, row["scenario_id"], row["policy"], row["trial"], why, path, reproduced))
     return recordings
+
+
+def remove_stale(out: Path, worlds: Sequence[str], recordings: Sequence[Recording]) -> tuple[Path, ...]:
+    """Remove the chosen-trial recordings of earlier runs that this one did not choose (the claims changed):
+    the folder then holds what the report lists. `every/` (`--rrd-every`) is the sweep's and kept."""
+    kept = {rec.path.resolve() for rec in recordings}
+    stale = tuple(sorted(p for w in worlds for p in (out / RECORDINGS / w).glob("*.rrd") if p.resolve() not in kept))
+    for path in stale:
+        path.unlink()
+    return stale
 
 
 def bearing(claim: Claim, recordings: Sequence[Recording]) -> tuple[Recording, ...]:
@@ -394,30 +476,33 @@ def witnesses(claim: Claim, data: ClaimData, rows: Mapping[str, list[dict]]) -> 
 
 
 def run_check(claims_path: str | Path, out: str | Path, backend: Any, recorders: Recorders, *,
-              render_table: Callable[[dict], str] | None = None, rrd_every: int | None = None,
-              failed_sample: int = FAILED_SAMPLE, bootstrap: int = BOOTSTRAP, audit_config: AuditConfig | None = None,
-              guard: float | None = None, progress: bool = True) -> CheckOutcome:
+              render_table: Callable[[dict], str] | None = None, settings: SweepSettings = SweepSettings(),
+              bootstrap: int = BOOTSTRAP, guard: float | None = None, progress: bool = True) -> CheckOutcome:
     """Run (or resume) the sweep, judge the claims and record, with `recorders`, what bears on them.
-    `guard`: MemoGuard+'s calibrated acceptance threshold, as `--guard` gives it."""
+    `settings`: those asked for (the sweep's own when it was begun before); `guard`: MemoGuard+'s calibrated
+    acceptance threshold, as `--guard` gives it (None: the one the sweep was begun with, if any)."""
     from memoguard.sim.eval.backends import LocalBackend
-    sweep = load_sweep(claims_path, guard)
     out = Path(out)
-    scenarios, ran = run_sweep(sweep, out, backend, recorders, render_table=render_table, rrd_every=rrd_every,
-                               audit_config=audit_config, progress=progress)
+    sweep = load_sweep(claims_path, guard if guard is not None else recorded_guard(out))
+    scenarios, ran, settings = run_sweep(sweep, out, backend, recorders, render_table=render_table, asked=settings,
+                                         progress=progress)
     ids = {s.id for s in scenarios}
     rows = {w: _rows(out, w, sweep, ids) for w in sweep.claims.worlds}
     data = claim_data(rows, out)
     judged = judge(sweep.claims.claims, data, sweep.claims.seed, bootstrap)
-    chosen, found = choose_recordings(rows, sweep.claims.policies, sweep.claims.seed, failed_sample)
+    chosen, found = choose_recordings(rows, sweep.claims.policies, sweep.claims.seed, settings.record_failed)
     for claim, result, _ in judged:
         if result is not None and result.verdict != Verdict.HOLDS:
             keys = {(w, r["key"]) for w, r, _ in chosen}
             chosen += [c for c in witnesses(claim, data, rows) if (c[0], c[1]["key"]) not in keys]
-    if progress and chosen:
-        print(f"recording {len(chosen)} trials that bear on the claims …")
+    missing = sum(not recorded(recording_path(out, w, row)) for w, row, _ in chosen)
+    if progress and missing:
+        print(f"recording {missing} trials that bear on the claims …")
     # recorders write files: on this machine, not a cluster node
     local = LocalBackend(min(getattr(backend, "workers", 1), os.cpu_count() or 1))
     recordings = record(chosen, scenarios, sweep, out, local, recorders.trial)
+    removed = remove_stale(out, sweep.claims.worlds, recordings)
     checked = [CheckedClaim(claim, result, note, bearing(claim, recordings)) for claim, result, note in judged]
     points = policy_points(data, sweep.claims.policies, sweep.claims.seed, bootstrap)
-    return CheckOutcome(sweep, out, tuple(checked), tuple(points), tuple(recordings), found, ran, len(scenarios), rows)
+    return CheckOutcome(sweep, out, tuple(checked), tuple(points), tuple(recordings), found, ran, len(scenarios),
+                        settings, removed, rows)

@@ -21,6 +21,7 @@ from memoguard.memory import MemoryBank
 from memoguard.policies import PAPER_POLICIES
 from memoguard.registry import Registry
 from memoguard.sim.eval.bank import extract_memories, no_memory_cause
+from memoguard.sim.eval.check import SweepSettings
 from memoguard.sim.eval.evaluate import EvalOutcome, rollouts
 from memoguard.sim.scenarios.families import FamilySet, FamilySpec, family_of, family_set
 from memoguard.sim.progress import Progress
@@ -211,23 +212,44 @@ def demo_traps(traps: Sequence[Scenario], n: int) -> list[Scenario]:
     return picked
 
 
+DEMO_SETTINGS = SweepSettings(audit_replays=2, record_failed=1)
+"""The demo check's sweep settings (a check in CI takes the defaults): two counterfactual replays, one failed
+trial recorded per policy and world. Recorded in its sweep.json, so its resume command needs no flag."""
+
+
 @dataclass(frozen=True)
 class DemoCheck:
-    """The demo's check folder, made afresh: its picked traps (folder/traps) and the embedded claims file."""
+    """The demo's check folder, made afresh: its picked traps (folder/traps), the embedded claims file, and
+    the check's results folder."""
 
     folder: Path
     traps: tuple[Scenario, ...]
     claims: Path
 
+    @property
+    def results(self) -> Path:
+        return self.folder / "results"
+
+    @property
+    def resume_command(self) -> str:
+        """The command that resumes (or re-judges) the demo's check: no flag, the sweep keeps its settings."""
+        return f"memoguard check {self.claims} --out {self.results}"
+
+
+def demo_check_of(out: Path) -> DemoCheck:
+    """Where the demo run into `out` keeps its check (no traps picked yet)."""
+    folder = out / "check"
+    return DemoCheck(folder, (), folder / "claims.toml")
+
 
 def prepare_demo_check(out: Path, traps: Sequence[Scenario], n: int) -> DemoCheck:
     """out/check with `n` of the traps and a copy of models/claims/demo.toml, ready for the claims check."""
-    folder = out / "check"
+    folder = demo_check_of(out).folder
     if folder.exists():
         shutil.rmtree(folder)
     picked = demo_traps(traps, n)
     write_trap_tree(picked, folder / "traps")
-    claims = folder / "claims.toml"
+    claims = demo_check_of(out).claims
     claims.write_text((resources.files("memoguard.models") / "claims" / "demo.toml").read_text(encoding="utf-8"),
                       encoding="utf-8")
     return DemoCheck(folder, tuple(picked), claims)

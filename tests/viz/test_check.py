@@ -208,3 +208,74 @@ def test_a_guard_gates_memoguard_plus_in_the_sweep_and_belongs_to_its_identity(s
     write(site, "half.json", json.dumps({"format": "memoguard.guard", "threshold": 0.5}))
     r = memoguard("check", "guarded.toml", "--out", "out_guard", "--guard", "half.json", cwd=site)
     assert r.returncode == 2 and "another sweep" in r.stderr and "guard" in r.stderr
+
+
+def test_a_claim_dividing_by_a_zero_metric_is_inconclusive_with_one_reason_everywhere(site):
+    """Top-1 never calls the fallback: a ratio over its calls is undefined, said the same way on stdout, in
+    report.md and in JUnit, with no library warning on stderr."""
+    claim = ("MemoGuard calls at most as often as Top-1", "memo_guard.fallback_calls / top1_reuse.fallback_calls <= 1")
+    write(site, "ratio.toml", claims_toml([claim]))
+    r = memoguard("check", "ratio.toml", "--out", "out_ratio", "--junit", "out_ratio/junit.xml", cwd=site)
+    assert r.returncode == EXIT_INCONCLUSIVE, r.stdout + r.stderr
+    reason = "undefined: top1_reuse.fallback_calls is 0 in the data"
+    assert "Warning" not in r.stderr and "inf" not in r.stdout and "nan" not in r.stdout
+    line = next(line for line in r.stdout.splitlines() if claim[0] in line)
+    assert line.split() [0] == "inconclusive" and line.endswith(reason)
+    row = next(line for line in (site / "out_ratio" / "report.md").read_text().splitlines() if claim[0] in line)
+    assert row.startswith("| ❔ inconclusive |") and f"| n/a | n/a | {reason} |" in row
+    case = ET.parse(site / "out_ratio" / "junit.xml").getroot().find("testsuite/testcase")
+    assert reason in case.find("skipped").get("message") and reason in case.find("system-out").text
+
+
+@pytest.mark.slow  # a sweep, its resume and two refusals (~5 s)
+def test_the_sweeps_settings_are_recorded_so_a_flagless_rerun_resumes_and_others_are_refused(site):
+    write(site, "settings.toml", claims_toml([CANNOT_HOLD], trials={"graph": 2}))
+    first = memoguard("check", "settings.toml", "--out", "out_settings", "--record-failed", 0, cwd=site)
+    assert first.returncode == EXIT_FAILS, first.stderr
+    out = site / "out_settings"
+    sweep = json.loads((out / "sweep.json").read_text())
+    assert sweep["settings"] == {"audit_replays": 20, "record_failed": 0, "rrd_every": 0}
+    before = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    again = memoguard("check", "settings.toml", "--out", "out_settings", cwd=site)  # no flag: the sweep's own
+    assert again.returncode == EXIT_FAILS and "trials run by this call: graph 0" in again.stdout
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # nothing redone or rewritten
+    for flag, value in (("--record-failed", 2), ("--audit-replays", 3), ("--rrd-every", 5)):
+        r = memoguard("check", "settings.toml", "--out", "out_settings", flag, value, cwd=site)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and flag in r.stderr, r.stderr
+    assert {p: p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # refused before writing anything
+
+
+def test_recordings_the_report_no_longer_lists_are_removed(site):
+    path = write(site, "stale.toml", claims_toml([CANNOT_HOLD], trials={"graph": 2}))
+    first = check(path, site / "out_stale", LocalBackend(1), progress=False)
+    witness = [r.path for r in first.claims[0].recordings]
+    assert witness and all(p.is_file() for p in witness)
+    write(site, "stale.toml", claims_toml(HOLDING, trials={"graph": 2}))  # new claims: that witness bears on none
+    again = check(path, site / "out_stale", LocalBackend(1), progress=False)
+    listed = {r.path for r in again.recordings}
+    on_disk = set((site / "out_stale" / "recordings" / "graph").glob("*.rrd"))
+    assert on_disk == listed and set(again.removed) == set(witness) - listed
+
+
+@pytest.mark.slow  # a small demo (~50 s with its MuJoCo check) and its resume
+def test_the_demos_printed_resume_command_runs_nothing_and_leaves_the_same_files(tmp_path):
+    from memoguard.sim.eval.pipeline import demo_check_of
+    r = memoguard("demo", "--out", "d", "--per-family", 4, "--bank-trials", 4, "--trials", 2, "--check-traps", 3,
+                  cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    command = demo_check_of(Path("d")).resume_command
+    assert command in r.stdout
+    results = tmp_path / demo_check_of(Path("d")).results
+    before = {p: p.read_bytes() for p in results.rglob("*") if p.is_file()}
+    again = memoguard(*command.split()[1:], cwd=tmp_path)
+    assert again.returncode in (EXIT_HOLDS, EXIT_FAILS, EXIT_INCONCLUSIVE), again.stderr
+    assert "trials run by this call: graph 0, physical 0" in again.stdout
+    assert "trials that bear on the claims" not in again.stdout  # every recording is there already
+    assert {p: p.read_bytes() for p in results.rglob("*") if p.is_file()} == before  # no trial, replay or recording
+
+
+def test_the_demos_resume_command_is_the_one_the_docs_and_its_claims_file_give():
+    from memoguard.sim.eval.pipeline import demo_check_of
+    command = demo_check_of(Path("DIR")).resume_command
+    for doc in ("README.md", "docs/ci.md", "models/claims/demo.toml"):
+        assert command in " ".join((ROOT / doc).read_text().split()), doc  # (a line break may fall inside)

@@ -12,10 +12,6 @@ from pathlib import Path
 from memoguard.atomic import check_output_dir
 from memoguard.viz.cli.options import add_common, add_workers, non_negative, positive_int, warn_workers
 
-DEMO_FALSE_REJECT_SAMPLES = 2
-"""Counterfactual replays of the demo's physical audit (a check in CI uses AuditConfig's default)."""
-
-
 def cmd_demo(args: argparse.Namespace) -> None:
     """Generate scenarios, build a bank, evaluate the four paper policies, print the table; then check the
     paper's claims on a few traps in the graph world and under physics."""
@@ -42,27 +38,27 @@ def cmd_demo(args: argparse.Namespace) -> None:
 def demo_check(out: Path, traps, n: int, workers: int) -> None:
     """The demo's last step: the embedded claims file (models/claims/demo.toml) checked on `n` traps in
     the graph world and in MuJoCo, with the report and the recordings of what bears on the claims."""
-    from memoguard.config import AuditConfig
     from memoguard.sim.eval.backends import make_backend
-    from memoguard.sim.eval.pipeline import prepare_demo_check
+    from memoguard.sim.eval.pipeline import DEMO_SETTINGS, prepare_demo_check
     from memoguard.viz.check import check
     from memoguard.viz.check_report import REPORT
     from memoguard.viz.cli.check import print_claims
     from memoguard.viz.tables import metrics_table
     prepared = prepare_demo_check(out, traps, n)
-    folder, picked = prepared.folder, prepared.traps
+    results, picked = prepared.results, prepared.traps
     print(f"\n4/4 checking the paper's claims in the graph world and under MuJoCo physics on {len(picked)} traps "
           f"({prepared.claims}) …")
-    result = check(prepared.claims, folder / "results", make_backend("local", workers, None), failed_sample=1,
-                   audit_config=AuditConfig(false_reject_samples=DEMO_FALSE_REJECT_SAMPLES), progress=False)
-    summary = json.loads((folder / "results" / "physical" / "summary.json").read_text(encoding="utf-8"))
+    result = check(prepared.claims, results, make_backend("local", workers, None), settings=DEMO_SETTINGS,
+                   progress=False)
+    summary = json.loads((results / "physical" / "summary.json").read_text(encoding="utf-8"))
     print(f"\nphysical world (MuJoCo), {len(picked)} traps × 1 trial:\n")
     print(metrics_table(summary["overall"]))
     print()
     print_claims(result)
     physical = [r for r in result.recordings if r.world == "physical"] or list(result.recordings)
-    print(f"report → {folder / 'results' / REPORT}" + (f"; {len(result.recordings)} recordings, e.g. "
-                                                      f"`rerun {physical[0].path}`" if physical else ""))
+    print(f"report → {results / REPORT}" + (f"; {len(result.recordings)} recordings, e.g. "
+                                           f"`rerun {physical[0].path}`" if physical else ""))
+    print(f"resume it (no trial or replay is run again; the claims are judged anew): {prepared.resume_command}")
 
 
 def add_commands(sub) -> None:
