@@ -314,8 +314,8 @@ def load_claims(path: str | os.PathLike) -> ClaimsFile:
         if world not in WORLDS:
             raise MemoGuardError(f"{where}: worlds: unknown world {world!r}; {suggest(world, WORLDS)}")
     seed = doc.get("seed", 0)
-    if not _is_int(seed):
-        raise MemoGuardError(f"{where}: seed: expected a whole number, got {quoted(seed)}")
+    if not _is_int(seed) or seed < 0:
+        raise MemoGuardError(f"{where}: seed: expected a whole number >= 0 (it seeds the bootstrap), got {quoted(seed)}")
     trials = _trials(doc, worlds, where)
     claims = _claims(doc, policies, worlds, where)
     return ClaimsFile(scenarios, memory, policies, worlds, seed, trials, claims)

@@ -282,12 +282,14 @@ def run_sweep(sweep: Sweep, out: Path, backend: Any, recorders: Recorders, *,
     trial recorded by `recorders`); returns the scenarios, the trials each world ran now and the settings."""
     from memoguard.sim.eval.evaluate import evaluate
     from memoguard.sim.eval.manifest import RunMismatch
+    from memoguard.sim.eval.run_options import check_bank_covers
     from memoguard.sim.scenarios.scenario import load_scenarios
     c = sweep.claims
     specs = {w: _spec(sweep, w) for w in c.worlds}
     scenarios = load_scenarios([str(p) for p in sweep.scenario_paths], specs[c.worlds[0]].config)
     if not scenarios:
         raise MemoGuardError(f"{sweep.claims_path}: scenarios: no scenario files found")
+    check_bank_covers(specs[c.worlds[0]], c.policies, scenarios)
     settings = open_sweep(out, sweep_identity(sweep, scenarios), asked)
     audit_config = AuditConfig(false_reject_samples=settings.audit_replays)
     ran = {}

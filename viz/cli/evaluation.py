@@ -20,6 +20,7 @@ if TYPE_CHECKING:
 def eval_one(args: argparse.Namespace, run: WorldRun) -> None:
     """`eval` in one world: checks first, then the sweep into run.out, its table, claims and counts."""
     from memoguard.sim.eval.backends import make_backend
+    from memoguard.sim.eval.run_options import check_bank_covers
     from memoguard.sim.scenarios.scenario import load_scenarios
     backend = make_backend(args.backend, args.workers, args.ray_address)
     names = policies("--policies", args.policies)
@@ -30,6 +31,7 @@ def eval_one(args: argparse.Namespace, run: WorldRun) -> None:
     warn_local_workers(args)
     spec = run_spec(args, args.memory, run)
     scenarios = load_scenarios(args.paths, spec.config)
+    check_bank_covers(spec, names, scenarios)
     if args.learn_online:
         _eval_online(args, run, names, spec, scenarios)
     else:

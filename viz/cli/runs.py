@@ -20,6 +20,7 @@ MEMORY_HELP = "memory bank file, for memory policies (default: none)"
 def cmd_run(args: argparse.Namespace) -> None:
     from memoguard.policies import make_policy
     from memoguard.records import trial_json
+    from memoguard.sim.eval.run_options import check_bank_covers
     from memoguard.sim.worlds.runner import run_episode
     from memoguard.sim.scenarios.scenario import load_scenario
     from memoguard.sim.eval.runspec import build_runtime, make_world
@@ -30,6 +31,7 @@ def cmd_run(args: argparse.Namespace) -> None:
             check_output_file(path, flag)  # before the trial, not after it
     spec = run_spec(args, args.memory)
     scenario = load_scenario(args.scenario, spec.config)
+    check_bank_covers(spec, [name], [scenario])
     runtime = build_runtime(spec)
     world = make_world(spec)
     if args.rrd:

@@ -40,13 +40,6 @@ CLAIMS = {
 }
 FAMILY = tomllib.loads((FAMILIES_DIR / "linear_corridor.toml").read_text(encoding="utf-8"))
 
-REPORTED = {
-    "ValueError: expected non-negative integer at File \"numpy/random/bit_generator.pyx\"":
-        "claims files: a negative `seed` passes load_claims and crashes the bootstrap (memoguard/claims.py)",
-}
-"""Crashes found here in modules this test's owner does not maintain, reported to their owner: the test
-expects to fail on them (xfail) until they are fixed, and fails on any other."""
-
 ODD_VALUES = (None, True, 0, -1, 1, 2 ** 70, 0.5, -0.0, 1e308, math.nan, math.inf, "", "x", "Base", "Safe_WP",
               "\u00e9\u2603", "a" * 5000, [], [None], ["Base"], ["Base", "Base"], [[1, 2]], {}, {"x": 1},
               {"high": 1.0}, "graph", "physical", "oracle.mission_success >= 0", "1 +", "__import__('os')")
@@ -188,15 +181,11 @@ def _fuzz(cases: int, tmp_path: Path, capsys) -> None:
     for o in outcomes:
         if o.crash:
             crashes.setdefault(o.cause(), o)
-    reported = sorted({note for cause in crashes for known, note in REPORTED.items() if cause.startswith(known)})
-    unknown = {cause: o for cause, o in crashes.items() if not any(cause.startswith(k) for k in REPORTED)}
-    assert not unknown, "\n".join(f"{o.kind} case {o.case}: {cause}\n    input: {o.source[:400]!r}"
-                                   for cause, o in unknown.items())
+    assert not crashes, "\n".join(f"{o.kind} case {o.case}: {cause}\n    input: {o.source[:400]!r}"
+                                   for cause, o in crashes.items())
     bad = [o for o in outcomes if o.crash is None and o.code not in VERDICT_EXITS[o.kind]]
     assert not bad, bad[:5]
     assert counts[("family", 2)] and counts[("check", 2)]
-    if reported:
-        pytest.xfail("; ".join(reported))
 
 
 
