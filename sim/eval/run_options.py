@@ -116,7 +116,10 @@ def check_bank_covers(spec: RunSpec, policies: Sequence[str], scenarios: Sequenc
     from memoguard.policies import uses_memory
     if spec.bank_path is None or not any(uses_memory(p) for p in policies):
         return
-    c = bank_coverage((m.intent.map_class for m in MemoryBank.load(spec.bank_path)), scenarios)
+    bank = MemoryBank.load(spec.bank_path)
+    if len(bank) == 0:
+        return  # an empty bank is refused as such where the runtime is built
+    c = bank_coverage((m.intent.map_class for m in bank), scenarios)
     sides = (f"the bank remembers map classes {bounded(c.bank_classes) or 'none'}; the scenarios are of "
              f"{bounded(c.scenario_classes)}")
     if c.covered == 0:
