@@ -640,6 +640,7 @@ def test_cli_run_writes_a_verifiable_recording_matching_the_trial(tmp_path, scen
     save_scenario(scenario, scenario_file)
     r = memoguard("run", scenario_file, "--policy", "always_reasoning", "--rrd", rrd, "--out", out)
     assert r.returncode == 0, r.stderr
+    assert f"recording → {rrd}" in r.stdout and f"trial → {out}" in r.stdout  # the user is told where they went
     assert verify(rrd).returncode == 0
     trial = json.loads(out.read_text())
     assert scalars(read(rrd)[R.BATTERY]) == [scenario.battery] + [s["battery_after"] for s in trial["steps"]]

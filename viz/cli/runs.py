@@ -52,6 +52,9 @@ def cmd_run(args: argparse.Namespace) -> None:
           f"execution_cost={m.execution_cost:.2f}")
     if args.out:
         write_json_atomic(args.out, trial_json(result))
+        print(f"trial → {args.out}")
+    if args.rrd:
+        print(f"recording → {args.rrd} (open it with `memoguard view {args.rrd}`)")
 
 
 def cmd_eval(args: argparse.Namespace) -> None:
