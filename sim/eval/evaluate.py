@@ -86,7 +86,20 @@ def _append(fh, line: str, path: Path) -> None:
                              "written before it are kept and a rerun resumes from them") from None
 
 
-def make_tasks(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int, base_seed: int) -> list[TrialTask]:
+MAX_SWEEP_TRIALS = 20_000_000
+"""Trials one sweep plans at most: its task list is held in memory (~160 B a trial, ~3 GB at the ceiling)."""
+MAX_ROLLOUTS = 500_000
+"""Rollouts one bank build holds at most: every trial record stays in memory until the memories are
+extracted (~9 KB for a 9-step graph mission, ~4.5 GB at the ceiling)."""
+
+
+def make_tasks(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int, base_seed: int,
+               ceiling: int = MAX_SWEEP_TRIALS) -> list[TrialTask]:
+    """Every (policy, scenario, trial) task; a plan above `ceiling` is refused before anything is built."""
+    planned = len(scenarios) * len(policies) * trials
+    if planned > ceiling:
+        raise MemoGuardError(f"--trials: {len(scenarios):,} scenarios × {len(policies):,} policies × {trials:,} trials "
+                             f"= {planned:,}, more than the {ceiling:,} one run holds in memory; split the run")
     return [TrialTask(i, p, t, trial_seed(base_seed, s.id, t))
             for p in policies for i, s in enumerate(scenarios) for t in range(trials)]
 
@@ -169,10 +182,10 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
     line before it."""
     out = Path(out_dir)
     audit_config = audit_config or AuditConfig()
+    wanted = make_tasks(scenarios, policies, trials, base_seed)
     identity = run_identity(spec, policies, trials, base_seed, audit_config)
     moved = open_run(out, identity, force_new)
     results = out / "results.jsonl"
-    wanted = make_tasks(scenarios, policies, trials, base_seed)
     key_of = {t: trial_key(scenarios[t.scenario_index].id, t.policy, t.trial, spec.world, spec.profile) for t in wanted}
     asked = set(key_of.values())
     finished = [TrialSummary.from_json(r) for r in read_results(results) if r.get("key") in asked and not r.get("error")]
@@ -217,7 +230,7 @@ def evaluate(scenarios: Sequence[Scenario], policies: Sequence[str], trials: int
 def rollouts(scenarios: Sequence[Scenario], policy: str, trials: int, base_seed: int, spec: RunSpec,
              workers: int = 1, progress: bool = True) -> list[tuple[Scenario, TrialResult]]:
     """Full trial records in (scenario, trial) order — the input of memory extraction."""
-    tasks = make_tasks(scenarios, [policy], trials, base_seed)
+    tasks = make_tasks(scenarios, [policy], trials, base_seed, ceiling=MAX_ROLLOUTS)
     if not tasks:
         return []
     bar = Progress(len(tasks), "rollouts", enabled=progress)

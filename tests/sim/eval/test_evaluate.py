@@ -124,3 +124,13 @@ def test_step_records_carry_decision_details(small_set, tmp_path):
                           "confidence_after", "decision"} <= set(s) for s in steps)
     guarded = [s for s in steps if "verdict" in s["decision"]]
     assert guarded and all(len(s["decision"]["verdict"]["checks"]) == 3 for s in guarded)
+
+
+def test_a_sweep_too_big_to_hold_is_refused_before_anything_is_written(tmp_path, golden_scenario):
+    from memoguard.errors import MemoGuardError
+    from memoguard.sim.eval.evaluate import MAX_SWEEP_TRIALS
+    spec, scenario = RunSpec(), golden_scenario
+    with pytest.raises(MemoGuardError, match="--trials: 1 scenarios × 2 policies"):
+        evaluate([scenario], ["always_reasoning", "follow_planner"], MAX_SWEEP_TRIALS, 0, spec, tmp_path / "out")
+    assert not (tmp_path / "out").exists()
+    assert len(make_tasks([scenario], ["always_reasoning"], 3, 0)) == 3
