@@ -70,10 +70,8 @@ class PhysicsConfig:
     """How often the ToF fan and the beacon detector report (wall fixes, debris mapping, sensed
     clearance, beacon fixes); wheel odometry and the wheel-speed loop always run at control_hz. Nine
     single-beam ToF sensors ranging in parallel at a 20 ms timing budget report at 50 Hz. The rate is
-    localization quality: at 10 Hz the 720-trial physical trap subset ran 1.7x faster (428 s vs 737 s
-    on 2 cores), but the filter got a fifth of the measurements: mean confidence at decisions fell
-    0.905 -> 0.860, decisions at medium confidence rose 21 -> 38 % and MemoGuard's calls 8.64 -> 9.07
-    (the graph world the contracts were calibrated on stays at the 50 Hz robot's confidences)."""
+    localization quality, not only speed: a slower fan gives the filter fewer measurements and moves the
+    robot's confidences away from those the graph world was calibrated on (measured: docs/performance.md)."""
 
     # --- wheel motors (MuJoCo dcmotor, quasi-static: v = iR + Ke*w, tau = Kt*i) ---------------
     motor_kt: float = 0.045
