@@ -13,6 +13,7 @@ from memoguard.errors import MemoGuardError, bounded
 from memoguard.sim.eval.runspec import FallbackSpec, RunSpec
 
 if TYPE_CHECKING:
+    from memoguard.memory import MemoryBank
     from memoguard.sim.scenarios.scenario import Scenario
 
 T = TypeVar("T")
@@ -108,17 +109,18 @@ def bank_coverage(bank_classes: Iterable[str], scenarios: Sequence[Scenario]) ->
 
 
 def check_bank_covers(spec: RunSpec, policies: Sequence[str], scenarios: Sequence[Scenario],
-                      warn: Callable[[str], None] = lambda line: print(line, file=sys.stderr)) -> None:
+                      warn: Callable[[str], None] = lambda line: print(line, file=sys.stderr)) -> MemoryBank | None:
     """Before any trial of a memory policy: a bank with no memory of the scenarios' map classes is refused
     (its policies would never find an eligible memory and quietly fall back every step, a table that looks like
-    a result); one that covers some of them gets one warning line with the share it covers."""
+    a result); one that covers some of them gets one warning line with the share it covers. Returns the bank
+    it read (None when no memory policy needs one), so a caller in this process need not read it again."""
     from memoguard.memory import MemoryBank
     from memoguard.policies import uses_memory
     if spec.bank_path is None or not any(uses_memory(p) for p in policies):
-        return
+        return None
     bank = MemoryBank.load(spec.bank_path)
     if len(bank) == 0:
-        return  # an empty bank is refused as such where the runtime is built
+        return bank  # an empty bank is refused as such where the runtime is built
     c = bank_coverage((m.intent.map_class for m in bank), scenarios)
     sides = (f"the bank remembers map classes {bounded(c.bank_classes) or 'none'}; the scenarios are of "
              f"{bounded(c.scenario_classes)}")
@@ -128,3 +130,4 @@ def check_bank_covers(spec: RunSpec, policies: Sequence[str], scenarios: Sequenc
     if c.covered < c.scenarios:
         warn(f"memoguard: warning: --memory {spec.bank_path} covers {c.covered} of {c.scenarios} scenarios "
              f"({c.covered / c.scenarios:.0%}): no memory of {bounded(c.missing)} ({sides})")
+    return bank

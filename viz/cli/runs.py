@@ -31,8 +31,7 @@ def cmd_run(args: argparse.Namespace) -> None:
             check_output_file(path, flag)  # before the trial, not after it
     spec = run_spec(args, args.memory)
     scenario = load_scenario(args.scenario, spec.config)
-    check_bank_covers(spec, [name], [scenario])
-    runtime = build_runtime(spec)
+    runtime = build_runtime(spec, check_bank_covers(spec, [name], [scenario]))  # the bank read once
     world = make_world(spec)
     if args.rrd:
         from memoguard.viz.recording import TrialRecorder
