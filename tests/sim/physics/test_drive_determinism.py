@@ -33,6 +33,8 @@ GOLDEN = Path(__file__).resolve().parents[2] / "fixtures" / "determinism" / "dri
 SCENARIO = Path(__file__).resolve().parents[2] / "fixtures" / "golden_linear_corridor.json"
 ROUTE = ("Base", "Hallway", "Corridor_A", "Corridor_B", "Corridor_C")
 SEED = 7
+FLOAT_FIELDS = ("sim_time_s", "distance_m", "energy_j", "min_clearance_m")
+"""A traversal's floats, stored as repr strings (with `final_pose`)."""
 
 
 def drive_route() -> dict:
@@ -71,8 +73,7 @@ def drive_route() -> dict:
         t = drive_edge(scene, data, source, target, _SlippingOdometry(ekf, rng, loc), sense)
         traversals.append({"edge": f"{source}->{target}", "outcome": t.outcome, "end_node": t.end_node,
                            "recoveries": t.recoveries, "physics_steps": t.physics_steps,
-                           **{k: repr(float(getattr(t, k))) for k in ("sim_time_s", "distance_m", "energy_j",
-                                                                       "min_clearance_m")},
+                           **{k: repr(float(getattr(t, k))) for k in FLOAT_FIELDS},
                            "final_pose": [repr(float(v)) for v in t.final_pose]})
     return {"traversals": traversals, "ticks": ticks, "ticks_sha256": digest.hexdigest()}
 
@@ -88,7 +89,7 @@ def _close(got: dict, want: dict) -> bool:
         if isinstance(value, list):
             if any(abs(float(a) - float(b)) > FLOAT_TOLERANCE * max(1.0, abs(float(b))) for a, b in zip(mine, value)):
                 return False
-        elif key in ("sim_time_s", "distance_m", "energy_j", "min_clearance_m"):
+        elif key in FLOAT_FIELDS:
             if abs(float(mine) - float(value)) > FLOAT_TOLERANCE * max(1.0, abs(float(value))):
                 return False
         elif mine != value:
