@@ -61,3 +61,8 @@ class SiteConfig:
     beacon_offset_m: float = _LAYOUT.beacon_offset_min_m
     """Beacons keep this far off every lane centre line where the walls allow (near_zero visibility's
     0.8 m range then sees none from the lane), and a free-standing beacon post always does."""
+
+    @property
+    def lane_clearance_m(self) -> float:
+        """What a waypoint and every point of a lane must keep clear: the robot's half width plus the margin."""
+        return self.robot_half_width_m + self.lane_margin_m

@@ -42,7 +42,7 @@ def site_lanes(graph: RouteGraph, grid: OccupancyGrid, cfg: SiteConfig = SiteCon
     (the first problem, with how many more there are)."""
     problems = [p for node in graph.nodes.values() if (p := _node_problem(node, grid, cfg))]
     lanes = []
-    need = cfg.robot_half_width_m + cfg.lane_margin_m
+    need = cfg.lane_clearance_m
     for a, b in graph.corridors:
         start, end = graph.nodes[a].position, graph.nodes[b].position
         clearance = grid.segment_clearance(start, end)
@@ -74,7 +74,7 @@ def _node_problem(node: RouteNode, grid: OccupancyGrid, cfg: SiteConfig) -> str 
         kind = "an occupied" if grid.cells[cell] == Cell.OCCUPIED else "an unknown"
         return f"{at} lies in {kind} cell of the map"
     clearance = float(grid.clearance[cell])
-    need = cfg.robot_half_width_m + cfg.lane_margin_m
+    need = cfg.lane_clearance_m
     if clearance < need:
         return (f"{at} has {clearance:.2f} m clearance, the robot needs {need:g} m to stand there "
                 f"(robot_half_width_m + lane_margin_m)")
