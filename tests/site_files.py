@@ -1,5 +1,6 @@
 """Small sites the site tests write themselves: a map_server map (PGM + YAML) of a few rooms and corridors,
-and a Nav2 Route Server graph (GeoJSON) over it.
+and a Nav2 Route Server graph (GeoJSON) over it; and two maps with no graph (an office, an L-shaped warehouse)
+for deriving one.
 
 The map (12 x 8 m at 5 cm): rooms A (lower left), B (lower right), C (upper left), D (upper right);
 corridors A-B 1 m wide, C-D 2 m wide, A-C 2 m wide, B-D 1 m wide. The graph: one node per room centre,
@@ -30,19 +31,49 @@ NODES = {0: (2.5, 2.0), 1: (9.5, 2.0), 2: (2.5, 6.0), 3: (9.5, 6.0), 4: (6.0, 6.
 EDGES = ((0, 5), (5, 1), (0, 2), (1, 3), (2, 4), (4, 3), (3, 6))
 
 
+OFFICE_SIZE_M = (16.0, 10.0)
+OFFICE = (
+    (0.5, 4.0, 15.5, 6.0),  # the corridor, 2 m wide
+    *((x, 0.5, x + 3.0, 3.5) for x in (0.5, 4.5, 8.5, 12.5)),  # four offices below it
+    *((x, 6.5, x + 3.0, 9.5) for x in (0.5, 4.5, 8.5, 12.5)),  # and four above
+    *((x + 1.0, 3.5, x + 2.0, 4.0) for x in (0.5, 4.5, 8.5, 12.5)),  # their 1 m doors
+    *((x + 1.0, 6.0, x + 2.0, 6.5) for x in (0.5, 4.5, 8.5, 12.5)),
+    (11.5, 1.5, 12.5, 2.5), (3.5, 7.5, 4.5, 8.5),  # a door between two offices below, and two above
+)
+"""An office (16 x 10 m): eight 3 x 3 m rooms off a 2 m corridor, each through a 1 m door; two pairs of offices
+share a door too (two loops: a site needs a detour for its traps)."""
+HALL_SIZE_M = (20.0, 14.0)
+HALL = ((0.5, 0.5, 19.5, 6.5), (0.5, 0.5, 6.5, 13.5))
+HALL_BLOCKS = ((8.0, 3.0, 17.0, 4.0), (3.0, 9.0, 4.0, 10.0))
+"""An L-shaped warehouse (20 x 14 m): a rack 9 m long in its long arm, with 2.5 m aisles round it (a loop),
+and a pillar in its short arm."""
+HALL_RESOLUTION = 0.04
+
+
 def site_pixels(rects: Iterable[tuple[float, float, float, float]] | None = None,
-                size_m: tuple[float, float] = SIZE_M, resolution: float = RESOLUTION) -> np.ndarray:
+                size_m: tuple[float, float] = SIZE_M, resolution: float = RESOLUTION,
+                blocks: Iterable[tuple[float, float, float, float]] = ()) -> np.ndarray:
     """The map image (first row the top, as map_server stores it): occupied, with `rects` (x0, y0, x1, y1
-    metres from the lower-left corner) free and the outer 0.2 m unknown."""
+    metres from the lower-left corner) free, then `blocks` occupied, and the outer 0.2 m unknown."""
     cols, rows = round(size_m[0] / resolution), round(size_m[1] / resolution)
     image = np.full((rows, cols), OCCUPIED, np.uint8)
     band = round(0.2 / resolution)
     image[:band, :] = image[-band:, :] = UNKNOWN
     image[:, :band] = image[:, -band:] = UNKNOWN
-    for x0, y0, x1, y1 in rects if rects is not None else (*ROOMS.values(), *CORRIDORS.values()):
-        r0, r1 = rows - round(y1 / resolution), rows - round(y0 / resolution)
-        image[r0:r1, round(x0 / resolution):round(x1 / resolution)] = FREE
+    for value, boxes in ((FREE, rects if rects is not None else (*ROOMS.values(), *CORRIDORS.values())),
+                         (OCCUPIED, blocks)):
+        for x0, y0, x1, y1 in boxes:
+            r0, r1 = rows - round(y1 / resolution), rows - round(y0 / resolution)
+            image[r0:r1, round(x0 / resolution):round(x1 / resolution)] = value
     return image
+
+
+def write_office(folder: Path) -> Path:
+    return write_map(folder, "office", site_pixels(OFFICE, OFFICE_SIZE_M))
+
+
+def write_hall(folder: Path) -> Path:
+    return write_map(folder, "hall", site_pixels(HALL, HALL_SIZE_M, HALL_RESOLUTION, HALL_BLOCKS), HALL_RESOLUTION)
 
 
 def write_map(folder: Path, name: str = "site", image: np.ndarray | None = None,

@@ -27,6 +27,7 @@ import networkx as nx
 from memoguard.atomic import check_output_file, write_text_atomic
 from memoguard.config import BASE_NODE, SAFE_WAYPOINT, SimConfig
 from memoguard.errors import MemoGuardError, bounded, quoted
+from memoguard.sim.geometry.derive_config import DERIVE_FLAGS, DeriveConfig
 from memoguard.sim.geometry.site_config import SiteConfig
 from memoguard.sim.geometry.site_layout import site_lanes_layout
 from memoguard.sim.physics.settings import CALIBRATION_SEED, CALIBRATION_TRIALS, PhysicsConfig
@@ -34,7 +35,8 @@ from memoguard.sim.scenarios.families import family_from_table
 from memoguard.sim.scenarios.map_server import read_map
 from memoguard.sim.scenarios.occupancy import OccupancyGrid
 from memoguard.sim.sites.lanes import Lane, site_lanes, tight_turns
-from memoguard.sim.sites.route_graph import RouteGraph, read_route_graph
+from memoguard.sim.sites.derive import derive_route_graph, graph_text
+from memoguard.sim.sites.route_graph import RouteGraph, read_route_graph, route_graph_from_doc
 
 ROLES = ("base", "charger", "target", "alternate")
 """The values of a node's `metadata.memoguard_role`."""
@@ -93,28 +95,54 @@ class SiteImport:
     warnings: tuple[str, ...]
     text: str
     """The family file written."""
+    grid: OccupancyGrid
+    graph: RouteGraph
+    lanes: tuple[Lane, ...]
+    names: Mapping[int, str]
+    """Each node's name in the family (Base and Safe_WP renamed)."""
+    base: int
+    charger: int
+    targets: tuple[int, ...]
+    alternates: tuple[int, ...]
 
 
 def import_site(map_yaml: str | os.PathLike, graph_geojson: str | os.PathLike | None, out_toml: str | os.PathLike,
                 roles: Roles = Roles(), name: str | None = None, cfg: SiteConfig = SiteConfig(),
-                family: SiteFamilyConfig = SiteFamilyConfig()) -> SiteImport:
-    """Import the site and write its family to `out_toml` (atomically; nothing on any error)."""
-    if graph_geojson is None:
-        raise MemoGuardError("--graph: a route graph (Nav2 Route Server GeoJSON) is required; deriving one from "
-                             "the map alone is future work")
-    map_yaml, graph_path, out = Path(map_yaml), Path(graph_geojson), Path(out_toml)
+                family: SiteFamilyConfig = SiteFamilyConfig(), derive: DeriveConfig = DeriveConfig(),
+                write_graph: str | os.PathLike | None = None) -> SiteImport:
+    """Import the site and write its family to `out_toml` (atomically; nothing on any error). Without a route
+    graph one is derived from the map (`sim.sites.derive`) and read like a file; `write_graph` saves it, and
+    importing that file with `--graph` gives the same family, byte for byte (the command recorded in the family
+    is that import)."""
+    map_yaml, out = Path(map_yaml), Path(out_toml)
     family_name = _family_name(name, map_yaml)
     check_output_file(out, "--out")
+    if graph_geojson is not None and (write_graph is not None or derive != DeriveConfig()):
+        raise MemoGuardError(f"--write-graph and {', '.join(f for f, *_ in DERIVE_FLAGS)} go with a route graph "
+                             f"derived from the map: leave out --graph")
+    graph_path = Path(graph_geojson if graph_geojson is not None else write_graph) \
+        if graph_geojson is not None or write_graph is not None else None
+    if write_graph is not None:
+        check_output_file(graph_path, "--write-graph")
     grid = read_map(map_yaml).grid
-    graph = _rounded(read_route_graph(graph_path, cfg), family.position_decimals)
+    if graph_geojson is None:
+        doc = derive_route_graph(grid, f"{family_name.lower()}_route_graph", cfg, derive, family.position_decimals)
+        source = str(graph_path) if graph_path is not None else f"{map_yaml} (derived route graph)"
+        graph = route_graph_from_doc(lambda: doc, source, cfg)
+    else:
+        graph = read_route_graph(graph_path, cfg)
+    graph = _rounded(graph, family.position_decimals)
     lanes = site_lanes(graph, grid, cfg)
     site = _Site(graph, grid, lanes, roles, cfg, family)
-    command = _command(map_yaml, graph_path, out, roles, name)
+    command = _command(map_yaml, graph_path, out, roles, name, derive)
     text = site.family_text(family_name, _relative(map_yaml, out), command)
     family_from_table(tomllib.loads(text), str(out), out.parent)  # what we write, the generator reads
     write_text_atomic(out, text)
+    if write_graph is not None:
+        write_text_atomic(graph_path, graph_text(doc))
     return SiteImport(out, family_name, len(graph.nodes), len(graph.corridors), tuple(site.choices),
-                      tuple(site.warnings), text)
+                      tuple(site.warnings), text, grid, graph, lanes, MappingProxyType(dict(site.names)), site.base,
+                      site.charger, tuple(site.targets), tuple(site.alternates))
 
 
 # --- inputs --------------------------------------------------------------------------------------
@@ -144,8 +172,15 @@ def _relative(path: Path, out: Path) -> str:
         return path.resolve().as_posix()
 
 
-def _command(map_yaml: Path, graph: Path, out: Path, roles: Roles, name: str | None) -> str:
-    words = ["memoguard", "site", "import", str(map_yaml), "--graph", str(graph), "--out", str(out)]
+def _command(map_yaml: Path, graph: Path | None, out: Path, roles: Roles, name: str | None,
+             derive: DeriveConfig) -> str:
+    """The command that gives this file: with the route graph's file when there is one (a derived graph
+    written with --write-graph included), else with the derivation's settings that are not the defaults."""
+    words = ["memoguard", "site", "import", str(map_yaml)]
+    words += ["--graph", str(graph)] if graph is not None else \
+        [w for flag, field, *_ in DERIVE_FLAGS if getattr(derive, field) != getattr(DeriveConfig(), field)
+         for w in (flag, f"{getattr(derive, field):g}")]
+    words += ["--out", str(out)]
     for flag, value in (("--base", roles.base), ("--charger", roles.charger),
                         ("--targets", ",".join(roles.targets)), ("--alternates", ",".join(roles.alternates)),
                         ("--name", name)):
@@ -161,7 +196,7 @@ class _Site:
     def __init__(self, graph: RouteGraph, grid: OccupancyGrid, lanes: tuple[Lane, ...], roles: Roles,
                  cfg: SiteConfig, family: SiteFamilyConfig):
         self.graph, self.grid, self.lanes, self.family = graph, grid, lanes, family
-        self.choices: list[str] = []
+        self.choices: list[str] = [f"route graph {graph.derivation}"] if graph.derivation else []
         self.warnings: list[str] = list(graph.warnings) + tight_turns(graph, grid, cfg)
         self.meta_roles = _metadata_roles(graph)
         marked = self._single("base", roles.base, "--base")

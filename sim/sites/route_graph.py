@@ -18,7 +18,7 @@ import re
 from collections import defaultdict
 from dataclasses import dataclass
 from types import MappingProxyType
-from typing import Any, Mapping
+from typing import Any, Callable, Mapping
 
 import networkx as nx
 
@@ -65,13 +65,21 @@ class RouteGraph:
     """Undirected node pairs (lower id first), ascending: what MemoGuard drives."""
     warnings: tuple[str, ...]
     """One line per quirk met and how it was handled."""
+    derivation: str | None = None
+    """How the graph was derived from the map, when it was (`sim.sites.derive`): the file's
+    `memoguard_derived.settings`, a foreign member Nav2 ignores."""
 
 
 def read_route_graph(path: str | os.PathLike, cfg: SiteConfig = SiteConfig()) -> RouteGraph:
     """The graph in a Route Server GeoJSON file; bad input fails with one line naming the file and feature."""
-    source = str(path)
+    return route_graph_from_doc(lambda: read_json(path, "route graph"), str(path), cfg)
+
+
+def route_graph_from_doc(load: Callable[[], Any], source: str, cfg: SiteConfig = SiteConfig()) -> RouteGraph:
+    """The graph in the Route Server document `load()` gives (a file read, or a graph derived in memory), named
+    `source` in every message."""
     try:
-        return _graph(read_json(path, "route graph"), source, cfg)
+        return _graph(load(), source, cfg)
     except MemoGuardError as err:
         message = str(err)
         raise MemoGuardError(message if message.startswith(source) else f"{source}: {message}") from None
@@ -113,8 +121,20 @@ def _graph(doc: Any, source: str, cfg: SiteConfig) -> RouteGraph:
     if costed:
         warnings.append(f"edges {bounded(costed)}: their cost is not used (a corridor's battery cost comes from "
                         f"the energy model and the drawn terrain)")
+    derivation = _derivation(doc.get("memoguard_derived"), warnings)
     return RouteGraph(source, MappingProxyType(dict(sorted(nodes.items()))), tuple(edges), corridors,
-                      tuple(warnings))
+                      tuple(warnings), derivation)
+
+
+def _derivation(value: Any, warnings: list[str]) -> str | None:
+    """`memoguard_derived`: the settings line, and the derivation's warnings (added to the graph's own)."""
+    if value is None:
+        return None
+    if (not isinstance(value, dict) or not isinstance(value.get("settings"), str)
+            or not isinstance(value.get("warnings"), list) or not all(isinstance(w, str) for w in value["warnings"])):
+        raise MemoGuardError(f"memoguard_derived: expected {{settings: text, warnings: [text]}}, got {quoted(value)}")
+    warnings[:0] = value["warnings"]
+    return value["settings"]
 
 
 # --- features ------------------------------------------------------------------------------------

@@ -206,10 +206,6 @@ def test_no_lane_wide_enough_for_debris_leaves_the_partial_list_empty(tmp_path, 
 
 
 # --- refused: one line, nothing written -----------------------------------------------------------
-def test_without_a_route_graph_the_import_is_refused(tmp_path, site):
-    assert "--graph: a route graph" in refused(tmp_path, site[0], None)
-
-
 @pytest.mark.parametrize("roles, cause", [
     (Roles(base="99"), "--base: no node '99'"),
     (Roles(charger="0"), "--charger: node 0 is the base"),

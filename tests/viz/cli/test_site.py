@@ -62,8 +62,9 @@ def test_warnings_go_to_stderr_one_line_each(tmp_path, site, capsys):
 
 
 @pytest.mark.parametrize("extra, cause", [
-    ((), "--graph: a route graph (Nav2 Route Server GeoJSON) is required; deriving one from the map alone is future "
-         "work"),
+    (("--clearance", "0.25"), "--clearance: 0.25 m is less than the 0.3 m the importer requires"),
+    (("--graph", "ROUTE", "--spur", "2"), "go with a route graph derived from the map: leave out --graph"),
+    (("--preview", "."), "--preview .: is a folder, not a file"),
     (("--graph", "missing.geojson"), "missing.geojson: cannot read route graph"),
     (("--graph", "ROUTE", "--base", "nowhere"), "--base: no node 'nowhere'"),
     (("--graph", "ROUTE", "--name", "has space"), "--name: 'has space' must be a letter"),
@@ -112,3 +113,26 @@ def test_the_depot_imports_and_prints_its_choices(tmp_path, capsys):
     assert "site Depot: 33 nodes, 36 corridors" in stdout and stdout.startswith("Base = node 0")
     assert "nodes 33 merged into node 6" in stderr
     assert tomllib.loads(out.read_text(encoding="utf-8"))["site"]["map"].endswith("depot.yaml")
+
+
+def test_without_a_graph_one_is_derived_written_and_previewed(tmp_path, site, capsys):
+    from PIL import Image
+    out, graph, preview = tmp_path / "site.toml", tmp_path / "derived.geojson", tmp_path / "preview.png"
+    code, stdout, stderr = run(capsys, "site", "import", site[0], "--out", out, "--write-graph", graph,
+                               "--preview", preview)
+    assert code == 0 and stderr == ""
+    lines = stdout.splitlines()
+    assert lines[0].startswith("route graph derived from the map alone (")
+    assert f"route graph → {graph}" in lines and f"preview → {preview}" in lines
+    with Image.open(preview) as image:
+        assert image.format == "PNG" and max(image.size) >= 1000
+    first = out.read_bytes()
+    assert run(capsys, "site", "import", site[0], "--graph", graph, "--out", out)[0] == 0
+    assert out.read_bytes() == first  # the file records this very command
+
+
+def test_a_preview_of_a_given_graph(tmp_path, site, capsys):
+    preview = tmp_path / "p.png"
+    code, _, _ = run(capsys, "site", "import", site[0], "--graph", site[1], "--out", tmp_path / "s.toml",
+                     "--preview", preview)
+    assert code == 0 and preview.read_bytes().startswith(b"\x89PNG")
