@@ -28,7 +28,7 @@ from memoguard.errors import MemoGuardError, bounded
 from memoguard.sim.geometry.derive_config import DERIVE_FLAGS, DeriveConfig
 from memoguard.sim.geometry.site_config import SiteConfig
 from memoguard.sim.scenarios.occupancy import OccupancyGrid
-from memoguard.sim.sites.skeleton import pad_index, skeleton_graph, thin
+from memoguard.sim.sites.skeleton import pad_index, skeleton_graph, thin, unpad_index
 
 PRIORITY = ("room", "junction", "dead_end", "waypoint")
 """Which node a merge keeps, first to last; also the order the counts are said in."""
@@ -110,8 +110,7 @@ class _Derivation:
 
     # --- pixels and positions ------------------------------------------------------------------
     def cell(self, pixels) -> tuple[np.ndarray, np.ndarray]:
-        rows, cols = np.divmod(np.asarray(pixels, dtype=np.int64), self.width)
-        return rows - 1, cols - 1
+        return unpad_index(pixels, self.width)
 
     def xy(self, pixels) -> np.ndarray:
         """(n, 2) map-frame positions of the cells' centres, rounded as written."""

@@ -51,9 +51,13 @@ class Skeleton:
         return self.shape[1] + 2
 
     def cells(self, pixels) -> tuple[np.ndarray, np.ndarray]:
-        """(rows, cols) of the unpadded image for flat padded `pixels`."""
-        rows, cols = np.divmod(np.asarray(pixels, dtype=np.int64), self.width)
-        return rows - 1, cols - 1
+        return unpad_index(pixels, self.width)
+
+
+def unpad_index(pixels, width: int) -> tuple[np.ndarray, np.ndarray]:
+    """(rows, cols) of the unpadded image for flat padded `pixels`."""
+    rows, cols = np.divmod(np.asarray(pixels, dtype=np.int64), width)
+    return rows - 1, cols - 1
 
 
 def pad_index(rows: np.ndarray, cols: np.ndarray, width: int) -> np.ndarray:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import time
 import tomllib
 
 import networkx as nx
@@ -161,3 +162,15 @@ def test_derivation_flags_do_not_go_with_a_graph(tmp_path):
     yaml = write_hall(tmp_path)
     with pytest.raises(MemoGuardError, match="go with a route graph derived from the map: leave out --graph"):
         import_site(yaml, tmp_path / "route.geojson", tmp_path / "s.toml", write_graph=tmp_path / "g.geojson")
+
+
+@pytest.mark.slow
+def test_a_30_by_50_m_warehouse_at_3_cm_derives_within_10_s(tmp_path):
+    from benchmarks.bench_site_scene import warehouse
+    grid = read_map(warehouse(tmp_path, noise=0.15)[0]).grid
+    grid.clearance  # the importer has it already
+    start = time.perf_counter()
+    doc = derive_route_graph(grid, "warehouse")
+    assert time.perf_counter() - start <= 10.0
+    check_graph(grid, doc)
+    assert doc["memoguard_derived"]["warnings"] == []
