@@ -280,7 +280,8 @@ class _Derivation:
                 if self.nodes[end].kind != "dead_end" or degree[end] != 1:
                     continue
                 chain = pixels if forward else pixels[::-1]
-                roomy = np.flatnonzero(self.clear[self.cell(chain[:len(chain) // 2 + 1])] >= self.site.robot_turn_radius_m)
+                half = self.cell(chain[:len(chain) // 2 + 1])
+                roomy = np.flatnonzero(self.clear[half] >= self.site.robot_turn_radius_m)
                 if roomy.size and roomy[0] > 0:
                     chain = chain[roomy[0]:]
                     self.nodes[end].pixel = int(chain[0])
@@ -319,9 +320,10 @@ class _Derivation:
             a, b, pixels = self.edges[i]
             points = self.xy(pixels)
             arc = self.arc(pixels)
+            roomy = self.clear[self.cell(pixels)] >= self.site.robot_turn_radius_m
             taken = np.array(list(placed.values()))
             try:
-                cuts = self._cuts(points, arc, 0, len(pixels) - 1, LOOP_CUTS if a == b else 0, taken)
+                cuts = self._cuts(points, arc, roomy, 0, len(pixels) - 1, LOOP_CUTS if a == b else 0, taken)
             except _NoCut:
                 if a != b:  # a loop too small to cut joins nothing the graph lacks
                     dropped.append(f"{self._where(a)}-{self._where(b)}")
@@ -338,9 +340,12 @@ class _Derivation:
             self.warnings.append(f"skeleton branches {bounded(dropped)}: bend too close to their ends for straight "
                                  f"lanes with waypoints {self.site.min_waypoint_spacing_m:g} m apart; left out")
 
-    def _cuts(self, points: np.ndarray, arc: np.ndarray, i: int, j: int, forced: int, taken: np.ndarray) -> list[int]:
+    def _cuts(self, points: np.ndarray, arc: np.ndarray, roomy: np.ndarray, i: int, j: int, forced: int,
+              taken: np.ndarray) -> list[int]:
         """Indices strictly between i and j at which the chain is cut (none when i-j is already a good lane);
-        `forced` levels of cuts are made whatever (a loop: two lanes from a node back to itself would be one)."""
+        `forced` levels of cuts are made whatever (a loop: two lanes from a node back to itself would be one).
+        A cut moves up to the waypoint spacing along the chain to where the robot can turn in place (`roomy`),
+        if a bend's two lanes stay free there."""
         chord = math.dist(points[i], points[j])
         long = arc[j] - arc[i] > self.cfg.max_corridor_m
         bad = long or not self.free(points[i], points[j])
@@ -367,10 +372,16 @@ class _Derivation:
             (x0, y0), (x1, y1) = points[i], points[j]
             off = np.abs((x1 - x0) * (points[ok, 1] - y0) - (y1 - y0) * (points[ok, 0] - x0))
             want = int(ok[np.argmax(off)])
+        if not roomy[want]:
+            near = ok[roomy[ok] & (np.abs(arc[ok] - arc[want]) <= self.site.min_waypoint_spacing_m)]
+            for k in near[np.argsort(np.abs(arc[near] - arc[want]), kind="stable")]:
+                if long or forced or (self.free(points[i], points[k]) and self.free(points[k], points[j])):
+                    want = int(k)
+                    break
         taken = np.vstack([taken, points[want]])
-        before = self._cuts(points, arc, i, want, max(forced - 1, 0), taken)
+        before = self._cuts(points, arc, roomy, i, want, max(forced - 1, 0), taken)
         taken = np.vstack([taken, points[before]]) if before else taken
-        return before + [want] + self._cuts(points, arc, want, j, max(forced - 1, 0), taken)
+        return before + [want] + self._cuts(points, arc, roomy, want, j, max(forced - 1, 0), taken)
 
     def _where(self, n: int) -> str:
         x, y = self.position(n)
@@ -478,15 +489,19 @@ class _Derivation:
                                  "geometry": {"type": "MultiLineString", "coordinates": [coords]}})
                 edge_id += 1
         counts = {kind: sum(v.kind == kind for v in self.nodes.values()) for kind in PRIORITY}
-        said = ", ".join(f"{k} {kind.replace('_', ' ')}{'' if k == 1 else 's'}" for kind, k in counts.items())
+        said = ", ".join(_count(k, kind.replace("_", " ")) for kind, k in counts.items())
         cfg = self.cfg
-        settings = (f"derived from the map alone ({said}, {len(lanes)} lane{'' if len(lanes) == 1 else 's'}): free space at {self.need:g} m "
-                    f"clearance, rooms where the clearance reaches {cfg.room_clearance_m:g} m over at least "
+        settings = (f"derived from the map alone ({said}, {_count(len(lanes), 'lane')}): free space at "
+                    f"{self.need:g} m clearance, rooms where the clearance reaches {cfg.room_clearance_m:g} m over at least "
                     f"{cfg.min_room_area_m2:g} m² and at most {cfg.max_room_radius_m:g} m from their centre, "
                     f"dead-end spurs under {cfg.spur_m:g} m pruned, lanes at most {cfg.max_corridor_m:g} m, "
                     f"every place the robot fits within {cfg.coverage_m:g} m of a node")
         return {"type": "FeatureCollection", "name": name, "crs": CRS,
                 "memoguard_derived": {"settings": settings, "warnings": self.warnings}, "features": features}
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 def _crosses(p, q, a, b) -> bool:
