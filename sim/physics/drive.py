@@ -5,8 +5,10 @@ control loop; its parts live beside it: the leg planner (`drive_plan`), the debr
 wheel commands (`drive_control`), wall fixes (`drive_localize`), failure and recovery (`drive_recovery`).
 A failed edge ends backing out to the source node (turning round is only safe in a room), so a
 traversal always ends in a room. The controller steers by a `PoseEstimator` when given, else by ground
-truth; terrain and energy always use the true state. The encoders are read every tick, the range fan
-and beacon detector every `scan_every_ticks` ticks: only then are MuJoCo's sensors evaluated.
+truth; terrain and energy always use the true state. The encoders are read every tick from the wheel
+joints; every `scan_every_ticks` ticks the range fan is read and matched (`perception.RangeFan`, MuJoCo's
+ray casts in C) and the estimator gets the scan's beacon detections and wall fixes in one call. The
+physics steps with the model's sensors off; a scan evaluates them.
 """
 
 from __future__ import annotations
@@ -26,11 +28,11 @@ from memoguard.sim.physics.drive_map import DebrisMap
 from memoguard.sim.physics.drive_outcome import DriveOutcome
 from memoguard.sim.physics.drive_plan import Leg
 from memoguard.sim.physics.drive_recovery import StallMonitor, approach
+from memoguard.sim.physics.perception import SENSOR_OFF
 from memoguard.sim.physics.robot import check_healthy, place_robot, planar_pose
 from memoguard.sim.physics.scene import Scene, TerrainPatch
 from memoguard.sim.physics.sensing import ROUNDING_M
 
-_SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 _DIVERGED = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtWarning.mjWARN_BADQVEL,
                                    mujoco.mjtWarning.mjWARN_BADQPOS))
 """MuJoCo resets a diverged simulation (NaN/Inf) to time 0 and goes on: a drive that kept stepping would
@@ -115,18 +117,15 @@ class _Driver:
         """(x, y, r): off every terrain patch within r of (x, y) (the smooth floor of a room)."""
         self.scan_every, self.ticks = cfg.scan_every_ticks, 0
         self.scanning = True
-        """Whether the range fan reported this tick (`sd` holds this tick's readings)."""
-        self._sense()
+        """Whether the range fan reported this tick (`ranges` holds this tick's readings)."""
+        self.fan = scene.range_fan
+        self.opt.disableflags |= SENSOR_OFF
+        self.ranges = self.fan.scan(self.m, data)
         self.true_pose = planar_pose(data, self.h)
         self.wheel_q = (float(data.qpos[self.h.wheel_qpos[0]]), float(data.qpos[self.h.wheel_qpos[1]]))
         self.wheel_speed = (float(data.qvel[self.h.wheel_dof[0]]), float(data.qvel[self.h.wheel_dof[1]]))
 
     # --- physics and sensing -----------------------------------------------------------------
-    def _sense(self) -> None:
-        mujoco.mj_sensorPos(self.m, self.d)
-        mujoco.mj_sensorVel(self.m, self.d)
-        self.sd = self.d.sensordata.tolist()
-
     def _set_terrain(self, x: float, y: float) -> None:
         patch, bare = self.patch, self.bare
         if patch is not None and patch.contains(x, y):
@@ -151,10 +150,8 @@ class _Driver:
         self._set_terrain(x0, y0)
         d.ctrl[h.motors[0]] = volts[0]
         d.ctrl[h.motors[1]] = volts[1]
-        opt, warnings = self.opt, self.warnings
-        opt.disableflags |= _SENSOR_OFF  # sensors are read once per control step, below
+        warnings = self.warnings
         mujoco.mj_step(m, d, self.nstep)
-        opt.disableflags &= ~_SENSOR_OFF
         if warnings[_DIVERGED[0]] or warnings[_DIVERGED[1]] or warnings[_DIVERGED[2]]:
             raise RuntimeError(f"drive in {self.scene.scenario.id}: {check_healthy(d)} (the simulation diverged)")
         self.steps += self.nstep
@@ -168,11 +165,12 @@ class _Driver:
         self.true_pose = planar_pose(d, h)
         self.distance += math.hypot(self.true_pose[0] - x0, self.true_pose[1] - y0)
         if self.scanning:
-            self._sense()
+            self.ranges = self.fan.scan(m, d)
         if self.estimator is not None:  # the encoders read the wheel joints' angles
             self.estimator.predict(self.wheel_q[0] - q0[0], self.wheel_q[1] - q0[1])
-            if self.sensor is not None and self.scanning:
-                self.estimator.update(self.sensor(self.true_pose, d.time))
+            if self.scanning:
+                beacons = () if self.sensor is None else self.sensor(self.true_pose, d.time)
+                self.estimator.update_scan(beacons, self.walls.match(self.ranges))
 
     @property
     def sim_time(self) -> float:
@@ -180,10 +178,6 @@ class _Driver:
 
     def pose(self) -> tuple[float, float, float]:
         return self.true_pose if self.estimator is None else self.estimator.pose()
-
-    def fix_walls(self) -> None:
-        if self.walls is not None and self.scanning:
-            self.walls.fix(self.sd)
 
     def tick(self, v: float, w: float) -> None:
         self._step(self.control.volts(v, w, self.wheel_speed))
@@ -204,10 +198,9 @@ class _Driver:
         self.control.reset()
         while True:
             now = self.d.time
-            self.fix_walls()
             pose = self.pose()
             if self.scanning:
-                self.debris.add_scan(leg, pose, self.sd)
+                self.debris.add_scan(leg, pose, self.ranges)
             s, d = leg.to_local(pose[0], pose[1])
             remaining = leg.length - s
             if remaining < cfg.arrive_tolerance_m:
@@ -235,7 +228,6 @@ class _Driver:
         keeps feeding wall fixes to the estimator."""
         self.control.reset()
         for _ in range(max(1, round(duration_s / self.dt))):
-            self.fix_walls()
             self.tick(0.0, 0.0)
 
 

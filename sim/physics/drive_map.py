@@ -22,8 +22,8 @@ class DebrisMap:
         self.front_x = cfg.chassis_offset_x_m + cfg.chassis_half_m[0]
         self.half_w = cfg.chassis_half_m[1]
 
-    def add_scan(self, leg: Leg, pose: tuple[float, float, float], sd: Sequence[float]) -> None:
-        """Map one range-fan reading (`sd`: the sensor data) taken at `pose` onto the map and `leg`'s occupancy:
+    def add_scan(self, leg: Leg, pose: tuple[float, float, float], ranges: Sequence[float]) -> None:
+        """Map one range-fan reading (`ranges`, one per beam) taken at `pose` onto the map and `leg`'s occupancy:
         hits inside the corridor proper, off its side walls, become debris; every hit updates the clearance."""
         cfg, h = self.cfg, self.h
         x, y, th = pose
@@ -33,9 +33,8 @@ class DebrisMap:
         inner = leg.half_width - cfg.wall_tolerance_m
         lo, hi = leg.span
         (x0, y0), (ex, ey) = leg.origin, leg.e
-        adr, front, half_w = h.range_adr, self.front_x, self.half_w
-        for k, (cx, cy) in enumerate(h.range_dirs):
-            r = sd[adr + k]
+        front, half_w = self.front_x, self.half_w
+        for r, (cx, cy) in zip(ranges, h.range_dirs):
             if r < 0.0 or r >= cutoff:
                 continue
             bx, by = ox + r * cx, oy + r * cy

@@ -71,9 +71,6 @@ class Drivable(Protocol):
     def pose(self) -> tuple[float, float, float]:
         """The pose the controller steers by."""
 
-    def fix_walls(self) -> None:
-        """This tick's wall fixes, on scan ticks."""
-
     def tick(self, v: float, w: float) -> None:
         """One control period commanding (v, w)."""
 
@@ -101,7 +98,6 @@ def recover(drv: Drivable, leg: Leg) -> None:
     sign = 1.0 if leg.reverse else -1.0
     drv.control.reset()
     while drv.sim_time < t_end and leg.to_local(*drv.pose()[:2])[0] > s_back:
-        drv.fix_walls()
         w = turn_rate(wrap_angle(leg.heading - drv.pose()[2]), cfg)
         drv.tick(sign * drv.control.ramp(cfg.slow_speed_mps), w)
     drv.hold(cfg.recovery_relocalize_s)

@@ -27,16 +27,17 @@ import numpy as np
 
 from memoguard.atomic import write_text_atomic
 from memoguard.errors import MemoGuardError
-from memoguard.sim.geometry.grid_walls import WallBox, wall_boxes, wall_faces
+from memoguard.sim.geometry.grid_walls import WallBox, wall_boxes
 from memoguard.sim.scenarios.occupancy import OccupancyGrid
 from memoguard.sim.geometry.layout import Corridor, Layout, RoomShape
 from memoguard.sim.geometry.site_config import SiteConfig
 from memoguard.sim.physics.energy_model import CrossingEnergyModel
 from memoguard.sim.physics.settings import PhysicsConfig, physics_or_default
 from memoguard.sim.geometry.placement import layout_of
+from memoguard.sim.physics.perception import RangeFan
+from memoguard.sim.physics.sensing import ROUNDING_M
 from memoguard.sim.physics.robot import RobotHandles, build_robot_spec
 from memoguard.sim.scenarios.scenario import Scenario
-from memoguard.sim.physics.sensing import ROUNDING_M
 from memoguard.sim.physics.static_scene import Segment
 from memoguard.vocabulary import Obstacle, Visibility
 
@@ -103,60 +104,6 @@ class Box:
     yaw: float
 
 
-NEAR_SLACK_M = 0.5
-"""`FaceMap.near` screens all faces only after the sensor has moved `NEAR_SLACK_M / 2` (L1); in between
-only the faces within `NEAR_SLACK_M` of the reach at the last screening can change side."""
-
-
-class FaceMap:
-    """`Scene.wall_faces` laid out for the drive loop's wall matcher, which reads it every control tick:
-    the faces near the sensor, and each face's start point, direction and unit normal."""
-
-    def __init__(self, faces: np.ndarray):
-        self.x = np.ascontiguousarray(faces[:, :, 0])
-        self.y = np.ascontiguousarray(faces[:, :, 1])
-        ab = faces[:, 1] - faces[:, 0]
-        self.table = np.column_stack((faces[:, 0], ab))
-        """(M, 4): start point a, direction ab (to the end point)."""
-        self.lines: list[tuple[tuple[float, float], tuple[float, float]]] = []
-        """Per face: (a, unit normal), the `WallObservation` line of a beam matched to it."""
-        for (ax, ay), (abx, aby) in zip(faces[:, 0].tolist(), ab.tolist()):
-            length = math.hypot(abx, aby)
-            self.lines.append(((ax, ay), (-aby / length, abx / length)))
-        self._screen: tuple[float, float, float] | None = None
-        self._inside: list[int] = []
-        self._border: list[tuple[int, float, float, float, float, float]] = []
-        self._sides: list[bool] | None = None
-        self._near: list[int] = []
-        self._rows = self.table[:0]
-
-    def near(self, px: float, py: float, reach: float) -> tuple[list[int], np.ndarray]:
-        """(indices ascending, their `table` rows) of the faces with min |x - px| + min |y - py| < `reach`
-        over their two ends.
-
-        That distance changes by at most the L1 distance the point moved, so until it has moved
-        `NEAR_SLACK_M / 2` from the last screening, faces that were within `reach - NEAR_SLACK_M` are
-        near and faces beyond `reach + NEAR_SLACK_M` are not; a face in between keeps its side while
-        its margin to `reach` exceeds the distance moved, else it gets the exact test (the same floats
-        as screening all faces)."""
-        screen = self._screen
-        if screen is None or screen[2] != reach or abs(px - screen[0]) + abs(py - screen[1]) > NEAR_SLACK_M / 2:
-            dist = (np.abs(self.x - px).min(axis=1) + np.abs(self.y - py).min(axis=1)).tolist()
-            self._inside = [i for i, g in enumerate(dist) if g < reach - NEAR_SLACK_M]
-            self._border = [(i, *self.x[i].tolist(), *self.y[i].tolist(), g) for i, g in enumerate(dist)
-                            if reach - NEAR_SLACK_M <= g < reach + NEAR_SLACK_M]
-            self._screen, screen, self._sides = (px, py, reach), (px, py, reach), None
-        moved = abs(px - screen[0]) + abs(py - screen[1]) + ROUNDING_M
-        sides = [g < reach if abs(g - reach) > moved else
-                 min(abs(x0 - px), abs(x1 - px)) + min(abs(y0 - py), abs(y1 - py)) < reach
-                 for _, x0, x1, y0, y1, g in self._border]
-        if sides != self._sides:
-            self._sides = sides
-            self._near = sorted(self._inside + [f[0] for f, inside in zip(self._border, sides) if inside])
-            self._rows = self.table[self._near]
-        return self._near, self._rows
-
-
 @dataclass(frozen=True)
 class Scene:
     scenario: Scenario
@@ -174,24 +121,11 @@ class Scene:
     cfg: PhysicsConfig
     wall_boxes: tuple[WallBox, ...] = ()
     """A site's walls: the occupancy grid's obstacles as built, geoms `wall/<k>` (none elsewhere)."""
-    wall_faces: np.ndarray = field(init=False, repr=False, compare=False)
-    """(M, 2, 2): both faces of every wall panel as segments, or a site's grid faces (`grid_walls.wall_faces`,
-    cut to `GRID_FACE_MAX_M`) — the map a rangefinder beam is matched against for localization (`drive.py`)."""
-    face_map: FaceMap = field(init=False, repr=False, compare=False)
-    """`wall_faces` as the wall matcher reads them."""
+    range_fan: RangeFan = field(init=False, repr=False, compare=False)
+    """The rangefinders' static world: what the fan reads and which mapped wall each beam meets (`perception`)."""
 
     def __post_init__(self) -> None:
-        if self.layout.grid is not None:
-            object.__setattr__(self, "wall_faces", _grid_walls(self.layout.grid)[1])
-        else:
-            faces = []
-            half = self.cfg.wall_thickness_m / 2
-            for (x0, y0), (x1, y1) in self.walls:
-                length = math.hypot(x1 - x0, y1 - y0)
-                nx, ny = -(y1 - y0) / length * half, (x1 - x0) / length * half
-                faces += [((x0 + nx, y0 + ny), (x1 + nx, y1 + ny)), ((x0 - nx, y0 - ny), (x1 - nx, y1 - ny))]
-            object.__setattr__(self, "wall_faces", np.array(faces, float).reshape(-1, 2, 2))
-        object.__setattr__(self, "face_map", FaceMap(self.wall_faces))
+        object.__setattr__(self, "range_fan", RangeFan(self.model, self.handles, self.cfg, panels=self.layout.grid is None))
 
     def node_position(self, node: str) -> tuple[float, float]:
         try:
@@ -217,30 +151,11 @@ class Scene:
         return self.spec.to_xml()
 
 
-GRID_FACE_MAX_M = 1.0
-"""A site's wall faces are cut to at most this long: `FaceMap.near` judges a face by its ends, so a face
-that passes the sensor between two far ends would otherwise be missed (a beam reaches 4 m, L1 5.7 m,
-under the matcher's 8 m reach with a half piece to spare)."""
-
-
-def _cut(faces: np.ndarray, max_m: float) -> np.ndarray:
-    """`faces` (M, 2, 2) with every face longer than `max_m` cut into equal pieces, in order."""
-    a, b = faces[:, 0], faces[:, 1]
-    pieces = np.maximum(1, np.ceil(np.hypot(*(b - a).T) / max_m)).astype(int)
-    face = np.repeat(np.arange(len(faces)), pieces)
-    k = np.arange(len(face)) - np.repeat(np.cumsum(pieces) - pieces, pieces)  # piece index within its face
-    n = pieces[face][:, None]
-    span = (b - a)[face]
-    return np.stack((a[face] + k[:, None] / n * span, a[face] + (k[:, None] + 1) / n * span), axis=1)
-
-
 @lru_cache(maxsize=8)
-def _grid_walls(grid: OccupancyGrid) -> tuple[tuple[WallBox, ...], np.ndarray]:
-    """A site's wall boxes and its matcher's faces (read-only), once per grid (keyed by its content hash):
-    every trial builds its scene afresh, the walls are the same."""
-    faces = _cut(wall_faces(grid, SITE), GRID_FACE_MAX_M)
-    faces.flags.writeable = False
-    return wall_boxes(grid, SITE), faces
+def _grid_walls(grid: OccupancyGrid) -> tuple[WallBox, ...]:
+    """A site's wall boxes, once per grid (keyed by its content hash): every trial builds its scene afresh,
+    the walls are the same."""
+    return wall_boxes(grid, SITE)
 
 
 def _yaw_quat(yaw: float) -> list[float]:
@@ -484,7 +399,7 @@ def build_scene(scenario: Scenario, rng: np.random.Generator | None = None,
                                 size=[cfg.marker_radius_m, 0.001, 0], pos=[x, y, 0.002],
                                 rgba=PAD_RGBA if node == layout.charger else VISIBILITY_RGBA[visibility[node]],
                                 contype=0, conaffinity=0, group=1)
-    boxes = _grid_walls(layout.grid)[0] if site else ()
+    boxes = _grid_walls(layout.grid) if site else ()
     for k, box in enumerate(boxes):
         b.box(f"wall/{k}", box.center, box.half_size, cfg.wall_height_m, WALL_RGBA, box.yaw)
     edges = {e.key: e for e in scenario.edges}

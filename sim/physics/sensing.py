@@ -30,17 +30,33 @@ def wrap_angle(a):
 
 
 @dataclass(frozen=True, slots=True)
-class WallObservation:
-    """One rangefinder beam that hit a mapped wall: the range to a known line (a corridor's side wall)."""
+class WallBeams:
+    """A scan's rangefinder beams that met a mapped wall: each beam's range to a known line (a corridor's
+    side wall), one entry per beam in each field. All beams leave one sensor origin."""
 
     sensor_offset: tuple[float, float]
-    """The beam's origin in the robot frame (m)."""
-    beam_angle: float
+    """The beams' origin in the robot frame (m)."""
+    beam_angle: tuple[float, ...]
     """Radians, relative to the robot's heading."""
-    line_point: tuple[float, float]
-    line_normal: tuple[float, float]
+    line_point: tuple[tuple[float, float], ...]
+    line_normal: tuple[tuple[float, float], ...]
     """A point of the wall's face and its unit normal, world frame."""
-    range: float
+    range: tuple[float, ...]
+    """Metres, as read."""
+
+    def __len__(self) -> int:
+        return len(self.range)
+
+    @classmethod
+    def of(cls, sensor_offset: tuple[float, float],
+           beams: Sequence[tuple[float, tuple[float, float], tuple[float, float], float]]) -> "WallBeams":
+        """From (beam angle, line point, line normal, range) per beam."""
+        angle, point, normal, ranges = zip(*beams) if beams else ((), (), (), ())
+        return cls(sensor_offset, tuple(angle), tuple(point), tuple(normal), tuple(ranges))
+
+
+NO_WALLS = WallBeams((0.0, 0.0), (), (), (), ())
+"""A scan without wall beams."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -126,58 +142,116 @@ def _half_gap(squared: np.ndarray) -> list[float]:
     return [0.5 * float(second - first)]
 
 
-def wheel_odometry(d_left_rad: float, d_right_rad: float, rng: np.random.Generator,
+class RandomDraws:
+    """Uniform and standard-normal draws served from blocks of a numpy Generator: one call into numpy per
+    `BLOCK` draws instead of one or more a tick. A seed still fixes the whole sensing history."""
+
+    BLOCK = 512
+
+    def __init__(self, rng: np.random.Generator):
+        self.rng = rng
+        self._uniform: list[float] = []
+        self._normal: list[float] = []
+        self._u = self._n = 0
+
+    def uniform(self) -> float:
+        """One draw from U[0, 1)."""
+        if self._u == len(self._uniform):
+            self._uniform, self._u = self.rng.random(self.BLOCK).tolist(), 0
+        self._u += 1
+        return self._uniform[self._u - 1]
+
+    def normal(self) -> float:
+        """One standard-normal draw."""
+        if self._n == len(self._normal):
+            self._normal, self._n = self.rng.standard_normal(self.BLOCK).tolist(), 0
+        self._n += 1
+        return self._normal[self._n - 1]
+
+
+def draws_of(rng: np.random.Generator | RandomDraws) -> RandomDraws:
+    return rng if isinstance(rng, RandomDraws) else RandomDraws(rng)
+
+
+def wheel_odometry(d_left_rad: float, d_right_rad: float, rng: np.random.Generator | RandomDraws,
                    config: LocalizationConfig | None = None) -> tuple[float, float]:
     """Encoder angle deltas that differ from the true wheel motion by the configured slip.
 
     The EKF's process noise assumes the odometry's distance and heading errors are random walks
     (variance per metre and per radian). A world whose physics slips less than that feeds the true
-    wheel angles through here, so the filter meets the error it was tuned for.
+    wheel angles through here, so the filter meets the error it was tuned for. Pass the trial's
+    `RandomDraws` on a hot path (a bare Generator is wrapped for this call).
     """
     config = localization_or_default(config)
+    draws = draws_of(rng)
     r, b = config.wheel_radius, config.track_width
     d = 0.5 * r * (d_left_rad + d_right_rad)
     dth = r * (d_right_rad - d_left_rad) / b
     var_d = config.slip_dist_per_m * abs(d) + config.slip_dist_per_rad * abs(dth)
     var_t = config.slip_heading_per_m * abs(d) + config.slip_heading_per_rad * abs(dth)
-    n_d, n_t = rng.standard_normal(2)
-    d += math.sqrt(var_d) * n_d
-    dth += math.sqrt(var_t) * n_t
+    d += math.sqrt(var_d) * draws.normal()
+    dth += math.sqrt(var_t) * draws.normal()
     return (d - 0.5 * b * dth) / r, (d + 0.5 * b * dth) / r
 
 
-def sense_landmarks(true_pose: Pose, landmarks: np.ndarray, visibility: str, rng: np.random.Generator,
-                    config: LocalizationConfig | None = None) -> list[Observation]:
+class BeaconReceiver:
     """The beacon detections of one control tick, seen from where the robot truly is.
 
-    `landmarks` is an (n, 2) array of beacon positions. Each in-range beacon is detected with the
-    visibility's odds; only the nearest `max_landmarks_per_tick` detections are reported, their
-    range and bearing with Gaussian noise and, rarely, a reflection's extra range.
+    Each in-range beacon is detected with the visibility's odds; only the nearest `max_landmarks_per_tick`
+    detections are reported, their range and bearing with Gaussian noise and, rarely, a reflection's
+    extra range. Beacons are bucketed on a grid as coarse as the longest detection range, so a tick
+    tests only those in the 3 x 3 cells around the robot.
     """
-    config = localization_or_default(config)
-    prof = config.sensing[visibility]
-    x, y, theta = true_pose
-    dx = landmarks[:, 0] - x
-    dy = landmarks[:, 1] - y
-    ranges = np.hypot(dx, dy)
-    seen = np.flatnonzero((rng.random(len(ranges)) < prof.landmark_detect_prob)
-                          & (ranges <= prof.landmark_max_range))
-    if not len(seen):
-        return []
-    if len(seen) > config.max_landmarks_per_tick:
-        seen = seen[np.argsort(ranges[seen], kind="stable")[:config.max_landmarks_per_tick]]
-    k = len(seen)
-    noise = rng.standard_normal((k, 2)).tolist()
-    outlier = (rng.random(k) < prof.outlier_prob).tolist()
-    extra = rng.uniform(config.outlier_range_min, config.outlier_range_max, k).tolist()
-    range_sigma, bearing_sigma = prof.range_sigma, prof.bearing_sigma
-    observations = []
-    for (lx, ly), r, (n_range, n_bearing), out, more in zip(landmarks[seen].tolist(), ranges[seen].tolist(), noise,
-                                                           outlier, extra):
-        rho = r + range_sigma * n_range + (more if out else 0.0)
-        bearing = wrap_angle(math.atan2(ly - y, lx - x) - theta + bearing_sigma * n_bearing)
-        observations.append(Observation((lx, ly), max(rho, 0.0), bearing, range_sigma, bearing_sigma))
-    return observations
+
+    def __init__(self, landmarks: np.ndarray, config: LocalizationConfig | None = None):
+        self.config = config = localization_or_default(config)
+        self.cell = max(max(p.landmark_max_range for p in config.sensing.values()), 1e-6)
+        self._buckets: dict[tuple[int, int], list[tuple[float, float]]] = {}
+        for lx, ly in np.asarray(landmarks, float).reshape(-1, 2).tolist():
+            key = (math.floor(lx / self.cell), math.floor(ly / self.cell))
+            self._buckets.setdefault(key, []).append((lx, ly))
+        self._near: dict[tuple[int, int], list[tuple[float, float]]] = {}
+
+    def _candidates(self, x: float, y: float) -> list[tuple[float, float]]:
+        key = (math.floor(x / self.cell), math.floor(y / self.cell))
+        near = self._near.get(key)
+        if near is None:
+            i, j = key
+            near = self._near[key] = [b for di in (-1, 0, 1) for dj in (-1, 0, 1)
+                                      for b in self._buckets.get((i + di, j + dj), ())]
+        return near
+
+    def sense(self, true_pose: Pose, visibility: str, draws: RandomDraws) -> list[Observation]:
+        config = self.config
+        prof = config.sensing[visibility]
+        x, y, theta = true_pose
+        p_detect, max_range = prof.landmark_detect_prob, prof.landmark_max_range
+        seen = []
+        for lx, ly in self._candidates(x, y):
+            r = math.hypot(lx - x, ly - y)
+            if r <= max_range and draws.uniform() < p_detect:
+                seen.append((r, lx, ly))
+        if not seen:
+            return []
+        if len(seen) > config.max_landmarks_per_tick:
+            seen.sort(key=lambda hit: hit[0])
+            del seen[config.max_landmarks_per_tick:]
+        range_sigma, bearing_sigma = prof.range_sigma, prof.bearing_sigma
+        lo, span = config.outlier_range_min, config.outlier_range_max - config.outlier_range_min
+        observations = []
+        for r, lx, ly in seen:
+            rho = r + range_sigma * draws.normal()
+            if draws.uniform() < prof.outlier_prob:
+                rho += lo + span * draws.uniform()
+            bearing = wrap_angle(math.atan2(ly - y, lx - x) - theta + bearing_sigma * draws.normal())
+            observations.append(Observation((lx, ly), max(rho, 0.0), bearing, range_sigma, bearing_sigma))
+        return observations
+
+
+def sense_landmarks(true_pose: Pose, landmarks: np.ndarray, visibility: str, rng: np.random.Generator | RandomDraws,
+                    config: LocalizationConfig | None = None) -> list[Observation]:
+    """One tick of `BeaconReceiver` over the (n, 2) array `landmarks` (built for this call: a drive keeps one)."""
+    return BeaconReceiver(landmarks, config).sense(true_pose, visibility, draws_of(rng))
 
 
 def target_detection_probability(true_pose: Pose, estimated_pose: Pose, marker: Sequence[float],

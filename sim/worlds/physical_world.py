@@ -30,7 +30,8 @@ from memoguard.sim.physics.robot import place_robot, planar_pose
 from memoguard.sim.scenarios.scenario import Scenario
 from memoguard.sim.physics.shipped_calibration import energy_model
 from memoguard.sim.physics.scene import Scene, build_scene, trial_debris_rng
-from memoguard.sim.physics.sensing import VisibilityField, detect_target, sense_landmarks, wheel_odometry
+from memoguard.sim.physics.sensing import (BeaconReceiver, RandomDraws, VisibilityField, detect_target,
+                                           wheel_odometry)
 from memoguard.sim.physics.sensing_config import LocalizationConfig
 from memoguard.sim.physics.static_scene import OrientedBox, StaticScene
 from memoguard.sim.worlds.settings import PhysicalWorldConfig
@@ -53,17 +54,14 @@ class _SlippingOdometry:
     unrealistically exact (smoke would then cost confidence but never position). Real wheels on
     rubble-strewn floors slip; this adds that slip to the *measurement*, not to the motion."""
 
-    def __init__(self, ekf: LocalizationEKF, rng: np.random.Generator, config: LocalizationConfig):
-        self.ekf, self.rng, self.config = ekf, rng, config
+    def __init__(self, ekf: LocalizationEKF, draws: RandomDraws, config: LocalizationConfig):
+        self.ekf, self.draws, self.config = ekf, draws, config
 
     def predict(self, d_left_rad: float, d_right_rad: float) -> None:
-        self.ekf.predict(*wheel_odometry(d_left_rad, d_right_rad, self.rng, self.config))
+        self.ekf.predict(*wheel_odometry(d_left_rad, d_right_rad, self.draws, self.config))
 
-    def update(self, observations):
-        return self.ekf.update(observations)
-
-    def update_walls(self, observations):
-        return self.ekf.update_walls(observations)
+    def update_scan(self, beacons, walls):
+        return self.ekf.update_scan(beacons, walls)
 
     def pose(self) -> tuple[float, float, float]:
         return self.ekf.pose()
@@ -88,7 +86,7 @@ class PhysicalWorld:
         self.scene = build_scene(scenario, trial_debris_rng(scenario, seed), self.physics, energy=self.energy)
         if self._cache_id != scenario.id:  # what the file fixes: the induced graph, beacons, smoke
             self._prior_graph = self._induced_graph(scenario, self.scene)
-            self._beacons = np.array(self.scene.layout.beacons, float).reshape(-1, 2)
+            self._receiver = BeaconReceiver(np.array(self.scene.layout.beacons, float).reshape(-1, 2), self.loc)
             self._field = VisibilityField(self.scene.layout.positions, {n.id: n.visibility for n in scenario.nodes},
                                           [(e.a, e.b) for e in scenario.edges], self.loc)
             self._cache_id = scenario.id
@@ -97,6 +95,7 @@ class PhysicalWorld:
         self._crossed: set[frozenset[str]] = set()  # corridors proven passable this trial (debris is static)
         self._failures: dict[frozenset[str], int] = {}  # failed crossings per corridor this trial
         self.rng = np.random.default_rng(seed)
+        self.draws = RandomDraws(self.rng)  # the sensors' per-tick noise, drawn from `rng` in blocks
         self.data = start_sim(self.scene, scenario.start_node)
         self.ekf = LocalizationEKF(planar_pose(self.data, self.scene.handles), scenario.confidence, self.loc)
         self.state = RobotState(scenario.start_node, scenario.battery, self.ekf.confidence)
@@ -163,8 +162,7 @@ class PhysicalWorld:
         every = self.step_cfg.sample_every_ticks
 
         def sense(true_pose, t):
-            obs = sense_landmarks(true_pose, self._beacons, self._field.at(true_pose[0], true_pose[1]), self.rng,
-                                  self.loc)
+            obs = self._receiver.sense(true_pose, self._field.at(true_pose[0], true_pose[1]), self.draws)
             if len(ticks.times) % every == 0:
                 ticks.times.append(t)
                 ticks.true.append(tuple(true_pose))
@@ -239,7 +237,7 @@ class PhysicalWorld:
     def _move(self, there: str, rc: float, ticks: _Tick) -> Effect:
         here = self.state.node
         edge = self._graph.edge(here, there)
-        trip = drive_edge(self.scene, self.data, here, there, _SlippingOdometry(self.ekf, self.rng, self.loc),
+        trip = drive_edge(self.scene, self.data, here, there, _SlippingOdometry(self.ekf, self.draws, self.loc),
                           self._sensor(ticks))
         end, success = trip.end_node, trip.success
         reason = trip.outcome.failure

@@ -113,11 +113,9 @@ class _BiasedTruth:
         self.ticks += 1
         self.wheel_rad += (d_left_rad + d_right_rad) / 2
 
-    def update(self, observations):
-        self.updates += len(observations)
-
-    def update_walls(self, observations):
-        self.wall_beams = getattr(self, "wall_beams", 0) + len(observations)
+    def update_scan(self, beacons, walls):
+        self.updates += len(beacons)
+        self.wall_beams = getattr(self, "wall_beams", 0) + len(walls)
 
     def pose(self):
         x, y, th = planar_pose(self.data, self.scene.handles)

@@ -12,7 +12,8 @@ float), so the golden holds one entry per platform (processor vendor and model, 
 versions). On a recorded platform the route must match its entry bit for bit; elsewhere it must match
 every recorded entry's outcomes and step counts exactly and its floats to 1e-9, and drive bit-identically
 twice. Add this machine's entry, or regenerate every entry for an intended change of behaviour, with
-`python tests/sim/physics/test_drive_determinism.py --write` (it replaces this platform's entry only).
+`python tests/sim/physics/test_drive_determinism.py --write` (it replaces this platform's entry only;
+`--write --only-here` drops the others, for a change whose old entries no machine at hand can renew).
 """
 
 from __future__ import annotations
@@ -46,17 +47,17 @@ def drive_route() -> dict:
     from memoguard.sim.physics.robot import planar_pose
     from memoguard.sim.scenarios.scenario import load_scenario
     from memoguard.sim.physics.scene import build_scene, trial_debris_rng
-    from memoguard.sim.physics.sensing import VisibilityField, sense_landmarks
+    from memoguard.sim.physics.sensing import BeaconReceiver, RandomDraws, VisibilityField
     from memoguard.sim.worlds.settings import PhysicalWorldConfig
 
     config = PhysicalWorldConfig()
     loc = config.localization
     scenario = load_scenario(SCENARIO, SimConfig())
     scene = build_scene(scenario, trial_debris_rng(scenario, SEED), config.physics)
-    beacons = np.array(scene.layout.beacons, float).reshape(-1, 2)
+    receiver = BeaconReceiver(np.array(scene.layout.beacons, float).reshape(-1, 2), loc)
     field = VisibilityField(scene.layout.positions, {n.id: n.visibility for n in scenario.nodes},
                             [(e.a, e.b) for e in scenario.edges], loc)
-    rng = np.random.default_rng(SEED)
+    draws = RandomDraws(np.random.default_rng(SEED))
     data = start_sim(scene, ROUTE[0])
     ekf = LocalizationEKF(planar_pose(data, scene.handles), scenario.confidence, loc)
     digest = hashlib.sha256()
@@ -66,11 +67,11 @@ def drive_route() -> dict:
         nonlocal ticks
         ticks += 1
         digest.update(np.array((t, *true_pose, *ekf.x, *ekf.P.ravel(), ekf.confidence)).tobytes())
-        return sense_landmarks(true_pose, beacons, field.at(true_pose[0], true_pose[1]), rng, loc)
+        return receiver.sense(true_pose, field.at(true_pose[0], true_pose[1]), draws)
 
     traversals = []
     for source, target in zip(ROUTE, ROUTE[1:]):
-        t = drive_edge(scene, data, source, target, _SlippingOdometry(ekf, rng, loc), sense)
+        t = drive_edge(scene, data, source, target, _SlippingOdometry(ekf, draws, loc), sense)
         traversals.append({"edge": f"{source}->{target}", "outcome": t.outcome, "end_node": t.end_node,
                            "recoveries": t.recoveries, "physics_steps": t.physics_steps,
                            **{k: repr(float(getattr(t, k))) for k in FLOAT_FIELDS},
@@ -119,9 +120,9 @@ def test_route_is_bit_identical_twice_on_this_machine():
 
 
 if __name__ == "__main__":
-    if sys.argv[1:] != ["--write"]:
-        sys.exit("usage: python tests/sim/physics/test_drive_determinism.py --write")
-    entries = _golden() if GOLDEN.exists() else {}
+    if sys.argv[1:] not in (["--write"], ["--write", "--only-here"]):
+        sys.exit("usage: python tests/sim/physics/test_drive_determinism.py --write [--only-here]")
+    entries = _golden() if GOLDEN.exists() and "--only-here" not in sys.argv else {}
     entries[sc.platform_key()] = drive_route()
     GOLDEN.write_text(json.dumps({"platforms": entries}, indent=1) + "\n")
     print(f"wrote {GOLDEN} ({sc.platform_key()})")

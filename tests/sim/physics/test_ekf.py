@@ -16,7 +16,7 @@ from scipy.stats import chi2
 
 from memoguard.config import SimConfig
 from memoguard.sim.physics.ekf import ConfidenceMap, LocalizationEKF
-from memoguard.sim.physics.sensing import Observation, WallObservation, sense_landmarks, wheel_odometry, wrap_angle
+from memoguard.sim.physics.sensing import Observation, WallBeams, sense_landmarks, wheel_odometry, wrap_angle
 from memoguard.sim.physics.sensing_config import LocalizationConfig
 
 CFG = LocalizationConfig()
@@ -193,7 +193,8 @@ def test_gate_rejects_gross_outlier_and_too_close_beacon():
 
 
 def test_closed_forms_equal_filterpy_generic_ekf():
-    """Without re-linearization, the subclass's predict/update compute what filterpy's matrix path computes."""
+    """Without re-linearization, the subclass computes what filterpy's matrix path computes: predict, then each
+    beacon detection and each wall beam of a scan as one update."""
     ekf = LocalizationEKF((1.0, 2.0, 0.3), 0.8, replace(CFG, max_iterations=1))
     ref = ExtendedKalmanFilter(dim_x=3, dim_z=2)
     ref.x, ref.P = ekf.x.copy(), ekf.P.copy()
@@ -221,6 +222,22 @@ def test_closed_forms_equal_filterpy_generic_ekf():
     for name in ("x", "P", "K", "S", "SI", "y", "z"):
         assert np.allclose(getattr(ekf, name), getattr(ref, name)), name
     assert np.allclose(ekf.R, np.diag([0.05 ** 2, 0.03 ** 2]))  # the last detection's noise
+
+    beams = _stacked([_beam(truth, a, 2.9) for a in (math.radians(80), math.radians(100))]
+                     + [_beam(truth, -math.radians(90), -0.75)])
+    walls = ExtendedKalmanFilter(dim_x=3, dim_z=1)
+    walls.x, walls.P = ekf.x, ekf.P
+    noise = np.eye(1) * CFG.wall_range_sigma_m ** 2
+    for angle, (_, wall_y), r in zip(beams.beam_angle, beams.line_point, beams.range):
+        before = walls.x.copy()
+        walls.update(np.array([r]), lambda x: np.array([[0.0, -1.0 / math.sin(x[2] + angle),
+                                                          -(wall_y - x[1]) * math.cos(x[2] + angle)
+                                                          / math.sin(x[2] + angle) ** 2]]),
+                     lambda x: np.array([(wall_y - x[1]) / math.sin(x[2] + angle)]), R=noise)
+    assert ekf.update_walls(beams) == 3
+    for name in ("x", "P", "K", "S", "SI", "y", "z"):
+        assert np.allclose(getattr(ekf, name), getattr(walls, name), rtol=1e-7, atol=1e-12), name
+    assert np.allclose(ekf.R, noise) and np.allclose(ekf.H[0, 1], -1.0 / math.sin(before[2] + beams.beam_angle[-1]))
     assert isinstance(ekf, ExtendedKalmanFilter)
 
 
@@ -281,12 +298,18 @@ if __name__ == "__main__":
               f"  edge-end RMSE {np.round(edge_rmse(vis, c0), 3)} m")
 
 
+def _stacked(beams):
+    """One scan of single-beam `WallBeams`."""
+    return WallBeams((0.0, 0.0), *(sum((getattr(b, f) for b in beams), ())
+                                   for f in ("beam_angle", "line_point", "line_normal", "range")))
+
+
 def _beam(true_pose, angle, wall_y):
     """A side beam from the robot centre to the wall y = wall_y, as the rangefinder would read it."""
     x, y, th = true_pose
     normal = (0.0, 1.0 if wall_y > 0 else -1.0)
     r = (wall_y - y) / math.sin(th + angle)
-    return WallObservation((0.0, 0.0), angle, (0.0, wall_y), normal, r)
+    return WallBeams.of((0.0, 0.0), [(angle, (0.0, wall_y), normal, r)])
 
 
 def test_wall_beams_pin_the_lateral_offset_and_heading_not_the_position_along():
@@ -296,7 +319,7 @@ def test_wall_beams_pin_the_lateral_offset_and_heading_not_the_position_along():
     for _ in range(25):  # half a second of 50 Hz ticks
         beams = [_beam(true, a, 0.75) for a in (math.radians(90), math.radians(60))]
         beams += [_beam(true, -a, -0.75) for a in (math.radians(90), math.radians(60))]
-        assert ekf.update_walls(beams) == 4
+        assert ekf.update_walls(_stacked(beams)) == 4
     x, y, th = ekf.pose()
     assert y == pytest.approx(0.12, abs=0.01) and th == pytest.approx(0.03, abs=0.01)
     assert x == pytest.approx(2.3, abs=0.02) and ekf.P[0, 0] == pytest.approx(p_along, rel=0.05)
@@ -307,9 +330,9 @@ def test_a_beam_on_debris_is_gated_out():
     true = (0.0, 0.0, 0.0)
     ekf = LocalizationEKF(true, 0.95)
     short = _beam(true, math.radians(90), 0.75)
-    short = WallObservation(short.sensor_offset, short.beam_angle, short.line_point, short.line_normal, 0.3)
+    short = WallBeams(short.sensor_offset, short.beam_angle, short.line_point, short.line_normal, (0.3,))
     before = ekf.pose()
-    assert ekf.update_walls([short]) == 0 and ekf.pose() == before
+    assert ekf.update_walls(short) == 0 and ekf.pose() == before
 
 
 def test_the_wall_gate_is_the_chi_square_quantile_it_says():

@@ -17,7 +17,7 @@ from memoguard.sim.geometry.layout import LAYOUTS, RoomShape, layout_from_json, 
 from memoguard.sim.physics.settings import PhysicsConfig
 
 CFG = PhysicsConfig()
-from memoguard.sim.physics.robot import ROBOT_XML, build_robot_spec
+from memoguard.sim.physics.robot import ROBOT_XML, build_robot_spec, place_robot, planar_pose
 from memoguard.sim.scenarios.scenario import load_scenario
 from memoguard.sim.physics.scene import build_scene, export_scene_xml, trial_debris_rng
 
@@ -184,20 +184,23 @@ def test_partial_blockages_leave_a_passable_gap_and_differ_per_trial(family):
     assert build_scene(scenario, trial_debris_rng(scenario, 5)).obstacles == scenes[5].obstacles
 
 
-def test_face_map_near_matches_screening_every_face():
-    """`FaceMap.near` re-screens all faces only every `NEAR_SLACK_M / 2`; along a walk in 1 cm steps with
-    jumps, at reaches around the drive's, it returns what screening every face returns."""
+def test_the_wall_match_reads_what_the_rangefinders_read_where_only_walls_are_in_view():
+    """In a clear scene, the walls cast from the true pose gives each beam the range its rangefinder reads
+    (the model's own sensors), and a unit normal facing the beam."""
     scene = build_scene(uniform_scenario(LAYOUTS["Alternate_Path"], 2.0, "none"), np.random.default_rng(0))
-    faces, table = scene.wall_faces, scene.face_map.table
+    m, h, fan = scene.model, scene.handles, scene.range_fan
     rng = np.random.default_rng(1)
-    x, y = scene.node_position("Base")
-    for step in range(5000):
-        reach = 8.0 if step < 4000 else 3.0
-        if rng.random() < 0.01:
-            x, y = x + rng.uniform(-3.0, 3.0), y + rng.uniform(-3.0, 3.0)
-        else:
-            x, y = x + rng.normal(0.0, 0.01), y + rng.normal(0.0, 0.01)
-        near, rows = scene.face_map.near(x, y, reach)
-        want = np.flatnonzero(np.abs(faces[:, :, 0] - x).min(axis=1) + np.abs(faces[:, :, 1] - y).min(axis=1) < reach)
-        assert near == want.tolist()
-        assert np.array_equal(rows, table[want])
+    checked = 0
+    for node in scene.layout.positions:
+        x, y = scene.node_position(node)
+        data = mujoco.MjData(m)
+        place_robot(m, data, h, x, y, rng.uniform(-math.pi, math.pi), scene.cfg)
+        read = fan.scan(m, data)
+        _, directions, dist, normal, _ = fan.walls_from(planar_pose(data, h))
+        for k, r in enumerate(read):
+            if 0.0 <= r < scene.cfg.rangefinder_cutoff_m:
+                assert dist[k] == pytest.approx(r, abs=1e-6)
+                n = np.array(normal[3 * k:3 * k + 3])
+                assert np.linalg.norm(n) == pytest.approx(1.0) and n @ directions[3 * k:3 * k + 3] < 0
+                checked += 1
+    assert checked > 3 * len(scene.layout.positions)

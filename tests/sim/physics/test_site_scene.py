@@ -26,7 +26,7 @@ from memoguard.sim.physics.drive_outcome import DriveOutcome
 from memoguard.sim.physics.ekf import LocalizationEKF
 from memoguard.sim.physics.energy_model import CrossingEnergyModel, expected_turn_rad, heading
 from memoguard.sim.physics.robot import planar_pose
-from memoguard.sim.physics.scene import GRID_FACE_MAX_M, build_scene, export_scene_xml, trial_debris_rng
+from memoguard.sim.physics.scene import build_scene, export_scene_xml, trial_debris_rng
 from memoguard.sim.physics.sensing import VisibilityField, sense_landmarks
 from memoguard.sim.physics.settings import PhysicsConfig
 from memoguard.sim.scenarios.occupancy import Cell, OccupancyGrid
@@ -114,22 +114,18 @@ def test_the_walls_are_the_grids_boxes_and_nothing_else(layout, energy):
     assert not any(w.number for w in d.warning)
 
 
-def test_the_wall_matcher_sees_the_grids_faces_in_short_pieces(layout, energy):
+def test_the_wall_match_meets_the_grids_walls(layout, energy):
+    """From the middle of the 1.6 m corridor, facing along it, the side beams meet its long walls (the grid's
+    free/obstacle boundary at y 4.2 and 5.8) square on; the match casts against the walls alone."""
     scene = build_scene(scenario(layout), layout=layout, energy=energy)
-    faces = wall_faces(site_grid(), SITE)
-    lengths = np.hypot(*(faces[:, 1] - faces[:, 0]).T)
-    pieces = scene.wall_faces
-    assert len(pieces) == sum(math.ceil(length / GRID_FACE_MAX_M) for length in lengths)
-    piece_len = np.hypot(*(pieces[:, 1] - pieces[:, 0]).T)
-    assert piece_len.max() <= GRID_FACE_MAX_M + 1e-12 and piece_len.sum() == pytest.approx(lengths.sum())
-    grid = site_grid()
-    for (a, b), length in zip(pieces, piece_len):  # free space on the left, obstacle on the right
-        mid, normal = (a + b) / 2, np.array([a[1] - b[1], b[0] - a[0]]) / length
-        assert grid.is_free(*(mid + normal * RES / 2)) and not grid.is_free(*(mid - normal * RES / 2))
-    # from the middle of the 1.6 m corridor both long side walls are near, though their ends are not
-    near, _ = scene.face_map.near(7.0, 5.0, 2 * CFG.rangefinder_cutoff_m)
-    sides = {round(float(pieces[i, 0, 1]), 2) for i in near if pieces[i, 0, 1] == pieces[i, 1, 1]}
-    assert {4.2, 5.8} <= sides
+    fan = scene.range_fan
+    assert fan.walls.ngeom == len(scene.wall_boxes)
+    (px, py), directions, dist, normal, _ = fan.walls_from((7.0, 5.0, 0.0))
+    for k, angle in enumerate(fan.angles):
+        if abs(abs(angle) - math.pi / 2) < 1e-9:
+            wall_y = py + dist[k] * directions[3 * k + 1]
+            assert wall_y == pytest.approx(5.8 if angle > 0 else 4.2, abs=RES / 2)
+            assert abs(normal[3 * k + 1]) == pytest.approx(1.0)
 
 
 def test_lane_terrain_is_sized_from_the_energy_model(layout, energy):
