@@ -39,8 +39,8 @@ _DIVERGED = tuple(int(w) for w in (mujoco.mjtWarning.mjWARN_BADQACC, mujoco.mjtW
 never reach its timeout, so one of these warnings ends it at once."""
 
 LandmarkSensor = Callable[[tuple[float, float, float], float], Sequence[Any]]
-"""(true pose, sim time) -> this tick's beacon observations (e.g. `sim.physics.sensing.sense_landmarks`
-bound to the scene's beacons, the local visibility and a seeded generator); may be empty."""
+"""(true pose, sim time) -> this scan's beacon observations (e.g. `sim.physics.sensing.BeaconReceiver.sense`
+over the scene's beacons in the local visibility, with the trial's draws); may be empty."""
 
 
 @dataclass(frozen=True)
