@@ -51,8 +51,10 @@ def add_commands(sub) -> None:
                         "from the map: rooms, junctions, dead ends and waypoints on the free space's skeleton)")
     p.add_argument("--out", required=True, metavar="SITE.toml", help="the family file to write (required)")
     p.add_argument("--write-graph", metavar="FILE", help="without --graph: write the derived graph as Route Server "
-                                                         "GeoJSON (edit it, then import it with --graph)")
-    p.add_argument("--preview", metavar="PNG", help="draw the map, lanes, nodes and roles to this PNG")
+                                                         "GeoJSON (edit it, then import it with --graph; default: "
+                                                         "not written)")
+    p.add_argument("--preview", metavar="PNG", help="draw the map, lanes, nodes and roles to this PNG "
+                                                                 "(default: none drawn)")
     defaults = DeriveConfig()
     for flag, field, metavar, text in DERIVE_FLAGS:
         default = getattr(defaults, field)
