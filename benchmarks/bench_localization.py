@@ -25,7 +25,7 @@ from memoguard.sim.worlds.physical_world import PhysicalWorld
 
 
 class _TimedEKF:
-    """Wraps the world's EKF to time predict/update as the drive loop calls them."""
+    """Wraps the world's EKF to time predict/update_scan as the drive loop calls them."""
 
     def __init__(self, ekf):
         self.ekf, self.seconds = ekf, 0.0
@@ -35,9 +35,9 @@ class _TimedEKF:
         self.ekf.predict(dl, dr)
         self.seconds += time.perf_counter() - t
 
-    def update(self, obs):
+    def update_scan(self, beacons, walls):
         t = time.perf_counter()
-        out = self.ekf.update(obs)
+        out = self.ekf.update_scan(beacons, walls)
         self.seconds += time.perf_counter() - t
         return out
 

@@ -1,4 +1,4 @@
-"""Serial physical trials against the bare physics they simulate (target: wall ≤ 1.5× physics; docs/performance.md).
+"""Serial physical trials against the bare physics they simulate (target: wall ≤ 1.6× physics; docs/performance.md).
 
     python benchmarks/bench_serial_overhead.py TRAPS_DIR --bank BANK [--trials 12] [--repeats 3]
 

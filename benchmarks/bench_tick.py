@@ -87,7 +87,10 @@ def _drives(world, runtime, trials) -> tuple[float, float, int]:
 
 
 def _resolve(module: str, path: str):
-    owner = importlib.import_module(module)
+    try:
+        owner = importlib.import_module(module)
+    except ModuleNotFoundError:
+        return None, path, None
     *parents, name = path.split(".")
     for p in parents:
         owner = getattr(owner, p, None)

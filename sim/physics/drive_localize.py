@@ -41,17 +41,13 @@ class WallFixes:
         cutoff = self.cutoff
         if not any(0.0 <= r < cutoff for r in ranges):
             return NO_WALLS
-        (px, py), vec, dist, normal, geom = self.fan.walls_from(self.estimator.pose())
-        faces = self.fan.face_axis
+        (px, py), vec, dist, normal = self.fan.walls_from(self.estimator.pose())
         angles, points, normals, read = [], [], [], []
         for k, r in enumerate(ranges):
             d = dist[k]
             if 0.0 <= r < cutoff and d >= 0.0:
                 nx, ny = normal[3 * k], normal[3 * k + 1]
                 norm = math.hypot(nx, ny)
-                axis = faces[geom[k]]
-                if axis is not None and abs(nx * axis[0] + ny * axis[1]) < 0.5 * norm:
-                    continue  # a panel's end
                 angles.append(self.fan.angles[k])
                 points.append((px + d * vec[3 * k], py + d * vec[3 * k + 1]))
                 normals.append((nx / norm, ny / norm))

@@ -29,21 +29,13 @@ SENSOR_OFF = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
 class RangeFan:
     """The rangefinders of a scene's robot, and its mapped walls compiled once per scene for the match."""
 
-    def __init__(self, model: mujoco.MjModel, handles: RobotHandles, cfg: PhysicsConfig, panels: bool):
+    def __init__(self, model: mujoco.MjModel, handles: RobotHandles, cfg: PhysicsConfig):
         spec = mujoco.MjSpec()
         spec.modelname = "mapped_walls"
-        faces = []
         for g in range(model.ngeom):
             if model.geom_bodyid[g] == 0 and (model.geom(g).name or "").startswith(WALL_PREFIX):
                 spec.worldbody.add_geom(type=mujoco.mjtGeom(int(model.geom_type[g])), size=model.geom_size[g],
                                         pos=model.geom_pos[g], quat=model.geom_quat[g], contype=0, conaffinity=0)
-                frame = np.zeros(9)
-                mujoco.mju_quat2Mat(frame, model.geom_quat[g])
-                axis = frame.reshape(3, 3)[:2, int(np.argmin(model.geom_size[g][:2]))]
-                faces.append((float(axis[0]), float(axis[1])) if panels else None)
-        self.face_axis = tuple(faces)
-        """Per walls geom: a drawn panel's thin axis (only its two long faces are mapped: its ends are the
-        sides of a doorway's opening), or None for a site's grid box, every side of which is mapped."""
         self.walls = spec.compile()
         self._walls_data = mujoco.MjData(self.walls)
         mujoco.mj_kinematics(self.walls, self._walls_data)
@@ -73,8 +65,8 @@ class RangeFan:
     def walls_from(self, pose: tuple[float, float, float]) -> tuple[tuple[float, float], list[float], list[float],
                                                                         list[float]]:
         """From the planar `pose`: (sensor position, beam directions as x0, y0, z0, x1, …, the distance to the
-        mapped wall each beam meets (-1: none within reach), that face's normal as x, y, z per beam, the walls
-        geom it hit)."""
+        mapped wall each beam meets (-1: none within reach), that face's normal as x, y, z per beam). A drawn
+        panel's ends are walls too: a beam past a doorway's edge meets one."""
         x, y, th = pose
         c, s = math.cos(th), math.sin(th)
         ox, oy = self.origin
@@ -87,4 +79,4 @@ class RangeFan:
         self._vec[:] = directions
         mujoco.mj_multiRay(self.walls, self._walls_data, point, self._vec, None, 1, -1, self._geom, self._dist,
                            self._normal, self.n, self.reach)
-        return (px, py), directions, self._dist.tolist(), self._normal.tolist(), self._geom.tolist()
+        return (px, py), directions, self._dist.tolist(), self._normal.tolist()

@@ -125,7 +125,7 @@ class Scene:
     """The rangefinders' static world: what the fan reads and which mapped wall each beam meets (`perception`)."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "range_fan", RangeFan(self.model, self.handles, self.cfg, panels=self.layout.grid is None))
+        object.__setattr__(self, "range_fan", RangeFan(self.model, self.handles, self.cfg))
 
     def node_position(self, node: str) -> tuple[float, float]:
         try:

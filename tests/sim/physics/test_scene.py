@@ -196,7 +196,7 @@ def test_the_wall_match_reads_what_the_rangefinders_read_where_only_walls_are_in
         data = mujoco.MjData(m)
         place_robot(m, data, h, x, y, rng.uniform(-math.pi, math.pi), scene.cfg)
         read = fan.scan(m, data)
-        _, directions, dist, normal, _ = fan.walls_from(planar_pose(data, h))
+        _, directions, dist, normal = fan.walls_from(planar_pose(data, h))
         for k, r in enumerate(read):
             if 0.0 <= r < scene.cfg.rangefinder_cutoff_m:
                 assert dist[k] == pytest.approx(r, abs=1e-6)

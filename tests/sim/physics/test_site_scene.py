@@ -120,7 +120,7 @@ def test_the_wall_match_meets_the_grids_walls(layout, energy):
     scene = build_scene(scenario(layout), layout=layout, energy=energy)
     fan = scene.range_fan
     assert fan.walls.ngeom == len(scene.wall_boxes)
-    (px, py), directions, dist, normal, _ = fan.walls_from((7.0, 5.0, 0.0))
+    (px, py), directions, dist, normal = fan.walls_from((7.0, 5.0, 0.0))
     for k, angle in enumerate(fan.angles):
         if abs(abs(angle) - math.pi / 2) < 1e-9:
             wall_y = py + dist[k] * directions[3 * k + 1]
