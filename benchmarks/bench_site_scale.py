@@ -16,7 +16,7 @@ width plus margin, and a refusal stops the benchmark). Then:
    warehouse and for the paper family Alternate_Path at the same N: wall and CPU seconds, per scenario,
    as a ratio; the counts and the warehouse's table.
 3. `build_scene` per trial, as the physical world calls it: a site's first trial (its layout with beacons
-   and its wall boxes and faces, cached per grid, then the build) and the next trials on other scenarios
+   and its wall boxes, cached per grid, then the build) and the next trials on other scenarios
    of the site, against Alternate_Path's.
 4. Bare `mj_step` (sensors off, as inside the drive's chunks; and on) with the robot idle at its start
    on the depot (../shared/sites/depot, imported, 5 scenarios generated), the warehouse and
@@ -167,7 +167,7 @@ def scene_builds(site_dir: Path, paper_dir: Path, builds: int):
         lay = time.perf_counter() - start
         start = time.perf_counter()
         if grid is not None:
-            _grid_walls(grid)  # the first build's wall boxes and matcher faces, timed on their own
+            _grid_walls(grid)  # the first build's wall boxes, timed on their own
         walls = time.perf_counter() - start
         times = []
         for k, scenario in enumerate(scenarios):

@@ -120,7 +120,7 @@ class _Driver:
         """Whether the range fan reported this tick (`ranges` holds this tick's readings)."""
         self.fan = scene.range_fan
         self.opt.disableflags |= SENSOR_OFF
-        self.ranges = self.fan.scan(self.m, data)
+        self.ranges = self.fan.scan(data)
         self.true_pose = planar_pose(data, self.h)
         self.wheel_q = (float(data.qpos[self.h.wheel_qpos[0]]), float(data.qpos[self.h.wheel_qpos[1]]))
         self.wheel_speed = (float(data.qvel[self.h.wheel_dof[0]]), float(data.qvel[self.h.wheel_dof[1]]))
@@ -165,7 +165,7 @@ class _Driver:
         self.true_pose = planar_pose(d, h)
         self.distance += math.hypot(self.true_pose[0] - x0, self.true_pose[1] - y0)
         if self.scanning:
-            self.ranges = self.fan.scan(m, d)
+            self.ranges = self.fan.scan(d)
         if self.estimator is not None:  # the encoders read the wheel joints' angles
             self.estimator.predict(self.wheel_q[0] - q0[0], self.wheel_q[1] - q0[1])
             if self.scanning:

@@ -89,8 +89,8 @@ class LocalizationEKF(ExtendedKalmanFilter):
     """Planar pose EKF: unicycle odometry with slip noise, gated beacon and wall updates, a confidence estimate.
 
     Call `predict(d_left_rad, d_right_rad)` once per control tick with the wheel encoders' angle
-    change, then `update_scan(beacons, walls)` with that scan's detections (possibly none): one update
-    of the stacked measurements, each gated on its own at the prior as a sequential filter would.
+    change, then `update_scan(beacons, walls)` with that scan's detections (possibly none): its beacon
+    detections, then its wall beams, each gated at the estimate the ones before it left.
 
     Confidence, in [0, 1], is what the supervisor reads. Two stages:
 

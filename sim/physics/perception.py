@@ -36,6 +36,7 @@ class RangeFan:
             if model.geom_bodyid[g] == 0 and (model.geom(g).name or "").startswith(WALL_PREFIX):
                 spec.worldbody.add_geom(type=mujoco.mjtGeom(int(model.geom_type[g])), size=model.geom_size[g],
                                         pos=model.geom_pos[g], quat=model.geom_quat[g], contype=0, conaffinity=0)
+        self.model = model
         self.walls = spec.compile()
         self._walls_data = mujoco.MjData(self.walls)
         mujoco.mj_kinematics(self.walls, self._walls_data)
@@ -53,10 +54,10 @@ class RangeFan:
         self._dist = np.zeros(self.n)
         self._normal = np.zeros(3 * self.n)
 
-    def scan(self, model: mujoco.MjModel, data: mujoco.MjData) -> list[float]:
+    def scan(self, data: mujoco.MjData) -> list[float]:
         """The ranges the fan reads in `data` (metres; -1, or the cutoff, when nothing is within it): the
-        model's rangefinder sensors, evaluated for this call only (the physics steps with sensors off)."""
-        opt = model.opt
+        scene model's rangefinder sensors, evaluated for this call only (the physics steps with sensors off)."""
+        model, opt = self.model, self.model.opt
         opt.disableflags &= ~SENSOR_OFF
         mujoco.mj_sensorPos(model, data)
         opt.disableflags |= SENSOR_OFF

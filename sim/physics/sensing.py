@@ -170,6 +170,7 @@ class RandomDraws:
 
 
 def draws_of(rng: np.random.Generator | RandomDraws) -> RandomDraws:
+    """`rng` itself when it is the trial's `RandomDraws`, else a block stream over the bare Generator."""
     return rng if isinstance(rng, RandomDraws) else RandomDraws(rng)
 
 

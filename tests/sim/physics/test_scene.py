@@ -195,7 +195,7 @@ def test_the_wall_match_reads_what_the_rangefinders_read_where_only_walls_are_in
         x, y = scene.node_position(node)
         data = mujoco.MjData(m)
         place_robot(m, data, h, x, y, rng.uniform(-math.pi, math.pi), scene.cfg)
-        read = fan.scan(m, data)
+        read = fan.scan(data)
         _, directions, dist, normal = fan.walls_from(planar_pose(data, h))
         for k, r in enumerate(read):
             if 0.0 <= r < scene.cfg.rangefinder_cutoff_m:
