@@ -167,16 +167,21 @@ class Profile:
     """A remembered wait is valid only where it still recharges towards the mission's battery need."""
     guard_round_trip: bool
     """MemoGuard's resource contract prices the memory's action plus the return leg, not one way only."""
+    guard_holds_fallback_route: bool
+    """MemoGuard refuses a remembered hop back across a corridor its fallback drove the other way in
+    the same mission phase: the guard and its fallback judge affordability and goals differently, and
+    without this they can hand the robot back and forth between two nodes until the step cap."""
 
 
 PAPER = Profile(
     name="paper", battery_capacity=None, charge_oracle_waits=True, keep_invalid_transition=False,
-    hash_order_recovery_ties=True, retrieval_sample=2000, wait_contract=False, guard_round_trip=False)
+    hash_order_recovery_ties=True, retrieval_sample=2000, wait_contract=False, guard_round_trip=False,
+    guard_holds_fallback_route=False)
 
 DEFAULT = replace(
     PAPER, name="default", battery_capacity=100.0, charge_oracle_waits=False,
     keep_invalid_transition=True, hash_order_recovery_ties=False, retrieval_sample=None,
-    wait_contract=True, guard_round_trip=True)
+    wait_contract=True, guard_round_trip=True, guard_holds_fallback_route=True)
 
 PROFILES: Registry[Profile] = Registry("profile")
 """Behaviour profiles by name; plug-ins register under the entry-point group `memoguard.profiles`."""

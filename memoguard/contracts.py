@@ -8,7 +8,9 @@
 `paper` prices the resource contract like the reference (the memory action type's one-way plan);
 the `default` profile prices what will really happen — the remembered hop, the rest of the way and
 the way home — and gives a remembered wait its purpose: it is valid only while the mission is not
-yet affordable and the charger can still add charge.
+yet affordable and the charger can still add charge. It also holds the fallback's route: a
+remembered hop back across a corridor the fallback drove the other way, this mission phase, fails
+topology.
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import Obstacle
 
 TOPOLOGY, OUTCOME, RESOURCE = "topology", "outcome_reliability", "resource_trajectory"
+UNDOES_FALLBACK_ROUTE = "undoes_fallback_route"
+"""The topology reason of a remembered hop back across a corridor the fallback drove the other way."""
 RECHARGE_NEEDED = "recharge_needed"
 """The recharge-purpose contract's pass reason: the remembered wait/retreat still recharges towards the mission."""
 
@@ -63,6 +67,9 @@ class ContractVerdict:
     def check(self, name: str) -> CheckResult:
         return next(c for c in self.checks if c.name == name)
 
+_NO_HOP = frozenset({Action.INSPECT_TARGET, Action.WAIT_FOR_RECOVERY, Action.ABORT_MISSION})
+"""Memory actions whose replay does not take the remembered hop (they stay, or plan their way home)."""
+
 
 class ContractChecker:
     """Validates memories against the current state, graph and mission."""
@@ -79,13 +86,24 @@ class ContractChecker:
         return per_graph[key]
 
     def validate(self, candidates: list[Retrieved], state: RobotState, graph: TopoGraph,
-                 mission: Mission, navigator: Navigator) -> ContractVerdict:
+                 mission: Mission, navigator: Navigator, held: frozenset[str] = frozenset()) -> ContractVerdict:
+        """`held`: the nodes the fallback drove the robot here from, this mission phase."""
         memory = candidates[0].memory
         return ContractVerdict((
-            self.topology(memory, state, graph, mission),
+            self.undoes_route(memory, held) or self.topology(memory, state, graph, mission),
             self.outcome(candidates),
             self.resource(memory, state, graph, mission, navigator),
         ))
+
+    def undoes_route(self, m: EpisodicMemory, held: frozenset[str]) -> CheckResult | None:
+        """The failed topology verdict of a remembered move back to a node in `held`, else None. The
+        fallback prices a mission with its own safety factor and may head for another goal than the
+        memory did; reusing the memory there would undo a route the fallback chose with the map in
+        view, and the two would hand the robot back and forth."""
+        if m.to_node not in held or m.action in _NO_HOP:
+            return None
+        threshold = self.config.guard_topology_threshold
+        return CheckResult(TOPOLOGY, 0.0, threshold, False, UNDOES_FALLBACK_ROUTE, {"to_node": m.to_node})
 
     # --- topology --------------------------------------------------------------------------
     def topology(self, m: EpisodicMemory, state: RobotState, graph: TopoGraph, mission: Mission) -> CheckResult:

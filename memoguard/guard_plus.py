@@ -74,9 +74,9 @@ class _CachedChecker(ContractChecker):
         self._checks: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
         self._cost: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
 
-    def validate(self, candidates, state, graph, mission, navigator) -> ContractVerdict:
-        if len(candidates) != 1 or not self.profile.guard_round_trip:
-            return super().validate(candidates, state, graph, mission, navigator)
+    def validate(self, candidates, state, graph, mission, navigator, held=frozenset()) -> ContractVerdict:
+        if len(candidates) != 1 or not self.profile.guard_round_trip or held:
+            return super().validate(candidates, state, graph, mission, navigator, held)
         m = candidates[0].memory
         key = (mission, state.node, m.action, m.to_node, m.intent.map_class, m.contract, m.outcome)
         per_graph = self._checks.setdefault(graph, {})

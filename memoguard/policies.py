@@ -274,6 +274,13 @@ class MemoGuard(_MemoryPolicy):
     def __init__(self, runtime: Runtime):
         super().__init__(runtime)
         self.checker = ContractChecker(runtime.config, runtime.profile)
+        self.fallback_moves: set[tuple[bool, str, str]] = set()
+        """(target inspected, from, to) of every move this episode's fallback calls chose."""
+
+    def decide(self, state: RobotState, graph: TopoGraph, mission: Mission) -> Decision:
+        if state.step == 0:  # a policy object may be reused for a new episode
+            self.fallback_moves.clear()
+        return super().decide(state, graph, mission)
 
     def _reuse(self, state, graph, mission, nav):
         c = self.config
@@ -285,10 +292,23 @@ class MemoGuard(_MemoryPolicy):
             topology = {id(r): self.checker.topology(r.memory, state, graph, mission).score for r in found}
             ranked = tuple(sorted(found, key=lambda r: (topology[id(r)], r.memory.outcome.success_rate,
                                                         r.memory.outcome.successes), reverse=True)[:c.guard_top_k])
-        verdict = self.checker.validate(ranked, state, graph, mission, nav)
+        verdict = self.checker.validate(ranked, state, graph, mission, nav, self.held(state))
         if verdict.accepted:
             return Decision(self.replay(ranked[0].memory, state, nav), self.name, DecisionSource.MEMORY, ranked, verdict)
         return self.reason(state, graph, mission, nav, ranked, verdict)
+
+    def reason(self, state, graph, mission, nav, retrieved=(), verdict=None) -> Decision:
+        decision = super().reason(state, graph, mission, nav, retrieved, verdict)
+        to = decision.command.to_node
+        if self.profile.guard_holds_fallback_route and to not in (None, state.node):
+            self.fallback_moves.add((state.target_inspected, state.node, to))
+        return decision
+
+    def held(self, state: RobotState) -> frozenset[str]:
+        """The nodes the fallback chose to drive here from in this mission phase: a memory may not
+        send the robot back to them (before the inspection the way out, after it the way home)."""
+        phase, here = state.target_inspected, state.node
+        return frozenset(origin for p, origin, to in self.fallback_moves if p == phase and to == here)
 
 
 POLICIES: Registry[type[Policy]] = Registry("policy")
