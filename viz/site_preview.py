@@ -69,12 +69,15 @@ def preview_png(site: SiteImport, cfg: PreviewConfig = PreviewConfig()) -> bytes
     role = {site.base: cfg.base, site.charger: cfg.charger, **{t: cfg.target for t in site.targets},
             **{a: cfg.alternate for a in site.alternates}}
     r = cfg.node_radius_px
-    for n in site.graph.nodes:
-        x, y = pixel(n)
-        big = r + 3 if n in role else r
+    dots = {n: (*pixel(n), r + 3 if n in role else r) for n in site.graph.nodes}
+    taken = [(x - big, y - big, x + big, y + big) for x, y, big in dots.values()]
+    for n, (x, y, big) in dots.items():
         draw.ellipse([x - big, y - big, x + big, y + big], fill=role.get(n, cfg.node), outline=cfg.text)
-        draw.text((x + big + 2, y - cfg.font_px / 2), site.names[n], fill=role.get(n, cfg.text), font=font,
-                  stroke_width=2, stroke_fill=cfg.node)
+    for n, (x, y, big) in dots.items():
+        box = _label_box(draw, font, site.names[n], x, y, big, image.size, taken)
+        taken.append(box)
+        draw.text(box[:2], site.names[n], fill=role.get(n, cfg.text), font=font, stroke_width=2,
+                  stroke_fill=cfg.node)
     legend = [("Base", cfg.base), ("Safe_WP", cfg.charger), ("target", cfg.target), ("alternate", cfg.alternate),
               (f"{site.name}: {site.nodes} nodes, {site.corridors} lanes", cfg.text)]
     for i, (label, colour) in enumerate(legend):
@@ -84,6 +87,26 @@ def preview_png(site: SiteImport, cfg: PreviewConfig = PreviewConfig()) -> bytes
     out = io.BytesIO()
     image.save(out, "PNG", optimize=True)
     return out.getvalue()
+
+
+def _label_box(draw, font, text: str, x: float, y: float, big: float, size: tuple[int, int],
+               taken: list[tuple[float, float, float, float]]) -> tuple[float, float, float, float]:
+    """Where a node's label goes: right of the dot, else left, above or below — the first place inside
+    the image that covers no dot or label already drawn, else the one that covers the least."""
+    left, top, right, bottom = draw.textbbox((0, 0), text, font=font, stroke_width=2)
+    w, h = right - left, bottom - top
+    gap = big + 2
+    places = [(x + gap, y - h / 2), (x - gap - w, y - h / 2), (x - w / 2, y - gap - h), (x - w / 2, y + gap)]
+
+    def cost(place: tuple[float, float]) -> tuple[float, float]:
+        u, v = place
+        outside = max(0.0, -u) + max(0.0, u + w - size[0]) + max(0.0, -v) + max(0.0, v + h - size[1])
+        overlap = sum(max(0.0, min(u + w, b[2]) - max(u, b[0])) * max(0.0, min(v + h, b[3]) - max(v, b[1]))
+                      for b in taken)
+        return outside, overlap
+
+    u, v = min(places, key=cost)  # min keeps the first of equals: right of the dot when it is free
+    return u, v, u + w, v + h
 
 
 def _font(size: int):
