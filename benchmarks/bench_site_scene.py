@@ -5,8 +5,8 @@
 Writes a synthetic 30 x 50 m warehouse at 3 cm (1000 x 1667 px: outer walls, two blocks of shelving
 rows with a cross aisle, pillars; optionally jagged by `--noise`, the share of wall-side free pixels
 turned occupied, as a SLAM scan's edges are) to a temporary folder as map.yaml + map.png, plus a
-route graph along its aisles (~80 lanes). Times read_map, the clearance field, wall_boxes,
-wall_faces and place_beacons, and prints the box and face counts (and the depot's, when
+route graph along its aisles (~80 lanes). Times read_map, the clearance field, wall_boxes
+and place_beacons, and prints the box count (and the depot's, when
 ../shared/sites/depot, or $MEMOGUARD_SITES/depot, is there). Then, with MuJoCo: the mj_step rate of a free box (a robot-sized
 body resting on a plane) among the warehouse's wall boxes against among 165 boxes (a generated
 layout's size), as a ratio, and the cost of nine rays (`mj_multiRay`) among each. Prints ratios,
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from memoguard.sim.geometry.beacons import place_beacons
-from memoguard.sim.geometry.grid_walls import WallBox, wall_boxes, wall_faces
+from memoguard.sim.geometry.grid_walls import WallBox, wall_boxes
 from memoguard.sim.geometry.site_config import SiteConfig
 from memoguard.sim.scenarios.map_server import read_map
 
@@ -99,10 +99,9 @@ def site(yaml: Path, positions, lanes, cfg: SiteConfig) -> tuple[tuple[WallBox, 
     grid = timed("read_map", read_map, yaml).grid
     timed("clearance", lambda: grid.clearance)
     boxes = timed("wall_boxes", wall_boxes, grid, cfg)
-    faces = timed("wall_faces", wall_faces, grid, cfg)
     beacons = timed(f"place_beacons ({len(lanes)} lanes)", place_beacons, grid, positions, lanes, cfg) if lanes else ()
     print(f"  {'total':<28} {time.perf_counter() - start:7.3f} s   {grid.rows} x {grid.cols} cells: "
-          f"{len(boxes)} boxes (bound {cfg.max_wall_boxes}), {len(faces)} faces, {len(beacons)} beacons "
+          f"{len(boxes)} boxes (bound {cfg.max_wall_boxes}), {len(beacons)} beacons "
           f"({sum(grid.is_free(*b) for b in beacons)} on posts)")
     exact = wall_boxes(grid, dataclasses.replace(cfg, max_wall_boxes=10**9))
     print(f"  {'exact cover (no coarsening)':<28} {len(exact)} boxes")

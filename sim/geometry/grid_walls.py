@@ -1,4 +1,4 @@
-"""An occupancy grid's obstacles as a physics scene needs them: merged wall boxes and the faces a beam can hit.
+"""An occupancy grid's obstacles as a physics scene needs them: merged wall boxes, which the rangefinders and the wall match cast against.
 
 A SLAM map has a million cells; a MuJoCo scene's step and ray costs grow with its geom count
 (benchmarks/bench_site_scene.py). Three facts make the boxes few and still exact where it matters:
@@ -11,8 +11,7 @@ A SLAM map has a million cells; a MuJoCo scene's step and ray costs grow with it
 * Boxes may overlap (static geoms of the world body never collide with each other), so each box can
   be grown to a maximal rectangle of the band.
 * Free space the robot cannot reach does not count: a walled-off free pocket too narrow to hold the
-  robot anywhere (scan noise inside a shelf) is treated as obstacle (`robot_space`), for boxes and
-  faces alike.
+  robot anywhere (scan noise inside a shelf) is treated as obstacle (`robot_space`).
 
 The merge is greedy and deterministic: surface cells are taken in row-major order (rows bottom-up);
 the first one not yet covered seeds two rectangles, one grown right then up, one grown up then right,
@@ -90,7 +89,7 @@ def robot_space(grid: OccupancyGrid, cfg: SiteConfig = SiteConfig()) -> np.ndarr
 
     A free pocket too narrow to hold the robot anywhere (`cfg.robot_half_width_m`) and walled off from
     all other free space is scan noise inside a shelf or wall: neither the robot nor a beam from where
-    it can be ever reaches it, so it is walled in (obstacles grow) instead of costing boxes and faces."""
+    it can be ever reaches it, so it is walled in (obstacles grow) instead of costing boxes."""
     from scipy import ndimage
 
     labels, count = ndimage.label(grid.free, structure=np.ones((3, 3), bool))
@@ -163,44 +162,3 @@ def _maximal(rect: tuple[int, int, int, int], right: np.ndarray, left: np.ndarra
     reach = int(down[r, c]) - 1
     grow = _extent(right[r - reach:r, c][::-1], w)
     return r - grow, c, h + grow, w
-
-
-def wall_faces(grid: OccupancyGrid, cfg: SiteConfig = SiteConfig()) -> np.ndarray:
-    """(M, 2, 2): every boundary between a free cell of `robot_space` and an obstacle cell (or the grid's
-    border) as (start, end) points in the map frame, cell edges merged into maximal straight runs.
-
-    Convention: walking from start to end, free space is on the left: the left normal
-    (-dy, dx) / length points into free space (free regions are traced counter-clockwise)."""
-    free = np.pad(robot_space(grid, cfg), 1, constant_values=False)
-    below, above = free[:-1, 1:-1], free[1:, 1:-1]  # (rows + 1, cols): the cells on either side of row line i
-    west, east = free[1:-1, :-1], free[1:-1, 1:]  # (rows, cols + 1): either side of column line j
-    parts = []
-    # horizontal lines v = i: free above -> run east (+u); free below -> run west
-    for mask, forward in ((above & ~below, True), (below & ~above, False)):
-        line, s, e = _edge_runs(mask)
-        u0, u1 = (s, e) if forward else (e, s)
-        parts.append(np.stack((u0, line, u1, line), axis=1))
-    # vertical lines u = j: free east -> run south (-v); free west -> run north (+v)
-    for mask, forward in ((west & ~east, True), (east & ~west, False)):
-        line, s, e = _edge_runs(mask.T)
-        v0, v1 = (s, e) if forward else (e, s)
-        parts.append(np.stack((line, v0, line, v1), axis=1))
-    uv = np.concatenate(parts).astype(np.float64) * grid.resolution
-    c, s = math.cos(grid.origin[2]), math.sin(grid.origin[2])
-    ox, oy = grid.origin[0], grid.origin[1]
-    out = np.empty((len(uv), 2, 2))
-    for k in range(2):
-        u, v = uv[:, 2 * k], uv[:, 2 * k + 1]
-        out[:, k, 0] = ox + c * u - s * v
-        out[:, k, 1] = oy + s * u + c * v
-    return out
-
-
-def _edge_runs(mask: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(line index, start, end) of every maximal run of True along each row of `mask` (end exclusive)."""
-    padded = np.zeros((mask.shape[0], mask.shape[1] + 2), np.int8)
-    padded[:, 1:-1] = mask
-    step = np.diff(padded, axis=1)
-    line, start = np.nonzero(step == 1)
-    _, end = np.nonzero(step == -1)
-    return line, start, end

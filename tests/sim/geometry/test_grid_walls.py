@@ -1,4 +1,4 @@
-"""wall_boxes and wall_faces: the grid's wall skin as few boxes (obstacles only grow) and as oriented faces."""
+"""wall_boxes: the grid's wall skin as few boxes (obstacles only grow)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from memoguard.errors import MemoGuardError
-from memoguard.sim.geometry.grid_walls import robot_space, wall_boxes, wall_faces
+from memoguard.sim.geometry.grid_walls import robot_space, wall_boxes
 from memoguard.sim.geometry.site_config import SiteConfig
 from memoguard.sim.scenarios.occupancy import Cell, OccupancyGrid
 from site_files import DEPOT
@@ -133,53 +133,6 @@ def test_walled_off_pockets_the_robot_cannot_fit_in_are_walled_in():
     space = robot_space(grid)
     assert space[10, 10] and not space[41, 41]
     assert not any(abs(b.center[0] - 2.07) < 0.2 and abs(b.center[1] - 2.07) < 0.2 for b in wall_boxes(grid))
-    faces = wall_faces(grid)
-    assert len(faces) == 4  # the room's four sides only
-
-
-def test_faces_of_a_room_run_counter_clockwise_with_free_space_on_the_left():
-    free = np.zeros((10, 12), bool)
-    free[2:7, 3:10] = True
-    grid = grid_of(free, 0.1, (1.0, 2.0, 0.0))
-    faces = wall_faces(grid)
-    assert len(faces) == 4
-    length = np.linalg.norm(faces[:, 1] - faces[:, 0], axis=1)
-    assert sorted(np.round(length, 9)) == [0.5, 0.5, 0.7, 0.7]
-    rel = faces - (1.65, 2.45)
-    area = (rel[:, 0, 0] * rel[:, 1, 1] - rel[:, 0, 1] * rel[:, 1, 0]).sum() / 2
-    assert math.isclose(area, 0.35)  # positive: counter-clockwise
-    check_faces(grid, faces)
-
-
-def check_faces(grid: OccupancyGrid, faces: np.ndarray) -> None:
-    """Each face lies on a cell edge with a free cell on its left and an obstacle (or the border) on its right."""
-    space = robot_space(grid)
-    step = grid.resolution / 4
-    for a, b in faces:
-        d = (b - a) / np.linalg.norm(b - a)
-        normal = np.array((-d[1], d[0]))
-        for t in np.linspace(0.1, 0.9, 5):
-            p = a + t * (b - a)
-            left, right = grid.cell_of(*(p + step * normal)), grid.cell_of(*(p - step * normal))
-            assert left is not None and space[left]
-            assert right is None or not space[right]
-
-
-def test_faces_are_maximal_runs_on_any_grid():
-    grid = grid_of(noisy(1, 60, 90), 0.04, (-3.0, 1.0, -1.2))
-    faces = wall_faces(grid)
-    check_faces(grid, faces)
-    # total length = number of free/obstacle cell edges
-    space = np.pad(robot_space(grid), 1, constant_values=False)
-    edges = (space[1:] != space[:-1]).sum() + (space[:, 1:] != space[:, :-1]).sum()
-    assert math.isclose(np.linalg.norm(faces[:, 1] - faces[:, 0], axis=1).sum(), edges * 0.04)
-    # maximal: no two faces continue each other in the same direction
-    ends = {tuple(np.round(f[0], 6)): f for f in faces}
-    for f in faces:
-        nxt = ends.get(tuple(np.round(f[1], 6)))
-        if nxt is not None:
-            d0, d1 = f[1] - f[0], nxt[1] - nxt[0]
-            assert abs(d0[0] * d1[1] - d0[1] * d1[0]) > 1e-9
 
 
 def depot_lanes() -> tuple[OccupancyGrid, list[tuple[tuple[float, float], tuple[float, float]]]]:
@@ -209,6 +162,3 @@ def test_the_depot():
         t = np.clip(((centres - a) @ (b - a)) / ((b - a) @ (b - a)), 0, 1)
         near = np.linalg.norm(centres - (a + t[:, None] * (b - a)), axis=1) <= CFG.robot_half_width_m
         assert not covered[rows[near], cols[near]].any()
-    faces = wall_faces(grid)
-    assert 1000 < len(faces) < 5000
-    check_faces(grid, faces[::25])

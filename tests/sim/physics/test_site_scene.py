@@ -1,4 +1,4 @@
-"""A site's scene: the grid's walls as boxes and matcher faces, lanes with terrain, debris and barriers by the
+"""A site's scene: the grid's walls as boxes, lanes with terrain, debris and barriers by the
 drawn layouts' rules, and a drive along a lane that arrives, weaves, stops at a barrier and drains its cost.
 
 The site (22 x 10 m at 5 cm): room A (left) joined to room B by a 1.6 m corridor, B open to a hall through a
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from memoguard.errors import MemoGuardError
-from memoguard.sim.geometry.grid_walls import wall_boxes, wall_faces
+from memoguard.sim.geometry.grid_walls import wall_boxes
 from memoguard.sim.geometry.layout import LAYOUTS
 from memoguard.sim.geometry.site_config import SiteConfig
 from memoguard.sim.geometry.site_layout import site_layout
