@@ -19,7 +19,10 @@ narrower aisle only its own walls may be in sight, and then they are used). Beac
 
 A point that no wall can serve (mid-hall, farther than the range from any wall) gets a free-standing
 beacon post: the free cell nearest to it, in sight, within range, at least `beacon_offset_m` off every
-lane centre line and node. A point that cannot get even that is refused in one line naming it.
+lane centre line and node. Where lanes mesh too densely for a post (a derived graph across a hall of
+pillars), the point takes the wall candidate in sight farthest from every beacon placed, closer than the
+spacing but at least `beacon_spacing_m / 4` from each (closer, two fixes would be one). A point that
+cannot get even that is refused in one line naming it.
 """
 
 from __future__ import annotations
@@ -92,15 +95,21 @@ def place_beacons(grid: OccupancyGrid, positions: Mapping[str, Point], lanes: Se
                 add(beacon[best], served[need[served] > 0])
                 continue
             post = _post(grid, samples[s], chosen, seg, nodes, cfg)
-            if post is None:
+            if post is not None:
+                around = np.array(sample_tree.query_ball_point(post, cfg.coverage_range_m), np.int64)
+                around = around[need[around] > 0]
+                around = around[_in_sight(grid, samples[around], np.broadcast_to(post, (len(around), 2)), True)]
+                add(post, np.union1d(around, [s]))
+                continue
+            best = _spread(beacon, sample_cands[s], chosen, cfg)
+            if best is None:
                 x, y = samples[s]
                 raise MemoGuardError(
                     f"beacons: the point ({x:.2f}, {y:.2f}) sees {cfg.min_beacons - need[s]} of the {cfg.min_beacons} "
-                    f"beacons it needs within {cfg.coverage_range_m} m and there is no place for a beacon post")
-            around = np.array(sample_tree.query_ball_point(post, cfg.coverage_range_m), np.int64)
-            around = around[need[around] > 0]
-            around = around[_in_sight(grid, samples[around], np.broadcast_to(post, (len(around), 2)), True)]
-            add(post, np.union1d(around, [s]))
+                    f"beacons it needs within {cfg.coverage_range_m} m, and neither a beacon post nor a wall "
+                    f"{cfg.beacon_spacing_m / 4} m from the others can add one")
+            served = cand_samples[best]
+            add(beacon[best], served[need[served] > 0])
     return tuple(chosen)
 
 
@@ -203,6 +212,17 @@ def _groups(keys: np.ndarray, values: np.ndarray, count: int) -> list[np.ndarray
     bounds = np.searchsorted(keys[order], np.arange(count + 1))
     vals = values[order]
     return [vals[bounds[i]:bounds[i + 1]] for i in range(count)]
+
+
+def _spread(beacon: np.ndarray, cands: np.ndarray, chosen: list[Point], cfg: SiteConfig) -> int | None:
+    """Of candidates `cands` (in sight, all within the spacing of a placed beacon), the one farthest from
+    every placed beacon, if at least `beacon_spacing_m / 4` from each; else None."""
+    if not len(cands) or not chosen:
+        return None
+    placed = np.array(chosen, float)
+    gap = np.hypot(*(beacon[cands][:, None] - placed[None]).transpose(2, 0, 1)).min(axis=1)
+    best = int(np.argmax(gap))  # the first of equals: candidates are in index order
+    return int(cands[best]) if gap[best] >= cfg.beacon_spacing_m / 4 else None
 
 
 def _post(grid: OccupancyGrid, p: np.ndarray, chosen: list[Point], seg: np.ndarray, nodes: np.ndarray,

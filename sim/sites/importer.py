@@ -29,7 +29,7 @@ from memoguard.config import BASE_NODE, SAFE_WAYPOINT, SimConfig
 from memoguard.errors import MemoGuardError, bounded, quoted
 from memoguard.sim.geometry.derive_config import DERIVE_FLAGS, DeriveConfig
 from memoguard.sim.geometry.site_config import SiteConfig
-from memoguard.sim.geometry.site_layout import site_lanes_layout
+from memoguard.sim.geometry.site_layout import site_lanes_layout, site_layout
 from memoguard.sim.physics.settings import CALIBRATION_SEED, CALIBRATION_TRIALS, PhysicsConfig
 from memoguard.sim.scenarios.families import family_from_table
 from memoguard.sim.scenarios.map_server import read_map
@@ -220,6 +220,7 @@ class _Site:
         self.traps = self._trap_edges()
         self.partial = [(lane.a, lane.b) for lane in lanes if lane.partial_ok]
         self._say_lanes(cfg)
+        self._check_beacons(cfg)
 
     # --- naming --------------------------------------------------------------------------------
     def _names(self) -> dict[int, str]:
@@ -269,6 +270,13 @@ class _Site:
         return {(lane.a, lane.b): round(model.clear_units(layout, layout.corridor(str(lane.a), str(lane.b)), cfg),
                                         self.family.cost_decimals)
                 for lane in self.lanes}
+
+    def _check_beacons(self, cfg: SiteConfig) -> None:
+        """Place the scenes' beacons now, as every trial will (same names, same order), so a site whose lanes
+        cannot all see enough is refused here, in one line, and not in each physical trial."""
+        names = self.names
+        site_layout("site import", self.grid, {names[n]: node.position for n, node in self.graph.nodes.items()},
+                    {frozenset((names[lane.a], names[lane.b])): lane.width_m for lane in self.lanes}, cfg)
 
     # --- roles ---------------------------------------------------------------------------------
     def _say_base(self, flag: str | None) -> None:

@@ -143,11 +143,24 @@ def test_mid_hall_points_get_free_standing_posts_off_every_lane():
 
 def test_a_point_with_no_place_for_enough_beacons_is_refused_in_one_line():
     free = np.zeros((40, 40), bool)
-    free[14:26, 14:26] = True  # a closed 0.6 m cell: one beacon fits its walls, no post fits
+    free[17:23, 17:23] = True  # a closed 0.3 m cell: its walls hold beacons at most 0.4 m apart, no post fits
     grid = grid_of(free)
     with pytest.raises(MemoGuardError) as err:
         place_beacons(grid, {"A": (1.0, 1.0)}, [])
     assert "\n" not in str(err.value) and "(1.00, 1.00)" in str(err.value)
+
+
+def test_walls_closer_than_the_spacing_serve_where_no_post_fits():
+    """A closed 0.8 m cell (as a point amid a derived graph's mesh of lanes between a hall's pillars):
+    every wall is within the spacing of the first beacon and no post fits, so the second beacon goes on
+    the wall farthest from the first — at least a quarter of the spacing away."""
+    free = np.zeros((40, 40), bool)
+    free[12:28, 12:28] = True
+    grid = grid_of(free)
+    beacons = place_beacons(grid, {"A": (1.0, 1.0)}, [])
+    assert len(beacons) == CFG.min_beacons and not any(grid.is_free(*b) for b in beacons)
+    assert all(sees(grid, (1.0, 1.0), b) for b in beacons)
+    assert CFG.beacon_spacing_m / 4 <= math.dist(*beacons) < CFG.beacon_spacing_m / 2
 
 
 def warehouse() -> tuple[OccupancyGrid, dict, list]:

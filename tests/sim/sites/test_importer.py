@@ -7,12 +7,14 @@ from __future__ import annotations
 import json
 import random
 import tomllib
+from dataclasses import replace
 from pathlib import Path
 
 import networkx as nx
 import pytest
 
 from memoguard.errors import MemoGuardError
+from memoguard.sim.geometry.site_config import SiteConfig
 from memoguard.sim.physics import shipped_calibration
 from memoguard.sim.physics.settings import CALIBRATION_SEED, CALIBRATION_TRIALS, PhysicsConfig
 from memoguard.sim.scenarios.families import load_family
@@ -254,6 +256,12 @@ def test_a_blocked_lane_or_a_bad_map_writes_nothing(tmp_path, site):
     assert "edge 1-5" in refused(tmp_path, *site)
     (tmp_path / "maps" / "site.yaml").write_text("image: site.pgm\n")
     assert "site.yaml" in refused(tmp_path, *site)
+
+
+def test_a_site_whose_lanes_cannot_all_see_enough_beacons_is_refused_at_import(tmp_path, site):
+    """Every trial would fail building its scene: the import places the beacons and says where."""
+    message = refused(tmp_path, *site, cfg=replace(SiteConfig(), min_beacons=40))
+    assert message.startswith("beacons: the point (") and "of the 40 beacons it needs" in message
 
 
 def test_a_bad_graph_writes_nothing(tmp_path, site):
