@@ -28,6 +28,8 @@ except ImportError:
 ROOT = Path(__file__).resolve().parents[3]
 PAPER = ("top1_reuse", "threshold_reuse", "always_reasoning", "memo_guard")
 
+pytestmark = pytest.mark.solo  # Ray instances and killed sweeps: not beside other tests
+
 
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory):

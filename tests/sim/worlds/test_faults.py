@@ -211,6 +211,7 @@ def _check_killed_sweep(rows: list[dict], marker: Path) -> None:
         assert by[("dies_mid_trial", trial)] == by[("follow_planner", trial)]
 
 
+@pytest.mark.solo
 @pytest.mark.slow  # a 2-process pool and a replacement worker (~3 s)
 def test_local_worker_killed_mid_trial_is_retried_and_the_sweep_completes(tmp_path, golden_scenario):
     marker = tmp_path / "killed"
@@ -218,6 +219,7 @@ def test_local_worker_killed_mid_trial_is_retried_and_the_sweep_completes(tmp_pa
     _check_killed_sweep(rows, marker)
 
 
+@pytest.mark.solo
 @pytest.mark.slow  # starts a local Ray instance (~15 s)
 def test_ray_worker_killed_mid_trial_is_retried_and_the_sweep_completes(tmp_path, golden_scenario):
     ray = pytest.importorskip("ray")

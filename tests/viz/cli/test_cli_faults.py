@@ -283,6 +283,7 @@ def silent_port():
 
 
 @pytest.mark.slow  # Ray's import alone takes a few seconds; the silent port waits out the probe (~15 s)
+@pytest.mark.solo
 @pytest.mark.parametrize("kind", ["nothing listening", "silent port", "ray client, nothing listening"])
 def test_an_unreachable_ray_address_fails_within_30_s_in_one_line(tmp_path, kind, request):
     pytest.importorskip("ray")
