@@ -29,6 +29,9 @@ MemoGuard+ (policy `memo_guard_plus`; `memo_guard` is untouched):
 5. **Calibrated guard.** With `plus_guard_threshold` λ (from `memoguard memory calibrate-guard`) a
    passing candidate is reused only if rank ≥ λ; λ = +inf means no reuse at all (always reason).
 
+Like MemoGuard (default profile), its contracts hold the fallback's route: a candidate hopping straight
+back across a corridor the fallback drove the other way this mission phase fails topology.
+
 Every decision carries an `Explanation`: each candidate's checks with signed margins, its rank, and why
 the chosen one won.
 """
@@ -45,7 +48,7 @@ from memoguard.graph import TopoGraph
 from memoguard.learning import is_demoted
 from memoguard.episodes import EpisodicMemory, Retrieved, ReuseRecord
 from memoguard.navigation import Navigator
-from memoguard.policies import Candidate, Decision, Explanation, Runtime, _MemoryPolicy
+from memoguard.policies import Candidate, Decision, Explanation, Runtime, _GuardedPolicy
 from memoguard.state import Mission, RobotState
 from memoguard.vocabulary import DecisionSource
 
@@ -75,7 +78,7 @@ class _CachedChecker(ContractChecker):
         self._cost: "weakref.WeakKeyDictionary[TopoGraph, dict]" = weakref.WeakKeyDictionary()
 
     def validate(self, candidates, state, graph, mission, navigator, held=frozenset()) -> ContractVerdict:
-        if len(candidates) != 1 or not self.profile.guard_round_trip or held:
+        if len(candidates) != 1 or not self.profile.guard_round_trip:
             return super().validate(candidates, state, graph, mission, navigator, held)
         m = candidates[0].memory
         key = (mission, state.node, m.action, m.to_node, m.intent.map_class, m.contract, m.outcome)
@@ -83,7 +86,8 @@ class _CachedChecker(ContractChecker):
         found = per_graph.get(key)
         if found is None:
             found = per_graph[key] = (self.topology(m, state, graph, mission), self.outcome(candidates))
-        return ContractVerdict(found + (self.resource(m, state, graph, mission, navigator),))
+        topology = self.undoes_route(m, held) or found[0]
+        return ContractVerdict((topology, found[1], self.resource(m, state, graph, mission, navigator)))
 
     def round_trip_cost(self, m, state, graph, mission, nav) -> float:
         key = (mission, state.node, self.config.confidence_level(state.confidence), m.action, m.to_node)
@@ -94,7 +98,7 @@ class _CachedChecker(ContractChecker):
         return found
 
 
-class MemoGuardPlus(_MemoryPolicy):
+class MemoGuardPlus(_GuardedPolicy):
     """Top-k validation with repair, learned outcomes, retained recharges and a calibrated guard."""
 
     name = "memo_guard_plus"
@@ -126,7 +130,7 @@ class MemoGuardPlus(_MemoryPolicy):
                state: RobotState, graph, mission: Mission, nav: Navigator, repaired: bool = False) -> Candidate:
         c = self.config
         view = Retrieved(memory, found.score, found.one_step, found.agent_status)
-        verdict = self.checker.validate([view], state, graph, mission, nav)
+        verdict = self.checker.validate([view], state, graph, mission, nav, self.held(state))
         o = memory.outcome
         reliability = (o.successes + c.plus_prior_successes) / (o.trials + c.plus_prior_successes
                                                                 + c.plus_prior_failures)

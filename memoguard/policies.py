@@ -266,14 +266,12 @@ class TopkCountReuse(_MemoryPolicy):
                         chosen=best)
 
 
-class MemoGuard(_MemoryPolicy):
-    """Reuse the most similar memory only if its topology, outcome and resource contracts hold."""
-
-    name = "memo_guard"
+class _GuardedPolicy(_MemoryPolicy):
+    """A memory policy whose contracts hold its fallback's route: the moves its fallback calls chose this
+    episode, by mission phase, so that a memory may not send the robot straight back across them."""
 
     def __init__(self, runtime: Runtime):
         super().__init__(runtime)
-        self.checker = ContractChecker(runtime.config, runtime.profile)
         self.fallback_moves: set[tuple[bool, str, str]] = set()
         """(target inspected, from, to) of every move this episode's fallback calls chose."""
 
@@ -281,6 +279,29 @@ class MemoGuard(_MemoryPolicy):
         if state.step == 0:  # a policy object may be reused for a new episode
             self.fallback_moves.clear()
         return super().decide(state, graph, mission)
+
+    def reason(self, state, graph, mission, nav, retrieved=(), verdict=None) -> Decision:
+        decision = super().reason(state, graph, mission, nav, retrieved, verdict)
+        to = decision.command.to_node
+        if self.profile.guard_holds_fallback_route and to not in (None, state.node):
+            self.fallback_moves.add((state.target_inspected, state.node, to))
+        return decision
+
+    def held(self, state: RobotState) -> frozenset[str]:
+        """The nodes the fallback chose to drive here from in this mission phase: a memory may not
+        send the robot back to them (before the inspection the way out, after it the way home)."""
+        phase, here = state.target_inspected, state.node
+        return frozenset(origin for p, origin, to in self.fallback_moves if p == phase and to == here)
+
+
+class MemoGuard(_GuardedPolicy):
+    """Reuse the most similar memory only if its topology, outcome and resource contracts hold."""
+
+    name = "memo_guard"
+
+    def __init__(self, runtime: Runtime):
+        super().__init__(runtime)
+        self.checker = ContractChecker(runtime.config, runtime.profile)
 
     def _reuse(self, state, graph, mission, nav):
         c = self.config
@@ -296,19 +317,6 @@ class MemoGuard(_MemoryPolicy):
         if verdict.accepted:
             return Decision(self.replay(ranked[0].memory, state, nav), self.name, DecisionSource.MEMORY, ranked, verdict)
         return self.reason(state, graph, mission, nav, ranked, verdict)
-
-    def reason(self, state, graph, mission, nav, retrieved=(), verdict=None) -> Decision:
-        decision = super().reason(state, graph, mission, nav, retrieved, verdict)
-        to = decision.command.to_node
-        if self.profile.guard_holds_fallback_route and to not in (None, state.node):
-            self.fallback_moves.add((state.target_inspected, state.node, to))
-        return decision
-
-    def held(self, state: RobotState) -> frozenset[str]:
-        """The nodes the fallback chose to drive here from in this mission phase: a memory may not
-        send the robot back to them (before the inspection the way out, after it the way home)."""
-        phase, here = state.target_inspected, state.node
-        return frozenset(origin for p, origin, to in self.fallback_moves if p == phase and to == here)
 
 
 POLICIES: Registry[type[Policy]] = Registry("policy")

@@ -18,12 +18,12 @@ from memoguard.vocabulary import DecisionSource
 
 from builders import memory
 
-CONFIG = replace(SimConfig(), guard_min_score=0.0)  # candidates are chosen by contract here, not by score
+CONFIG = replace(SimConfig(), guard_min_score=0.0, plus_min_score=0.0)  # chosen by contract, not by score
+GUARDS = ["memo_guard", "memo_guard_plus"]
 
 
-def _guard(memories, profile):
-    return make_policy("memo_guard", Runtime(CONFIG, profile, PlannerReasoner(CONFIG),
-                                             Retriever(MemoryBank(memories), CONFIG)))
+def _guard(memories, profile, name="memo_guard"):
+    return make_policy(name, Runtime(CONFIG, profile, PlannerReasoner(CONFIG), Retriever(MemoryBank(memories), CONFIG)))
 
 
 def _back_memory(scenario, at: str, back_to: str):
@@ -32,27 +32,29 @@ def _back_memory(scenario, at: str, back_to: str):
     return replace(m, contract=path_risk_profile(scenario.graph(CONFIG), at, scenario.mission))
 
 
-def _fallback_then_memory(scenario, profile):
+def _fallback_then_memory(scenario, profile, name="memo_guard"):
     """The fallback moves the robot on from Corridor_A; there a memory says go back."""
     g, mission = scenario.graph(CONFIG), scenario.mission
     start = RobotState("Corridor_A", 95.0, 0.9, step=3)
-    first = _guard([memory(node="Hallway")], profile).decide(start, g, mission)  # nothing at Corridor_A
+    first = _guard([memory(node="Hallway")], profile, name).decide(start, g, mission)  # nothing at Corridor_A
     arrived = first.command.to_node
-    policy = _guard([_back_memory(scenario, arrived, "Corridor_A")], profile)
+    policy = _guard([_back_memory(scenario, arrived, "Corridor_A")], profile, name)
     assert policy.decide(start, g, mission).source == DecisionSource.FALLBACK
     return policy, policy.decide(RobotState(arrived, 93.0, 0.9, step=4), g, mission), arrived
 
 
-def test_default_refuses_a_memory_that_undoes_the_fallback_move(golden_scenario):
-    _, d, _ = _fallback_then_memory(golden_scenario, DEFAULT)
+@pytest.mark.parametrize("name", GUARDS)
+def test_default_refuses_a_memory_that_undoes_the_fallback_move(golden_scenario, name):
+    _, d, _ = _fallback_then_memory(golden_scenario, DEFAULT, name)
     assert d.source == DecisionSource.FALLBACK and d.fallback_call
     topology = d.verdict.check(TOPOLOGY)
     assert not topology.passed and topology.reason == UNDOES_FALLBACK_ROUTE
     assert d.verdict.failed == (TOPOLOGY,)  # the memory is otherwise sound: only the hold refuses it
 
 
-def test_paper_profile_reuses_it_as_the_reference_does(golden_scenario):
-    _, d, _ = _fallback_then_memory(golden_scenario, PAPER)
+@pytest.mark.parametrize("name", GUARDS)
+def test_paper_profile_reuses_it_as_the_reference_does(golden_scenario, name):
+    _, d, _ = _fallback_then_memory(golden_scenario, PAPER, name)
     assert d.source == DecisionSource.MEMORY and d.command.to_node == "Corridor_A"
 
 
