@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from memoguard.graph import Edge, Node
-from memoguard.sim.physics.calibrate import calibrate
+from memoguard.sim.physics import shipped_calibration
 from memoguard.sim.physics.drive import drive_edge, start_sim
 from memoguard.sim.physics.energy_model import CrossingEnergyModel, CrossingFeatures, arrival_heading, heading
 from memoguard.sim.scenarios.scenario import Scenario
@@ -86,8 +86,10 @@ def check_scene(seed: int, model: CrossingEnergyModel) -> SceneCheck:
 
 
 def energy_model() -> CrossingEnergyModel:
+    """The model the physical world prices with: the shipped fit (a fresh calibration only when the fit is
+    stale; tests/sim/physics/test_shipped_calibration.py holds it equal to a fresh one)."""
     step = PhysicalWorldConfig().step
-    return CrossingEnergyModel.fit(calibrate(step.calibration_trials, step.calibration_seed)["edges"])
+    return shipped_calibration.energy_model(step.calibration_trials, step.calibration_seed)
 
 
 pytestmark = pytest.mark.slow
