@@ -168,7 +168,7 @@ class Profile:
     guard_round_trip: bool
     """MemoGuard's resource contract prices the memory's action plus the return leg, not one way only."""
     guard_holds_fallback_route: bool
-    """MemoGuard refuses a remembered hop back across a corridor its fallback drove the other way in
+    """MemoGuard and MemoGuard+ refuse a remembered hop back across a corridor their fallback drove the other way in
     the same mission phase: the guard and its fallback judge affordability and goals differently, and
     without this they can hand the robot back and forth between two nodes until the step cap."""
 

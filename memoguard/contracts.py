@@ -67,6 +67,7 @@ class ContractVerdict:
     def check(self, name: str) -> CheckResult:
         return next(c for c in self.checks if c.name == name)
 
+
 _NO_HOP = frozenset({Action.INSPECT_TARGET, Action.WAIT_FOR_RECOVERY, Action.ABORT_MISSION})
 """Memory actions whose replay does not take the remembered hop (they stay, or plan their way home)."""
 

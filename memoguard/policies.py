@@ -272,26 +272,26 @@ class _GuardedPolicy(_MemoryPolicy):
 
     def __init__(self, runtime: Runtime):
         super().__init__(runtime)
-        self.fallback_moves: set[tuple[bool, str, str]] = set()
-        """(target inspected, from, to) of every move this episode's fallback calls chose."""
+        self.fallback_origins: dict[tuple[bool, str], frozenset[str]] = {}
+        """(target inspected, node) → the nodes this episode's fallback calls chose to drive there from."""
 
     def decide(self, state: RobotState, graph: TopoGraph, mission: Mission) -> Decision:
         if state.step == 0:  # a policy object may be reused for a new episode
-            self.fallback_moves.clear()
+            self.fallback_origins.clear()
         return super().decide(state, graph, mission)
 
     def reason(self, state, graph, mission, nav, retrieved=(), verdict=None) -> Decision:
         decision = super().reason(state, graph, mission, nav, retrieved, verdict)
         to = decision.command.to_node
         if self.profile.guard_holds_fallback_route and to not in (None, state.node):
-            self.fallback_moves.add((state.target_inspected, state.node, to))
+            key = (state.target_inspected, to)
+            self.fallback_origins[key] = self.fallback_origins.get(key, frozenset()) | {state.node}
         return decision
 
     def held(self, state: RobotState) -> frozenset[str]:
         """The nodes the fallback chose to drive here from in this mission phase: a memory may not
         send the robot back to them (before the inspection the way out, after it the way home)."""
-        phase, here = state.target_inspected, state.node
-        return frozenset(origin for p, origin, to in self.fallback_moves if p == phase and to == here)
+        return self.fallback_origins.get((state.target_inspected, state.node), frozenset())
 
 
 class MemoGuard(_GuardedPolicy):

@@ -74,9 +74,9 @@ def preview_png(site: SiteImport, cfg: PreviewConfig = PreviewConfig()) -> bytes
     for n, (x, y, big) in dots.items():
         draw.ellipse([x - big, y - big, x + big, y + big], fill=role.get(n, cfg.node), outline=cfg.text)
     for n, (x, y, big) in dots.items():
-        box = _label_box(draw, font, site.names[n], x, y, big, image.size, taken)
+        anchor, box = _label_box(draw, font, site.names[n], x, y, big, image.size, taken)
         taken.append(box)
-        draw.text(box[:2], site.names[n], fill=role.get(n, cfg.text), font=font, stroke_width=2,
+        draw.text(anchor, site.names[n], fill=role.get(n, cfg.text), font=font, stroke_width=2,
                   stroke_fill=cfg.node)
     legend = [("Base", cfg.base), ("Safe_WP", cfg.charger), ("target", cfg.target), ("alternate", cfg.alternate),
               (f"{site.name}: {site.nodes} nodes, {site.corridors} lanes", cfg.text)]
@@ -89,10 +89,15 @@ def preview_png(site: SiteImport, cfg: PreviewConfig = PreviewConfig()) -> bytes
     return out.getvalue()
 
 
+Box = tuple[float, float, float, float]
+"""(left, top, right, bottom) in image pixels."""
+
+
 def _label_box(draw, font, text: str, x: float, y: float, big: float, size: tuple[int, int],
-               taken: list[tuple[float, float, float, float]]) -> tuple[float, float, float, float]:
-    """Where a node's label goes: right of the dot, else left, above or below — the first place inside
-    the image that covers no dot or label already drawn, else the one that covers the least."""
+               taken: list[Box]) -> tuple[tuple[float, float], Box]:
+    """(where to draw, the box the glyphs cover) of a node's label: right of the dot, else left, above or
+    below — the first place inside the image that covers no dot or label already drawn, else the one that
+    covers the least."""
     left, top, right, bottom = draw.textbbox((0, 0), text, font=font, stroke_width=2)
     w, h = right - left, bottom - top
     gap = big + 2
@@ -106,7 +111,7 @@ def _label_box(draw, font, text: str, x: float, y: float, big: float, size: tupl
         return outside, overlap
 
     u, v = min(places, key=cost)  # min keeps the first of equals: right of the dot when it is free
-    return u, v, u + w, v + h
+    return (u - left, v - top), (u, v, u + w, v + h)
 
 
 def _font(size: int):

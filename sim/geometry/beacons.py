@@ -91,23 +91,21 @@ def place_beacons(grid: OccupancyGrid, positions: Mapping[str, Point], lanes: Se
             if len(cands):
                 dist = np.hypot(*(beacon[cands] - samples[s]).T)
                 best = cands[np.lexsort((dist, -score[cands]))[0]]
-                served = cand_samples[best]
-                add(beacon[best], served[need[served] > 0])
-                continue
-            post = _post(grid, samples[s], chosen, seg, nodes, cfg)
-            if post is not None:
-                around = np.array(sample_tree.query_ball_point(post, cfg.coverage_range_m), np.int64)
-                around = around[need[around] > 0]
-                around = around[_in_sight(grid, samples[around], np.broadcast_to(post, (len(around), 2)), True)]
-                add(post, np.union1d(around, [s]))
-                continue
-            best = _spread(beacon, sample_cands[s], chosen, cfg)
-            if best is None:
-                x, y = samples[s]
-                raise MemoGuardError(
-                    f"beacons: the point ({x:.2f}, {y:.2f}) sees {cfg.min_beacons - need[s]} of the {cfg.min_beacons} "
-                    f"beacons it needs within {cfg.coverage_range_m} m, and neither a beacon post nor a wall "
-                    f"{cfg.beacon_spacing_m / 4} m from the others can add one")
+            else:
+                post = _post(grid, samples[s], chosen, seg, nodes, cfg)
+                if post is not None:
+                    around = np.array(sample_tree.query_ball_point(post, cfg.coverage_range_m), np.int64)
+                    around = around[need[around] > 0]
+                    around = around[_in_sight(grid, samples[around], np.broadcast_to(post, (len(around), 2)), True)]
+                    add(post, np.union1d(around, [s]))
+                    continue
+                best = _spread(beacon, sample_cands[s], chosen, cfg)
+                if best is None:
+                    x, y = samples[s]
+                    raise MemoGuardError(
+                        f"beacons: the point ({x:.2f}, {y:.2f}) sees {cfg.min_beacons - need[s]} of the "
+                        f"{cfg.min_beacons} beacons it needs within {cfg.coverage_range_m} m, and neither a beacon "
+                        f"post nor a wall {cfg.beacon_spacing_m / 4} m from the others can add one")
             served = cand_samples[best]
             add(beacon[best], served[need[served] > 0])
     return tuple(chosen)
