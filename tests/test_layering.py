@@ -1,6 +1,6 @@
 """The layering rule, read from the source: each room of the package imports only the rooms to its left
 (core ← sim ← viz; inside sim: scenarios ← geometry ← physics ← worlds ← eval, with sim.progress shared),
-and the heavy third-party stacks stay in one room each (mujoco, filterpy and numba in sim.physics, rerun in viz).
+and the heavy third-party stacks stay in one room each (mujoco and filterpy in sim.physics, rerun in viz).
 The table below is the rule; docs/architecture.md prints the same table. Every import statement counts,
 including function-local and TYPE_CHECKING-guarded ones."""
 
@@ -25,7 +25,7 @@ ROOMS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     PROGRESS: ((CORE,), ()),
     SCENARIOS: ((CORE, PROGRESS), ()),
     GEOMETRY: ((CORE, PROGRESS, SCENARIOS), ()),
-    PHYSICS: ((CORE, PROGRESS, SCENARIOS, GEOMETRY), ("mujoco", "filterpy", "numba")),
+    PHYSICS: ((CORE, PROGRESS, SCENARIOS, GEOMETRY), ("mujoco", "filterpy")),
     SITES: ((CORE, PROGRESS, SCENARIOS, GEOMETRY, PHYSICS), ()),
     WORLDS: ((CORE, PROGRESS, SCENARIOS, GEOMETRY, PHYSICS), ()),
     EVAL: ((CORE, PROGRESS, SCENARIOS, GEOMETRY, PHYSICS, WORLDS), ()),
@@ -34,7 +34,7 @@ ROOMS: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
 }
 """A module belongs to the room that is the longest prefix of its name (memoguard.sim.eval.bank: sim.eval;
 memoguard.sim itself is the sim package's __init__). The shim is `python -m memoguard`, onto the CLI."""
-HEAVY = ("mujoco", "filterpy", "numba", "rerun")
+HEAVY = ("mujoco", "filterpy", "rerun")
 
 
 def room_of(name: str) -> str | None:

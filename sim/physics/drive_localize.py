@@ -3,11 +3,9 @@ pose, fed to the pose estimator as ranges to known lines."""
 
 from __future__ import annotations
 
+import math
 from typing import Any, Protocol, Sequence
 
-import numpy as np
-
-from memoguard.sim.physics.ekf_kernels import match_beams
 from memoguard.sim.physics.scene import Scene
 from memoguard.sim.physics.sensing import NO_WALLS, WallBeams
 
@@ -36,7 +34,6 @@ class WallFixes:
     def __init__(self, scene: Scene, estimator: PoseEstimator):
         self.fan, self.estimator = scene.range_fan, estimator
         self.cutoff = scene.cfg.rangefinder_cutoff_m
-        self._angles = np.array(self.fan.angles)
 
     def match(self, ranges: Sequence[float]) -> WallBeams:
         """This scan's beams (`ranges`, as `RangeFan.scan` reads them) that meet a mapped wall from the
@@ -44,6 +41,15 @@ class WallFixes:
         cutoff = self.cutoff
         if not any(0.0 <= r < cutoff for r in ranges):
             return NO_WALLS
-        (px, py), directions, dist, normal = self.fan.walls_from(self.estimator.pose())
-        rows = match_beams(np.array(ranges), cutoff, self._angles, px, py, directions, dist, normal)
-        return WallBeams(self.fan.origin, rows)
+        (px, py), vec, dist, normal = self.fan.walls_from(self.estimator.pose())
+        angles, points, normals, read = [], [], [], []
+        for k, r in enumerate(ranges):
+            d = dist[k]
+            if 0.0 <= r < cutoff and d >= 0.0:
+                nx, ny = normal[3 * k], normal[3 * k + 1]
+                norm = math.hypot(nx, ny)
+                angles.append(self.fan.angles[k])
+                points.append((px + d * vec[3 * k], py + d * vec[3 * k + 1]))
+                normals.append((nx / norm, ny / norm))
+                read.append(r)
+        return WallBeams(self.fan.origin, tuple(angles), tuple(points), tuple(normals), tuple(read))

@@ -3,9 +3,9 @@ rangefinder ranges to mapped walls.
 
 `LocalizationEKF` subclasses filterpy's `ExtendedKalmanFilter` and keeps its attributes (x, P, F, Q,
 R, H, y, S, SI, K, z, x_prior/P_prior, x_post/P_post) current, but replaces predict/update by closed
-forms for this 3-state problem, compiled in `ekf_kernels`: filterpy's generic matrix path costs ≈ 60 µs a
-call (see benchmarks/bench_ekf.py), more than a whole 50 Hz control tick may spend. The state is Python
-floats and the matrices are built only when read (`_FromFloats`), so a tick allocates none.
+forms for this 3-state problem, run on Python floats: filterpy's generic matrix path costs ≈ 60 µs a
+call (see benchmarks/bench_ekf.py), more than a whole 50 Hz control tick may spend. The matrices are
+built only when read (`_FromFloats`), so a tick allocates none.
 
 Confidence (the number the supervisor reads) is derived from the filter, see `confidence`.
 """
@@ -20,7 +20,6 @@ from filterpy.kalman import ExtendedKalmanFilter
 
 from memoguard.config import confidence_level
 from memoguard.vocabulary import ConfidenceLevel
-from memoguard.sim.physics import ekf_kernels as kernels
 from memoguard.sim.physics.sensing import NO_WALLS, Observation, Pose, WallBeams, wrap_angle
 from memoguard.sim.physics.sensing_config import LocalizationConfig, localization_or_default
 
@@ -147,13 +146,6 @@ class LocalizationEKF(ExtendedKalmanFilter):
         self._confidence = min(max(confidence, 0.0), 1.0)
         self._nis_avg = 1.0
         self._since_fix = 0.0
-        cmap = self.confidence_map
-        self._prm = tuple(float(v) for v in (
-            config.wheel_radius, config.track_width, config.slip_dist_per_m, config.slip_dist_per_rad,
-            config.slip_heading_per_m, config.slip_heading_per_rad, cmap.exponent, cmap.sigma_half,
-            config.support_floor, config.corroboration_length, config.nis_ok, config.nis_bad,
-            config.agreement_floor, config.confidence_max_gain_per_m, config.confidence_fall_per_m))
-        """The constants `ekf_kernels` reads, in its order (one float tuple: one compiled signature)."""
 
     # --- the state, as filterpy's attributes -------------------------------------------------------
     @property
@@ -176,12 +168,31 @@ class LocalizationEKF(ExtendedKalmanFilter):
 
     # --- motion ---------------------------------------------------------------------------------
     def predict(self, d_left_rad: float, d_right_rad: float) -> None:  # type: ignore[override]
-        """Propagate by one tick of wheel odometry (encoder angle deltas, radians); the reported confidence
-        first moves towards the filter's verdict by this tick's travel."""
+        """Propagate by one tick of wheel odometry (encoder angle deltas, radians)."""
+        cfg = self.config
+        dl = cfg.wheel_radius * d_left_rad
+        dr = cfg.wheel_radius * d_right_rad
+        travel = 0.5 * (abs(dl) + abs(dr))
         x, y, th = self._x
-        self._x, self._p, self._motion, self._confidence, self._since_fix = kernels.predict(
-            x, y, th, self._p, self._confidence, self._since_fix, self._nis_avg, float(d_left_rad),
-            float(d_right_rad), self._prm)
+        p00, p01, p02, p11, p12, p22 = self._p
+        self._step_confidence(travel, self._target(p00, p01, p11))
+        self._since_fix += travel
+        d = 0.5 * (dl + dr)
+        dth = (dr - dl) / cfg.track_width
+        mid = th + 0.5 * dth
+        c, s = math.cos(mid), math.sin(mid)
+        u, v = -d * s, d * c  # ∂(x, y)/∂θ of the midpoint unicycle step
+        var_d = cfg.slip_dist_per_m * abs(d) + cfg.slip_dist_per_rad * abs(dth)
+        var_t = cfg.slip_heading_per_m * abs(d) + cfg.slip_heading_per_rad * abs(dth)
+        # Q = V diag(var_d, var_t) Vᵀ with V = ∂f/∂(d, dθ) = [[c, u/2], [s, v/2], [0, 1]].
+        q = (var_d * c * c + 0.25 * var_t * u * u, var_d * c * s + 0.25 * var_t * u * v, 0.5 * var_t * u,
+             var_d * s * s + 0.25 * var_t * v * v, 0.5 * var_t * v, var_t)
+        # F P Fᵀ with F = I + (u, v, 0) in column θ.
+        n02, n12 = p02 + u * p22, p12 + v * p22
+        self._x = (x + d * c, y + d * s, wrap_angle(th + dth))
+        self._p = (p00 + u * (p02 + n02) + q[0], p01 + u * p12 + v * n02 + q[1], n02 + q[2],
+                   p11 + v * (p12 + n12) + q[3], n12 + q[4], p22 + var_t)
+        self._motion = (u, v, q)
         self._prior = (self._x, self._p)
 
     # --- measurement ----------------------------------------------------------------------------
@@ -217,35 +228,111 @@ class LocalizationEKF(ExtendedKalmanFilter):
         return used
 
     def _update_beacons(self, observations: Iterable[Observation]) -> int:
-        rows = [(ob.landmark[0], ob.landmark[1], ob.range, ob.bearing, ob.range_sigma, ob.bearing_sigma)
-                for ob in observations]
-        if not rows:
-            return 0
         cfg = self.config
         x, y, th = self._x
-        pose, cov, self._nis_avg, accepted, last = kernels.update_beacons(
-            x, y, th, self._p, self._nis_avg, np.array(rows, float), self._gate, cfg.nis_weight,
-            cfg.min_range_to_sigma ** 2, cfg.max_iterations, cfg.relinearize_ratio)
+        p00, p01, p02, p11, p12, p22 = self._p
+        gate, weight = self._gate, cfg.nis_weight
+        linear_range2 = cfg.min_range_to_sigma ** 2
+        accepted = 0
+        for ob in observations:
+            lx, ly = ob.landmark
+            if (lx - x) ** 2 + (ly - y) ** 2 < linear_range2 * _worst_sigma(p00, p01, p11) ** 2:
+                continue  # too close for the uncertainty: H varies across the ellipse
+            rr, rb = ob.range_sigma ** 2, ob.bearing_sigma ** 2
+            xl, yl, tl = x, y, th  # linearization point
+            for iteration in range(cfg.max_iterations):
+                dx, dy = lx - xl, ly - yl
+                q = dx * dx + dy * dy
+                rho = math.sqrt(q)
+                # H = [[a0, a1, 0], [b0, b1, -1]] at the linearization point
+                a0, a1 = -dx / rho, -dy / rho
+                b0, b1 = dy / q, -dx / q
+                ex, ey, et = x - xl, y - yl, wrap_angle(th - tl)
+                yr = ob.range - rho - (a0 * ex + a1 * ey)
+                yb = wrap_angle(ob.bearing - math.atan2(dy, dx) + tl) - (b0 * ex + b1 * ey - et)
+                # PHᵀ columns
+                ka0 = p00 * a0 + p01 * a1
+                ka1 = p01 * a0 + p11 * a1
+                ka2 = p02 * a0 + p12 * a1
+                kb0 = p00 * b0 + p01 * b1 - p02
+                kb1 = p01 * b0 + p11 * b1 - p12
+                kb2 = p02 * b0 + p12 * b1 - p22
+                s00 = a0 * ka0 + a1 * ka1 + rr
+                s01 = a0 * kb0 + a1 * kb1
+                s11 = b0 * kb0 + b1 * kb1 - kb2 + rb
+                det = s00 * s11 - s01 * s01
+                i00, i01, i11 = s11 / det, -s01 / det, s00 / det
+                if iteration == 0:
+                    nis = yr * (i00 * yr + i01 * yb) + yb * (i01 * yr + i11 * yb)
+                    self._nis_avg += weight * (0.5 * min(nis, gate) - self._nis_avg)
+                    if nis > gate:
+                        break
+                # K = PHᵀ S⁻¹
+                k00, k01 = ka0 * i00 + kb0 * i01, ka0 * i01 + kb0 * i11
+                k10, k11 = ka1 * i00 + kb1 * i01, ka1 * i01 + kb1 * i11
+                k20, k21 = ka2 * i00 + kb2 * i01, ka2 * i01 + kb2 * i11
+                nx, ny = x + k00 * yr + k01 * yb, y + k10 * yr + k11 * yb
+                step = math.hypot(nx - xl, ny - yl)
+                xl, yl, tl = nx, ny, wrap_angle(th + k20 * yr + k21 * yb)
+                if step <= cfg.relinearize_ratio * rho:
+                    break
+            if nis > gate:
+                continue
+            accepted += 1
+            self._measured = _Measured((p00, p01, p02, p11, p12, p22), ((a0, a1, 0.0), (b0, b1, -1.0)), (rr, rb),
+                                       (ob.range, ob.bearing), (yr, yb))
+            x, y, th = xl, yl, tl
+            # P ← P − K (PHᵀ)ᵀ with the last linearization, upper triangle
+            p00 -= k00 * ka0 + k01 * kb0
+            p01 -= k00 * ka1 + k01 * kb1
+            p02 -= k00 * ka2 + k01 * kb2
+            p11 -= k10 * ka1 + k11 * kb1
+            p12 -= k10 * ka2 + k11 * kb2
+            p22 -= k20 * ka2 + k21 * kb2
         if accepted:
             self._since_fix = 0.0
-            self._x, self._p = pose, cov
-            prior, h_range, h_bearing, variance, z, innovation = last
-            self._measured = _Measured(prior, (h_range, h_bearing), variance, z, innovation)
+            self._x, self._p = (x, y, th), (p00, p01, p02, p11, p12, p22)
         return accepted
 
     def _update_walls(self, walls: WallBeams) -> int:
-        """Sequential scalar updates on the beams (`ekf_kernels.update_walls`). A grazing beam (|u·n| < 0.2:
-        its range is hypersensitive to heading) or one failing the χ²(1) gate is dropped. Each beam is gated
-        at the estimate the beams before it left: stacked and gated at the prior, beams on debris or a
-        barrier that read a few centimetres short got through together and dragged the estimate (a
-        barrier's retreat ended lost 7 times in 12 against 0)."""
+        """Sequential scalar updates on the beams: for sensor position p, beam direction u, wall point q and
+        normal n, h = ((q − p)·n)/(u·n). A grazing beam (|u·n| < 0.2: its range is hypersensitive to
+        heading) or one failing the χ²(1) gate is dropped. Each beam is gated at the estimate the beams
+        before it left: stacked and gated at the prior, beams on debris or a barrier that read a few
+        centimetres short got through together and dragged the estimate (a barrier's retreat ended lost
+        7 times in 12 against 0)."""
         cfg = self.config
-        noise = cfg.wall_range_sigma_m ** 2
+        noise, gate = cfg.wall_range_sigma_m ** 2, cfg.wall_gate_chi2
         x, y, th = self._x
+        p00, p01, p02, p11, p12, p22 = self._p
         ox, oy = walls.sensor_offset
-        pose, cov, used, last = kernels.update_walls(x, y, th, self._p, walls.beams, ox, oy, noise, cfg.wall_gate_chi2)
+        used, last = 0, None
+        for angle, (qx, qy), (nx, ny), r in zip(walls.beam_angle, walls.line_point, walls.line_normal, walls.range):
+            c, s = math.cos(th), math.sin(th)
+            px, py = x + c * ox - s * oy, y + s * ox + c * oy
+            a = th + angle
+            ux, uy = math.cos(a), math.sin(a)
+            un = ux * nx + uy * ny
+            if -0.2 < un < 0.2:
+                continue
+            expected = ((qx - px) * nx + (qy - py) * ny) / un
+            h0, h1 = -nx / un, -ny / un
+            h2 = -((-s * ox - c * oy) * nx + (c * ox - s * oy) * ny) / un - expected * (ux * ny - uy * nx) / un
+            g0 = p00 * h0 + p01 * h1 + p02 * h2  # P hᵀ
+            g1 = p01 * h0 + p11 * h1 + p12 * h2
+            g2 = p02 * h0 + p12 * h1 + p22 * h2
+            variance = h0 * g0 + h1 * g1 + h2 * g2 + noise
+            innovation = r - expected
+            if innovation * innovation > gate * variance:
+                continue
+            last = ((p00, p01, p02, p11, p12, p22), (h0, h1, h2), r, innovation)
+            k0, k1, k2 = g0 / variance, g1 / variance, g2 / variance  # K = P hᵀ / S
+            x, y, th = x + k0 * innovation, y + k1 * innovation, wrap_angle(th + k2 * innovation)
+            p00, p01, p02 = p00 - k0 * g0, p01 - k0 * g1, p02 - k0 * g2  # P − K (P hᵀ)ᵀ, upper triangle
+            p11, p12, p22 = p11 - k1 * g1, p12 - k1 * g2, p22 - k2 * g2
+            used += 1
         if used:
-            self._x, self._p = pose, cov
+            self._x, self._p = (x, y, th), (p00, p01, p02, p11, p12, p22)
             prior, h, r, innovation = last
             self._measured = _Measured(prior, (h,), (noise,), (r,), (innovation,))
         return used
@@ -261,16 +348,23 @@ class LocalizationEKF(ExtendedKalmanFilter):
     def position_sigma(self) -> float:
         """√λmax(P_xy): the 1-σ position error along the worst direction, metres."""
         p00, p01, _, p11, _, _ = self._p
-        return kernels.worst_sigma(p00, p01, p11)
+        return _worst_sigma(p00, p01, p11)
 
     def consistency(self) -> float:
         """Support × agreement, in (0, 1]: how far the innovations vouch for the covariance."""
-        return kernels.consistency(self._since_fix, self._nis_avg, self._prm)
+        cfg = self.config
+        support = cfg.support_floor + (1.0 - cfg.support_floor) * math.exp(-self._since_fix / cfg.corroboration_length)
+        excess = (self._nis_avg - cfg.nis_ok) / (cfg.nis_bad - cfg.nis_ok)
+        agreement = 1.0 - (1.0 - cfg.agreement_floor) * min(max(excess, 0.0), 1.0)
+        return support * agreement
 
     def target_confidence(self) -> float:
         """The filter's verdict T that the reported confidence follows."""
         p00, p01, _, p11, _, _ = self._p
-        return kernels.target_confidence(p00, p01, p11, self._since_fix, self._nis_avg, self._prm)
+        return self._target(p00, p01, p11)
+
+    def _target(self, p00: float, p01: float, p11: float) -> float:
+        return self.confidence_map.confidence(_worst_sigma(p00, p01, p11)) * self.consistency()
 
     @property
     def confidence(self) -> float:
@@ -284,6 +378,14 @@ class LocalizationEKF(ExtendedKalmanFilter):
         x, y, th = self._x
         e = np.array((true_pose[0] - x, true_pose[1] - y, wrap_angle(true_pose[2] - th)))
         return float(e @ np.linalg.solve(self.P, e))
+
+    def _step_confidence(self, travel: float, target: float) -> None:
+        cfg = self.config
+        gap = target - self._confidence
+        if gap > 0.0:
+            self._confidence += min(gap, cfg.confidence_max_gain_per_m * travel)
+        else:
+            self._confidence += gap * min(1.0, cfg.confidence_fall_per_m * travel)
 
 
 class _Measured:
@@ -299,3 +401,8 @@ class _Measured:
         """S = H P⁻ Hᵀ + R, P⁻ the covariance this update started from."""
         h = np.array(self.h).reshape(-1, 3)
         return h @ _matrix(self.prior) @ h.T + np.diag(self.var)
+
+
+def _worst_sigma(p00: float, p01: float, p11: float) -> float:
+    """√ of the largest eigenvalue of [[p00, p01], [p01, p11]]."""
+    return math.sqrt(0.5 * (p00 + p11) + math.hypot(0.5 * (p00 - p11), p01))

@@ -29,29 +29,33 @@ def wrap_angle(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@dataclass(frozen=True, slots=True, eq=False)
+@dataclass(frozen=True, slots=True)
 class WallBeams:
     """A scan's rangefinder beams that met a mapped wall: each beam's range to a known line (a corridor's
-    side wall). All beams leave one sensor origin."""
+    side wall), one entry per beam in each field. All beams leave one sensor origin."""
 
     sensor_offset: tuple[float, float]
     """The beams' origin in the robot frame (m)."""
-    beams: np.ndarray
-    """(n, 6), a row per beam: its angle (radians, relative to the robot's heading), a point of the wall's
-    face (x, y) and its unit normal (x, y), world frame, and the range read (m)."""
+    beam_angle: tuple[float, ...]
+    """Radians, relative to the robot's heading."""
+    line_point: tuple[tuple[float, float], ...]
+    line_normal: tuple[tuple[float, float], ...]
+    """A point of the wall's face and its unit normal, world frame."""
+    range: tuple[float, ...]
+    """Metres, as read."""
 
     def __len__(self) -> int:
-        return self.beams.shape[0]
+        return len(self.range)
 
     @classmethod
     def of(cls, sensor_offset: tuple[float, float],
            beams: Sequence[tuple[float, tuple[float, float], tuple[float, float], float]]) -> "WallBeams":
         """From (beam angle, line point, line normal, range) per beam."""
-        rows = [(angle, point[0], point[1], normal[0], normal[1], r) for angle, point, normal, r in beams]
-        return cls(sensor_offset, np.array(rows, float).reshape(-1, 6))
+        angle, point, normal, ranges = zip(*beams) if beams else ((), (), (), ())
+        return cls(sensor_offset, tuple(angle), tuple(point), tuple(normal), tuple(ranges))
 
 
-NO_WALLS = WallBeams((0.0, 0.0), np.zeros((0, 6)))
+NO_WALLS = WallBeams((0.0, 0.0), (), (), (), ())
 """A scan without wall beams."""
 
 

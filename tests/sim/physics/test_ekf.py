@@ -228,7 +228,7 @@ def test_closed_forms_equal_filterpy_generic_ekf():
     walls = ExtendedKalmanFilter(dim_x=3, dim_z=1)
     walls.x, walls.P = ekf.x, ekf.P
     noise = np.eye(1) * CFG.wall_range_sigma_m ** 2
-    for angle, _, wall_y, _, _, r in beams.beams.tolist():
+    for angle, (_, wall_y), r in zip(beams.beam_angle, beams.line_point, beams.range):
         before = walls.x.copy()
         walls.update(np.array([r]), lambda x: np.array([[0.0, -1.0 / math.sin(x[2] + angle),
                                                           -(wall_y - x[1]) * math.cos(x[2] + angle)
@@ -237,7 +237,7 @@ def test_closed_forms_equal_filterpy_generic_ekf():
     assert ekf.update_walls(beams) == 3
     for name in ("x", "P", "K", "S", "SI", "y", "z"):
         assert np.allclose(getattr(ekf, name), getattr(walls, name), rtol=1e-7, atol=1e-12), name
-    assert np.allclose(ekf.R, noise) and np.allclose(ekf.H[0, 1], -1.0 / math.sin(before[2] + beams.beams[-1, 0]))
+    assert np.allclose(ekf.R, noise) and np.allclose(ekf.H[0, 1], -1.0 / math.sin(before[2] + beams.beam_angle[-1]))
     assert isinstance(ekf, ExtendedKalmanFilter)
 
 
@@ -300,7 +300,8 @@ if __name__ == "__main__":
 
 def _stacked(beams):
     """One scan of single-beam `WallBeams`."""
-    return WallBeams((0.0, 0.0), np.vstack([b.beams for b in beams]))
+    return WallBeams((0.0, 0.0), *(sum((getattr(b, f) for b in beams), ())
+                                   for f in ("beam_angle", "line_point", "line_normal", "range")))
 
 
 def _beam(true_pose, angle, wall_y):
@@ -329,9 +330,7 @@ def test_a_beam_on_debris_is_gated_out():
     true = (0.0, 0.0, 0.0)
     ekf = LocalizationEKF(true, 0.95)
     short = _beam(true, math.radians(90), 0.75)
-    rows = short.beams.copy()
-    rows[:, 5] = 0.3
-    short = WallBeams(short.sensor_offset, rows)
+    short = WallBeams(short.sensor_offset, short.beam_angle, short.line_point, short.line_normal, (0.3,))
     before = ekf.pose()
     assert ekf.update_walls(short) == 0 and ekf.pose() == before
 

@@ -12,7 +12,7 @@ from memoguard.sim.eval.pipeline import NOMINAL_BANK_POLICIES, build_bank
 from memoguard.sim.eval.runspec import RunSpec
 from memoguard.sim.scenarios.scenario import load_scenario
 
-PHYSICAL_STACK = ("mujoco", "rerun", "scipy", "filterpy", "numba")
+PHYSICAL_STACK = ("mujoco", "rerun", "scipy", "filterpy")
 
 
 def _loaded_after(code: str) -> set[str]:
