@@ -120,11 +120,12 @@ class RangeFan:
         opt.disableflags |= SENSOR_OFF
         return data.sensordata[self._ranges].tolist()
 
-    def walls_from(self, pose: tuple[float, float, float]) -> tuple[tuple[float, float], list[float], list[float],
-                                                                        list[float]]:
+    def walls_from(self, pose: tuple[float, float, float]) -> tuple[tuple[float, float], np.ndarray, np.ndarray,
+                                                                        np.ndarray]:
         """From the planar `pose`: (sensor position, beam directions as x0, y0, z0, x1, …, the distance to the
-        mapped wall each beam meets (-1: none within reach), that face's normal as x, y, z per beam). A drawn
-        panel's ends are walls too: a beam past a doorway's edge meets one."""
+        mapped wall each beam meets (-1: none within reach), that face's normal as x, y, z per beam); the
+        arrays are overwritten by the next call. A drawn panel's ends are walls too: a beam past a doorway's
+        edge meets one."""
         x, y, th = pose
         c, s = math.cos(th), math.sin(th)
         ox, oy = self.origin
@@ -136,4 +137,4 @@ class RangeFan:
             directions += (c * ca - s * sa, s * ca + c * sa, 0.0)
         self._vec[:] = directions
         dist, normal = self.walls.cast(point, self._vec)
-        return (px, py), directions, dist.tolist(), normal.tolist()
+        return (px, py), self._vec, dist, normal
