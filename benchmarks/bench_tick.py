@@ -48,7 +48,7 @@ TIMED = (
     ("memoguard.sim.worlds.physical_world", "wheel_odometry"),
     ("memoguard.sim.worlds.physical_world", "_SlippingOdometry.predict"),
     ("memoguard.sim.physics.drive", "motor_energy_j"),
-    ("memoguard.sim.physics.drive", "root_planar_pose"),
+    ("memoguard.sim.physics.drive", "planar_pose"),
 )
 """(module, attribute path) of every function timed; missing ones are skipped, so the list outlives refactors."""
 

@@ -29,7 +29,7 @@ from memoguard.sim.physics.drive_outcome import DriveOutcome
 from memoguard.sim.physics.drive_plan import Leg
 from memoguard.sim.physics.drive_recovery import StallMonitor, approach
 from memoguard.sim.physics.perception import SENSOR_OFF
-from memoguard.sim.physics.robot import check_healthy, place_robot, planar_pose, root_planar_pose
+from memoguard.sim.physics.robot import check_healthy, place_robot, planar_pose
 from memoguard.sim.physics.scene import Scene, TerrainPatch
 from memoguard.sim.physics.sensing import ROUNDING_M
 
@@ -121,12 +121,9 @@ class _Driver:
         self.fan = scene.range_fan
         self.opt.disableflags |= SENSOR_OFF
         self.ranges = self.fan.scan(data)
-        self.qpos, self.qvel, self.ctrl = data.qpos, data.qvel, data.ctrl
-        """Views into data's buffers, taken once: MjData builds a new array object on every attribute read."""
-        self.root = self.qpos[self.h.qpos_adr:self.h.qpos_adr + 7]
-        self.true_pose = root_planar_pose(self.root)
-        self.wheel_q = (self.qpos.item(self.h.wheel_qpos[0]), self.qpos.item(self.h.wheel_qpos[1]))
-        self.wheel_speed = (self.qvel.item(self.h.wheel_dof[0]), self.qvel.item(self.h.wheel_dof[1]))
+        self.true_pose = planar_pose(data, self.h)
+        self.wheel_q = (float(data.qpos[self.h.wheel_qpos[0]]), float(data.qpos[self.h.wheel_qpos[1]]))
+        self.wheel_speed = (float(data.qvel[self.h.wheel_dof[0]]), float(data.qvel[self.h.wheel_dof[1]]))
 
     # --- physics and sensing -----------------------------------------------------------------
     def _set_terrain(self, x: float, y: float) -> None:
@@ -151,29 +148,28 @@ class _Driver:
         q0 = self.wheel_q
         x0, y0 = self.true_pose[0], self.true_pose[1]
         self._set_terrain(x0, y0)
-        ctrl, qpos, qvel = self.ctrl, self.qpos, self.qvel
-        ctrl[h.motors[0]] = volts[0]
-        ctrl[h.motors[1]] = volts[1]
+        d.ctrl[h.motors[0]] = volts[0]
+        d.ctrl[h.motors[1]] = volts[1]
         warnings = self.warnings
         mujoco.mj_step(m, d, self.nstep)
         if warnings[_DIVERGED[0]] or warnings[_DIVERGED[1]] or warnings[_DIVERGED[2]]:
             raise RuntimeError(f"drive in {self.scene.scenario.id}: {check_healthy(d)} (the simulation diverged)")
         self.steps += self.nstep
         self.ticks += 1
-        scanning = self.scanning = self.ticks % self.scan_every == 0
-        q = self.wheel_q = (qpos.item(h.wheel_qpos[0]), qpos.item(h.wheel_qpos[1]))
-        self.wheel_speed = (qvel.item(h.wheel_dof[0]), qvel.item(h.wheel_dof[1]))
-        self.energy_j += (motor_energy_j(volts[0], q[0] - q0[0], dt, cfg)
-                          + motor_energy_j(volts[1], q[1] - q0[1], dt, cfg)
+        self.scanning = self.ticks % self.scan_every == 0
+        self.wheel_q = (float(d.qpos[h.wheel_qpos[0]]), float(d.qpos[h.wheel_qpos[1]]))
+        self.wheel_speed = (float(d.qvel[h.wheel_dof[0]]), float(d.qvel[h.wheel_dof[1]]))
+        self.energy_j += (motor_energy_j(volts[0], self.wheel_q[0] - q0[0], dt, cfg)
+                          + motor_energy_j(volts[1], self.wheel_q[1] - q0[1], dt, cfg)
                           + hotel_energy_j(dt, cfg))
-        pose = self.true_pose = root_planar_pose(self.root)
-        self.distance += math.hypot(pose[0] - x0, pose[1] - y0)
-        if scanning:
+        self.true_pose = planar_pose(d, h)
+        self.distance += math.hypot(self.true_pose[0] - x0, self.true_pose[1] - y0)
+        if self.scanning:
             self.ranges = self.fan.scan(d)
         if self.estimator is not None:  # the encoders read the wheel joints' angles
-            self.estimator.predict(q[0] - q0[0], q[1] - q0[1])
-            if scanning:
-                beacons = () if self.sensor is None else self.sensor(pose, d.time)
+            self.estimator.predict(self.wheel_q[0] - q0[0], self.wheel_q[1] - q0[1])
+            if self.scanning:
+                beacons = () if self.sensor is None else self.sensor(self.true_pose, d.time)
                 self.estimator.update_scan(beacons, self.walls.match(self.ranges))
 
     @property

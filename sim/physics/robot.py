@@ -125,12 +125,7 @@ class RobotHandles:
 
 def planar_pose(data: mujoco.MjData, h: RobotHandles) -> tuple[float, float, float]:
     """Ground-truth (x, y, yaw) of the robot frame."""
-    return root_planar_pose(data.qpos[h.qpos_adr:h.qpos_adr + 7])
-
-
-def root_planar_pose(root_qpos: np.ndarray) -> tuple[float, float, float]:
-    """(x, y, yaw) of the free joint's 7 qpos values (a view the drive keeps, read every tick)."""
-    px, py, _, w, x, y, z = root_qpos.tolist()
+    px, py, _, w, x, y, z = data.qpos[h.qpos_adr:h.qpos_adr + 7].tolist()
     return px, py, math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 

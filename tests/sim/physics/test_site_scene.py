@@ -119,7 +119,7 @@ def test_the_wall_match_meets_the_grids_walls(layout, energy):
     free/obstacle boundary at y 4.2 and 5.8) square on; the match casts against the walls alone."""
     scene = build_scene(scenario(layout), layout=layout, energy=energy)
     fan = scene.range_fan
-    assert fan.walls.model.ngeom == len(scene.wall_boxes)
+    assert fan.walls.ngeom == len(scene.wall_boxes)
     (px, py), directions, dist, normal = fan.walls_from((7.0, 5.0, 0.0))
     for k, angle in enumerate(fan.angles):
         if abs(abs(angle) - math.pi / 2) < 1e-9:
