@@ -66,8 +66,8 @@ _SOURCES = ("memoguard.sim.physics.drive", "memoguard.sim.physics.drive_control"
             "memoguard.sim.physics.drive_map", "memoguard.sim.physics.drive_outcome", "memoguard.sim.physics.drive_plan",
             "memoguard.sim.physics.drive_recovery", "memoguard.sim.physics.battery", "memoguard.sim.physics.scene",
             "memoguard.sim.physics.robot", "memoguard.sim.physics.perception", "memoguard.sim.physics.settings",
-            "memoguard.sim.geometry.layout",
-            "memoguard.sim.geometry.autolayout", "memoguard.sim.physics.energy_model", "memoguard.sim.physics.calibrate")
+            "memoguard.sim.geometry.layout", "memoguard.sim.geometry.autolayout", "memoguard.sim.physics.energy_model",
+            "memoguard.sim.physics.calibrate")
 """The modules a calibration table depends on, fingerprinted by code (`memoguard.codehash`), not by path."""
 
 
